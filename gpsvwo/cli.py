@@ -1,0 +1,166 @@
+"""The ``gpsvwo`` command line: a thin argparse layer over library functions.
+
+Only parsing happens here; every check lives in the library. Start-up stays light: gtsam,
+OpenCV and rosbags are imported only by the commands that need them, never for ``--help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from gpsvwo import __version__
+from gpsvwo.errors import GpsvwoError
+
+#: Exit codes.
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_NOT_AVAILABLE = 2
+EXIT_INTERRUPTED = 130
+
+#: Commands that later issues build: name -> (one-line help, where it is planned).
+_PLANNED: dict[str, tuple[str, str]] = {
+    "simulate": ("write a simulated KAIST-format drive with exact ground truth", "issue 3"),
+    "track": ("run the visual front-end on a data set and write the tracks", "issue 4"),
+    "run": ("run an estimator (msckf or smoother) on a data set", "issues 5 and 6"),
+    "eval": ("evaluate a trajectory against ground truth (ATE, RPE)", "issue 7"),
+    "bench": ("run the benchmark suite and write Table I", "issue 7"),
+    "demo": ("simulate a short drive and compare every method (no arguments)", "issue 7"),
+    "observability": ("observability analysis of the extrinsic parameterizations", "issue 8"),
+}
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="more log output (-vv for debug)")
+    p.add_argument("-q", "--quiet", action="store_true", help="only errors on stderr")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (cheap: imports nothing heavy)."""
+    parser = argparse.ArgumentParser(
+        prog="gpsvwo",
+        description="GPS-aided visual-wheel odometry: read, simulate, estimate and evaluate.")
+    parser.add_argument("--version", action="version", version=f"gpsvwo {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("info", help="show the sensors, rates, distances, calibration and "
+                       "skipped records of a data set",
+                       description="Show what a data set holds. DATASET is a KAIST-format "
+                       "folder, a ROS1 .bag file or a ROS2 bag folder.")
+    p.add_argument("dataset", metavar="DATASET", nargs="?", help="data-set path")
+    p.add_argument("--sample", action="store_true",
+                   help="use the small KAIST-format sample shipped with gpsvwo")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--config", metavar="FILE", help="YAML config (dataset section is used)")
+    p.add_argument("--strict", action="store_true",
+                   help="stop at the first malformed record instead of skipping it")
+    p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    _add_common(p)
+    p.set_defaults(func=_cmd_info)
+
+    for name, (help_text, planned) in _PLANNED.items():
+        q = sub.add_parser(name, help=f"{help_text} [not available yet]",
+                           description=f"{help_text}. Not available yet ({planned}).")
+        q.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        _add_common(q)
+        q.set_defaults(func=_not_available(name, planned))
+    return parser
+
+
+def _not_available(name: str, planned: str) -> Callable[[argparse.Namespace], int]:
+    def run(_: argparse.Namespace) -> int:
+        print(f"gpsvwo {name}: not available yet (planned in {planned}); "
+              "nothing was run.", file=sys.stderr)
+        return EXIT_NOT_AVAILABLE
+
+    return run
+
+
+def _setup_logging(args: argparse.Namespace) -> None:
+    level = logging.WARNING
+    if getattr(args, "quiet", False):
+        level = logging.ERROR
+    elif getattr(args, "verbose", 0) >= 2:
+        level = logging.DEBUG
+    elif getattr(args, "verbose", 0) == 1:
+        level = logging.INFO
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+
+
+def _progress_bar(enabled: bool, desc: str) -> Any:
+    """A tqdm bar on stderr when it is a TTY and ``enabled``; otherwise None."""
+    if not enabled or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(desc=desc, unit=" rec", file=sys.stderr, leave=False)
+
+
+def _dataset_arg(args: argparse.Namespace) -> str:
+    """DATASET, or the shipped sample with ``--sample``; exactly one of them is required."""
+    from gpsvwo.errors import ConfigError
+
+    if args.sample and args.dataset:
+        raise ConfigError("give either DATASET or --sample, not both")
+    if args.sample:
+        from gpsvwo.data import sample_dataset_path
+
+        return str(sample_dataset_path())
+    if not args.dataset:
+        raise ConfigError("DATASET is required (or --sample for the shipped sample)")
+    return str(args.dataset)
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from gpsvwo.config import load_config
+    from gpsvwo.datasets import open_dataset
+    from gpsvwo.datasets.summary import summarize
+
+    if not args.verbose:
+        # the report itself lists warnings and skip counts; do not print them twice
+        logging.getLogger("gpsvwo.datasets").setLevel(logging.ERROR)
+    cfg = load_config(args.config)
+    ds = open_dataset(_dataset_arg(args), cfg.dataset, strict=args.strict or cfg.dataset.strict)
+    bar = _progress_bar(not args.no_progress, f"reading {ds.name}")
+    try:
+        summary = summarize(ds, utm_zone=cfg.dataset.utm_zone,
+                            utm_northern=cfg.dataset.utm_northern,
+                            progress=(lambda _m: bar.update(1)) if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.json:
+        print(json.dumps(summary.to_json_dict(), indent=2))
+    else:
+        print(summary.format_text())
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``gpsvwo`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_NOT_AVAILABLE
+    _setup_logging(args)
+    try:
+        return int(args.func(args))
+    except GpsvwoError as e:
+        print(f"gpsvwo {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"gpsvwo {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_OK
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,136 @@
+"""The reader contract: a :class:`Dataset` streams time-ordered measurements and counts skips.
+
+Every reader reports bad input the same way, through a :class:`SkipLog`: a malformed record
+is skipped, counted under a short reason and logged with its file and line; in strict mode
+the same call raises :class:`gpsvwo.errors.DataFormatError` instead.
+"""
+
+from __future__ import annotations
+
+import abc
+import logging
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from gpsvwo.errors import DataFormatError
+from gpsvwo.types import Calibration, Measurement, Trajectory
+
+log = logging.getLogger("gpsvwo.datasets")
+
+#: Sensor names used everywhere (info output, configs, the stream filter).
+SENSOR_NAMES: tuple[str, ...] = ("wheel", "gps", "vrs_gps", "camera", "ground_truth")
+
+
+class SkipLog:
+    """Counts skipped records by reason; raises instead when ``strict``.
+
+    Args:
+        strict: turn every skip into a :class:`DataFormatError`.
+        max_logged: how many messages per reason are logged as warnings (the rest are
+            only counted, so a file full of bad lines cannot flood the log).
+    """
+
+    def __init__(self, strict: bool = False, max_logged: int = 5) -> None:
+        self.strict = strict
+        self.max_logged = max_logged
+        self.counts: Counter[str] = Counter()
+        self.examples: dict[str, list[str]] = {}
+
+    def skip(self, reason: str, detail: str, *, file: str | None = None,
+             line: int | None = None) -> None:
+        """Record one skipped record (or raise in strict mode).
+
+        Args:
+            reason: short stable key, e.g. ``"gps: wrong column count"``.
+            detail: human-readable explanation of this occurrence.
+            file: the file (or bag) holding the record.
+            line: 1-based line number (or message index).
+        """
+        err = DataFormatError(f"{reason}: {detail}", file=file, line=line)
+        if self.strict:
+            raise err
+        self.counts[reason] += 1
+        ex = self.examples.setdefault(reason, [])
+        if len(ex) < self.max_logged:
+            ex.append(str(err))
+            log.warning("skipped %s", err)
+
+    def total(self) -> int:
+        """Number of records skipped so far."""
+        return int(sum(self.counts.values()))
+
+    def as_dict(self) -> dict[str, int]:
+        """Reason -> count, sorted by reason."""
+        return {k: int(self.counts[k]) for k in sorted(self.counts)}
+
+
+@dataclass(frozen=True, slots=True)
+class SensorInfo:
+    """What a data set holds for one sensor.
+
+    Attributes:
+        count: number of valid records.
+        t0_ns: first stamp, ns.
+        t1_ns: last stamp, ns.
+    """
+
+    count: int
+    t0_ns: int
+    t1_ns: int
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean rate, Hz (0 with fewer than two records)."""
+        if self.count < 2 or self.t1_ns <= self.t0_ns:
+            return 0.0
+        return (self.count - 1) / ((self.t1_ns - self.t0_ns) * 1e-9)
+
+
+class Dataset(abc.ABC):
+    """One recorded (or simulated) sequence.
+
+    Attributes:
+        path: where it lives.
+        name: short name (folder or bag stem).
+        skips: the skip counter shared by every pass over the data.
+        warnings: human-readable notes, e.g. a missing optional sensor.
+    """
+
+    def __init__(self, path: Path, *, strict: bool = False) -> None:
+        self.path = Path(path)
+        self.name = self.path.stem if self.path.is_file() else self.path.name
+        self.skips = SkipLog(strict=strict)
+        self.warnings: list[str] = []
+
+    def warn(self, message: str) -> None:
+        """Record and log a warning about the data set as a whole."""
+        self.warnings.append(message)
+        log.warning("%s: %s", self.name, message)
+
+    @property
+    @abc.abstractmethod
+    def format_name(self) -> str:
+        """Short description of the format, e.g. ``"kaist"`` or ``"ros1-bag"``."""
+
+    @property
+    @abc.abstractmethod
+    def calibration(self) -> Calibration:
+        """Sensor calibration found in (or implied by) the data set."""
+
+    @abc.abstractmethod
+    def sensors(self) -> list[str]:
+        """Names (from :data:`SENSOR_NAMES`) of the sensors present, ground truth included."""
+
+    @abc.abstractmethod
+    def stream(self, sensors: Iterable[str] | None = None) -> Iterator[Measurement]:
+        """Yield every valid measurement in time order (ties keep file order).
+
+        Args:
+            sensors: restrict to these sensor names (default: all present).
+        """
+
+    @abc.abstractmethod
+    def ground_truth(self) -> Trajectory | None:
+        """Ground-truth poses of O in the data set's native frame, or None."""
