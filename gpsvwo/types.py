@@ -295,3 +295,50 @@ class Trajectory:
         if len(self) < 2:
             return 0.0
         return float(np.linalg.norm(np.diff(self.p_A_B, axis=0), axis=1).sum())
+
+
+# --------------------------------------------------------------------------- estimates
+class EstimateStatus(enum.Enum):
+    """Where an estimator stands.
+
+    * ``INITIALIZING`` — not enough data for any pose yet.
+    * ``VWO_ONLY`` — visual-wheel odometry in V; GPS not aligned yet (or not fused).
+    * ``GPS_ALIGNED`` — the V-to-E extrinsic is initialized; ``T_E_O`` is meaningful.
+    * ``DEGRADED`` — estimating, but a fault is active (GPS outage, no features, rejected
+      updates, recovered divergence).
+    """
+
+    INITIALIZING = "initializing"
+    VWO_ONLY = "vwo_only"
+    GPS_ALIGNED = "gps_aligned"
+    DEGRADED = "degraded"
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """One pose estimate of the vehicle.
+
+    Attributes:
+        stamp_ns: stamp, ns.
+        T_E_O: (4, 4) pose of O in E (in V, i.e. ``T_V_O``, until GPS alignment: see
+            ``frame``).
+        covariance: (6, 6) covariance of the right-perturbation error ``(δθ, δp)`` of the
+            pose (rotation first, rad² and m²), with δp expressed in the parent frame's
+            axes rotated into O (``T = T̂·Exp(ξ)``, as GTSAM's ``Pose3``).
+        yaw_E_V_rad: current extrinsic yaw of ``R_E_V`` (NaN before alignment).
+        yaw_sigma_rad: its 1-sigma (NaN when not estimated).
+        status: estimator status.
+        frame: ``"E"`` or ``"V"``: the parent frame of ``T_E_O``.
+    """
+
+    stamp_ns: int
+    T_E_O: FloatArray
+    covariance: FloatArray
+    yaw_E_V_rad: float = float("nan")
+    yaw_sigma_rad: float = float("nan")
+    status: EstimateStatus = EstimateStatus.INITIALIZING
+    frame: str = "E"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "T_E_O", _as_f64(self.T_E_O, (4, 4), "T_E_O"))
+        object.__setattr__(self, "covariance", _as_f64(self.covariance, (6, 6), "covariance"))
