@@ -24,10 +24,8 @@ EXIT_INTERRUPTED = 130
 
 #: Commands that later issues build: name -> (one-line help, where it is planned).
 _PLANNED: dict[str, tuple[str, str]] = {
-    "simulate": ("write a simulated KAIST-format drive with exact ground truth", "issue 3"),
     "track": ("run the visual front-end on a data set and write the tracks", "issue 4"),
     "run": ("run an estimator (msckf or smoother) on a data set", "issues 5 and 6"),
-    "eval": ("evaluate a trajectory against ground truth (ATE, RPE)", "issue 7"),
     "bench": ("run the benchmark suite and write Table I", "issue 7"),
     "demo": ("simulate a short drive and compare every method (no arguments)", "issue 7"),
     "observability": ("observability analysis of the extrinsic parameterizations", "issue 8"),
@@ -62,6 +60,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     _add_common(p)
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("simulate", help="write a simulated KAIST-format drive with exact "
+                       "ground truth",
+                       description="Simulate a car driving through a city and write a complete "
+                       "KAIST-format folder (encoders, GPS, VRS, ground truth, calibration, "
+                       "feature-level camera side file; images with --images).")
+    from gpsvwo.simulation.command import add_arguments as _simulate_arguments
+
+    _simulate_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=_cmd_simulate)
+
+    from gpsvwo import eval_command
+
+    p = sub.add_parser("eval", help="evaluate a trajectory against ground truth (ATE, RPE)",
+                       description="Evaluate an estimated TUM trajectory against ground truth: "
+                       "a TUM file in E or any data set gpsvwo reads.")
+    eval_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=eval_command.run)
 
     for name, (help_text, planned) in _PLANNED.items():
         q = sub.add_parser(name, help=f"{help_text} [not available yet]",
@@ -140,6 +158,12 @@ def _cmd_info(args: argparse.Namespace) -> int:
     else:
         print(summary.format_text())
     return EXIT_OK
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from gpsvwo.simulation.command import run
+
+    return run(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

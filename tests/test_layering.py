@@ -44,7 +44,9 @@ def test_core_readers_and_simulator_do_not_import_frontend_or_backends():
     allowed = {"pipeline.py", "cli.py"}
     for f in files("gpsvwo"):
         rel = f.relative_to(REPO / "gpsvwo")
-        if rel.name in allowed or rel.parts[0] == "evaluation":
+        # the CLI layer (cli.py and its *_command.py modules), the pipeline and the
+        # evaluation code are the only places that tie the packages together
+        if rel.name in allowed or rel.name.endswith("_command.py") or rel.parts[0] == "evaluation":
             continue
         for mod in imports_of(f):
             assert mod.split(".")[0] not in {"frontend", "backends"}, f"{rel} imports {mod}"

@@ -1,0 +1,240 @@
+"""Evaluation plots as PNGs: aligned trajectories (Fig. 5), error vs time (Fig. 6), yaw (Fig. 4).
+
+matplotlib is imported only when a plot is drawn, and only its object-oriented API with the
+Agg canvas is used: no ``pyplot``, no global backend switch, no window, safe in worker
+processes. Every function writes one PNG and returns its path.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, TypeAlias
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from gpsvwo.evaluation.metrics import AteResult, ErrorSeries
+from gpsvwo.types import Trajectory
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+PathLike = str | os.PathLike[str]
+YawCurve: TypeAlias = tuple[ArrayLike, ArrayLike] | tuple[ArrayLike, ArrayLike, ArrayLike]
+
+__all__ = ["plot_ate", "plot_distance_error", "plot_extrinsic_yaw", "plot_trajectories"]
+
+_DPI = 120
+_OUTAGE_COLOR = "0.85"
+
+
+def _figure(width_in: float, height_in: float) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: PathLike, dpi: int) -> Path:
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi, format="png")
+    return out
+
+
+def _as_trajectory(t: Trajectory | AteResult) -> Trajectory:
+    return t.aligned if isinstance(t, AteResult) else t
+
+
+def _xy_axes(ax: Axes, reference: Trajectory | None,
+             estimates: Mapping[str, Trajectory | AteResult],
+             gps_xy: ArrayLike | None) -> None:
+    if gps_xy is not None:
+        g = np.asarray(gps_xy, dtype=np.float64).reshape(-1, 2)
+        ax.scatter(g[:, 0], g[:, 1], s=4, c="tab:orange", alpha=0.5, label="GPS",
+                   linewidths=0)
+    if reference is not None and len(reference):
+        ax.plot(reference.p_A_B[:, 0], reference.p_A_B[:, 1], color="k", lw=1.6,
+                label="ground truth")
+    for name, est in estimates.items():
+        tr = _as_trajectory(est)
+        ax.plot(tr.p_A_B[:, 0], tr.p_A_B[:, 1], lw=1.0, label=name)
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="best", fontsize="small")
+
+
+def plot_trajectories(path: PathLike, reference: Trajectory | None,
+                      estimates: Mapping[str, Trajectory | AteResult], *,
+                      gps_xy: ArrayLike | None = None, title: str | None = None,
+                      dpi: int = _DPI) -> Path:
+    """Top view (east-north) of the ground truth and aligned estimates (paper Fig. 5).
+
+    Args:
+        path: output PNG.
+        reference: the ground truth in E (drawn black), or None.
+        estimates: label -> trajectory in E, or an :class:`AteResult` (its aligned estimate
+            is drawn).
+        gps_xy: optional (K, 2) GPS positions in E, m, drawn as dots.
+        title: figure title.
+        dpi: resolution.
+
+    Returns:
+        the PNG path.
+    """
+    fig = _figure(7.0, 6.0)
+    ax = fig.add_subplot(1, 1, 1)
+    _xy_axes(ax, reference, estimates, gps_xy)
+    if title:
+        ax.set_title(title)
+    return _save(fig, path, dpi)
+
+
+def _shade(ax: Axes, outages: Sequence[tuple[int, int]], t0_ns: int, label: str) -> None:
+    for k, (a, b) in enumerate(outages):
+        ax.axvspan((a - t0_ns) * 1e-9, (b - t0_ns) * 1e-9, color=_OUTAGE_COLOR, zorder=0,
+                   label=label if k == 0 else None)
+
+
+def _series(s: ErrorSeries | AteResult, t0_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(s, AteResult):
+        return (s.stamps_ns - t0_ns) * 1e-9, s.errors
+    return (s.stamps_ns - t0_ns) * 1e-9, s.error_m
+
+
+def plot_distance_error(path: PathLike, series: Mapping[str, ErrorSeries | AteResult], *,
+                        outages: Sequence[tuple[int, int]] = (), t0_ns: int | None = None,
+                        title: str | None = None, log_y: bool = False,
+                        dpi: int = _DPI) -> Path:
+    """Position error over time with GPS outages shaded (paper Fig. 6).
+
+    Args:
+        path: output PNG.
+        series: label -> :class:`ErrorSeries` (see
+            :func:`gpsvwo.evaluation.metrics.distance_error_series`) or :class:`AteResult`.
+        outages: ``(t_begin_ns, t_end_ns)`` intervals to shade, e.g. from
+            :func:`gpsvwo.evaluation.metrics.gps_outages` with ``min_duration_s=20``.
+        t0_ns: time origin of the x axis (default: the earliest ``t0_ns``/first stamp).
+        title: figure title.
+        log_y: logarithmic error axis.
+        dpi: resolution.
+
+    Returns:
+        the PNG path.
+    """
+    if t0_ns is None:
+        starts = [int(s.t0_ns) if isinstance(s, ErrorSeries) else int(s.stamps_ns[0])
+                  for s in series.values() if len(s.stamps_ns)]
+        t0_ns = min(starts) if starts else 0
+    fig = _figure(8.0, 3.6)
+    ax = fig.add_subplot(1, 1, 1)
+    _shade(ax, outages, t0_ns, "GPS outage")
+    for name, s in series.items():
+        t, e = _series(s, t0_ns)
+        ax.plot(t, e, lw=1.0, label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("position error [m]")
+    if log_y:
+        ax.set_yscale("log")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="best", fontsize="small")
+    if title:
+        ax.set_title(title)
+    return _save(fig, path, dpi)
+
+
+def plot_extrinsic_yaw(path: PathLike, curves: Mapping[str, YawCurve], *,
+                       t0_ns: int | None = None, truth_rad: float | None = None,
+                       outages: Sequence[tuple[int, int]] = (), title: str | None = None,
+                       dpi: int = _DPI) -> Path:
+    """Extrinsic yaw minus its initial value over time (paper Fig. 4).
+
+    Args:
+        path: output PNG.
+        curves: label -> ``(stamps_ns (K,), yaw_rad (K,))`` or
+            ``(stamps_ns, yaw_rad, sigma_rad)``; each curve is drawn as
+            ``yaw - yaw[0]`` in degrees, with a ±1-sigma band when sigma is given (NaN
+            sigmas draw no band).
+        t0_ns: time origin (default: the earliest first stamp).
+        truth_rad: when known (simulation), the true yaw minus the initial estimate of
+            the first curve is drawn as a dashed line.
+        outages: intervals to shade, as :func:`plot_distance_error`.
+        title: figure title.
+        dpi: resolution.
+
+    Returns:
+        the PNG path.
+    """
+    data: list[tuple[str, np.ndarray, np.ndarray, np.ndarray | None]] = []
+    for name, c in curves.items():
+        t = np.asarray(c[0], dtype=np.int64).reshape(-1)
+        y = np.asarray(c[1], dtype=np.float64).reshape(-1)
+        sig = np.asarray(c[2], dtype=np.float64).reshape(-1) if len(c) > 2 else None
+        if t.shape != y.shape or (sig is not None and sig.shape != y.shape):
+            raise ValueError(f"curve {name!r}: stamps, yaw and sigma must have one shape")
+        data.append((name, t, y, sig))
+    if t0_ns is None:
+        starts = [int(t[0]) for _, t, _, _ in data if t.size]
+        t0_ns = min(starts) if starts else 0
+    fig = _figure(8.0, 3.6)
+    ax = fig.add_subplot(1, 1, 1)
+    _shade(ax, outages, t0_ns, "GPS outage")
+    for name, t, y, sig in data:
+        if not t.size:
+            continue
+        ts = (t - t0_ns) * 1e-9
+        d = np.degrees(np.unwrap(y) - y[0])
+        (line,) = ax.plot(ts, d, lw=1.0, label=name)
+        if sig is not None and np.any(np.isfinite(sig)):
+            s = np.degrees(sig)
+            ax.fill_between(ts, d - s, d + s, color=line.get_color(), alpha=0.2, lw=0)
+    if truth_rad is not None and data and data[0][2].size:
+        ax.axhline(np.degrees(truth_rad - data[0][2][0]), color="k", ls="--", lw=0.8,
+                   label="true - initial")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("yaw - initial yaw [deg]")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="best", fontsize="small")
+    if title:
+        ax.set_title(title)
+    return _save(fig, path, dpi)
+
+
+def plot_ate(path: PathLike, result: AteResult, *, label: str = "estimate",
+             title: str | None = None, dpi: int = _DPI) -> Path:
+    """Two panels for one evaluation: the aligned trajectory over the ground truth, and the
+    position error over time (what ``gpsvwo eval --plot`` writes).
+
+    Args:
+        path: output PNG.
+        result: an ATE result.
+        label: legend label of the estimate.
+        title: figure title (default: the alignment and the RMSE).
+        dpi: resolution.
+
+    Returns:
+        the PNG path.
+    """
+    fig = _figure(12.0, 5.0)
+    ax1 = fig.add_subplot(1, 2, 1)
+    _xy_axes(ax1, result.reference, {label: result}, None)
+    ax2 = fig.add_subplot(1, 2, 2)
+    t0 = int(result.stamps_ns[0]) if result.matched else 0
+    t, e = _series(result, t0)
+    ax2.plot(t, e, lw=1.0, color="tab:red")
+    ax2.axhline(result.rmse, color="k", ls="--", lw=0.8, label=f"RMSE {result.rmse:.3f} m")
+    ax2.set_xlabel("time [s]")
+    ax2.set_ylabel("position error [m]")
+    ax2.grid(True, lw=0.3)
+    ax2.legend(loc="best", fontsize="small")
+    fig.suptitle(title or f"ATE ({result.mode.value} alignment): RMSE {result.rmse:.3f} m, "
+                 f"{result.matched} poses")
+    return _save(fig, path, dpi)
+
