@@ -1,0 +1,328 @@
+"""The front-end driver: the merged measurement stream in, keyframe and GPS events out.
+
+:class:`Frontend` feeds wheel data to :class:`~frontend.wheel.WheelModel` and
+:class:`~frontend.wheel.WheelPreintegrator`, images to a tracker, and emits the events of
+:mod:`frontend.events` (docs/frontend.md, "The driver"):
+
+- a :class:`~frontend.events.KeyframeEvent` at each image (camera mode) or at a fixed rate
+  (no camera), carrying the wheel delta since the previous keyframe;
+- a :class:`~frontend.events.GpsEvent` per fix, with the wheel delta from the last keyframe
+  to the fix's stamp (the paper's footnote 1: the fix is placed exactly in time).
+
+An event at stamp ``s`` is emitted once wheel data reach ``s``; events come out with
+non-decreasing stamps (a keyframe before a fix of the same stamp).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from gpsvwo.errors import ConfigError
+from gpsvwo.types import (
+    Calibration,
+    GpsFix,
+    Image,
+    Measurement,
+    WheelAngles,
+    WheelTicks,
+    WheelTwist,
+)
+
+from .events import FeatureObservations, FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
+from .wheel import WheelModel, WheelNoise, WheelPreintegrator
+
+__all__ = ["FrontendConfig", "Frontend", "Tracker"]
+
+_IMAGE, _GPS = 0, 1  # priorities at equal stamps: keyframes first
+
+
+class Tracker(Protocol):
+    """What the driver needs from a feature tracker (KLT tracker, SimTracker)."""
+
+    def process(self, stamp_ns: int, image: Image | None) -> FeatureObservations:
+        """Track features into the frame at ``stamp_ns``; return its observations."""
+        ...
+
+
+@dataclass(frozen=True)
+class FrontendConfig:
+    """Tuning of the front-end driver and of the wheel model.
+
+    Attributes:
+        use_camera: make keyframes at the images (needs a tracker and a camera calibration;
+            otherwise keyframes come at ``keyframe_rate_hz_without_camera``).
+        keyframe_rate_hz_without_camera: keyframe rate without camera, Hz.
+        max_keyframe_interval_s: with a camera, a wheel-only keyframe is inserted when no image
+            came for this long, s (bounds the wheel buffer during camera outages).
+        max_wheel_gap_s: longest normal interval between wheel stamps, s; longer ones are
+            bridged (see :class:`~frontend.wheel.WheelModel`).
+        gap_noise_scale: σ factor of the wheel noise over bridged gaps and resets (>= 1).
+        max_wheel_speed_mps: a faster wheel speed is an implausible jump (skipped), m/s.
+        max_buffer_segments: hard cap on the buffered wheel segments.
+        wheel_noise: the wheel-model noise densities (paper Sec. V).
+    """
+
+    use_camera: bool = True
+    keyframe_rate_hz_without_camera: float = 10.0
+    max_keyframe_interval_s: float = 1.0
+    max_wheel_gap_s: float = 0.5
+    gap_noise_scale: float = 10.0
+    max_wheel_speed_mps: float = 60.0
+    max_buffer_segments: int = 100_000
+    wheel_noise: WheelNoise = field(default_factory=WheelNoise)
+
+    def __post_init__(self) -> None:
+        def pos(name: str) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (
+                    math.isfinite(v) and v > 0):
+                raise ConfigError(f"frontend.{name}: must be finite and > 0, got {v!r}")
+
+        for name in ("keyframe_rate_hz_without_camera", "max_keyframe_interval_s",
+                     "max_wheel_gap_s", "max_wheel_speed_mps"):
+            pos(name)
+        if not (math.isfinite(self.gap_noise_scale) and self.gap_noise_scale >= 1.0):
+            raise ConfigError(f"frontend.gap_noise_scale: must be >= 1, got "
+                              f"{self.gap_noise_scale}")
+        if not (isinstance(self.max_buffer_segments, int) and self.max_buffer_segments >= 100):
+            raise ConfigError(f"frontend.max_buffer_segments: must be an integer >= 100, got "
+                              f"{self.max_buffer_segments!r}")
+        if not isinstance(self.wheel_noise, WheelNoise):
+            raise ConfigError("frontend.wheel_noise: expected a WheelNoise")
+
+
+class Frontend:
+    """Turns the time-ordered measurement stream into back-end events.
+
+    Timing rules (docs/frontend.md):
+
+    - The first keyframe is at the first wheel stamp ``t_w0`` (identity delta; it carries an
+      image only if one has exactly that stamp). Images and fixes stamped before ``t_w0``
+      are dropped and counted (``images_before_wheel``, ``gps_before_wheel``).
+    - Camera mode (``use_camera``, a tracker and a camera calibration): one keyframe per
+      image, the tracker called in stamp order; ``lost_track_ids`` are the ids of the
+      previous image keyframe missing from this one. If no image comes for
+      ``max_keyframe_interval_s``, a wheel-only keyframe (no features, no lost ids) is made.
+      Otherwise keyframes come every ``1/keyframe_rate_hz_without_camera`` from ``t_w0`` and
+      images are ignored (``images_ignored``).
+    - A fix becomes a :class:`GpsEvent` with the delta from the last keyframe at or before
+      it. A keyframe and a fix at the same stamp: keyframe first (the fix gets the identity).
+    - An image or fix waits until a wheel measurement at or after its stamp arrived; a
+      wheel-only keyframe at ``s`` also waits for any measurement after ``s`` (an image at
+      exactly ``s`` would take its place). Items stamped before the last emitted event are
+      late and dropped (``images_late``, ``gps_late``).
+    - :meth:`flush` emits what the wheel data cover; later items are dropped
+      (``images_after_wheel_end``, ``gps_after_wheel_end``).
+
+    Args:
+        calibration: the data set's calibration (encoder intrinsics for ticks/angles).
+        config: driver tuning.
+        tracker: feature tracker (``process(stamp_ns, image) -> FeatureObservations``), or
+            None for wheel + GPS only.
+    """
+
+    def __init__(self, calibration: Calibration, config: FrontendConfig | None = None,
+                 tracker: Tracker | None = None) -> None:
+        self.calibration = calibration
+        self.config = config if config is not None else FrontendConfig()
+        cfg = self.config
+        self.tracker = tracker
+        self.camera_mode = bool(cfg.use_camera and tracker is not None
+                                and calibration.camera is not None)
+        self.wheel = WheelModel(calibration.encoder, cfg.wheel_noise,
+                                max_gap_s=cfg.max_wheel_gap_s,
+                                gap_noise_scale=cfg.gap_noise_scale,
+                                max_wheel_speed_mps=cfg.max_wheel_speed_mps)
+        self.preintegrator = WheelPreintegrator(cfg.max_buffer_segments)
+        self._period_ns = max(1, int(round(1e9 / cfg.keyframe_rate_hz_without_camera)))
+        self._max_kf_ns = max(1, int(round(cfg.max_keyframe_interval_s * 1e9)))
+        self._counts: Counter[str] = Counter()
+        self._pending: list[tuple[int, int, int, Image | GpsFix]] = []  # (stamp, prio, seq, m)
+        self._seq = 0
+        self._wheel_kind: type | None = None
+        self._t_w0: int | None = None  # first wheel stamp
+        self._t_cov: int | None = None  # wheel data cover up to here
+        self._stream_t: int | None = None  # latest stamp seen
+        self._last_kf: int | None = None
+        self._last_emitted: int | None = None
+        self._prev_ids = np.zeros(0, np.int64)
+
+    # ------------------------------------------------------------------- public
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters: ``keyframes``, ``keyframes_image``, ``keyframes_wheel_only``,
+        ``gps_events``, the drop reasons of the class docstring, and the wheel model's and
+        preintegrator's counters prefixed ``wheel_`` (``wheel_samples``, ``wheel_resets``,
+        ``wheel_gaps``, ``wheel_implausible_jumps``, ``wheel_stamp_not_increasing``,
+        ``wheel_other_kind_ignored``, ``wheel_overflow_dropped``, ...)."""
+        out: dict[str, int] = {"keyframes": 0, "keyframes_image": 0,
+                               "keyframes_wheel_only": 0, "gps_events": 0}
+        out.update(self._counts)
+        for k, v in self.wheel.counters.items():
+            out[f"wheel_{k}"] = v
+        for k in ("overflow_dropped",):
+            if self.preintegrator.counters[k]:
+                out[f"wheel_{k}"] = self.preintegrator.counters[k]
+        for k in ("resets", "gaps", "implausible_jumps"):
+            out.setdefault(f"wheel_{k}", 0)
+        return out
+
+    def process(self, m: Measurement) -> list[FrontendEvent]:
+        """Consume one measurement; return the events that became complete (maybe none).
+
+        Args:
+            m: the next measurement of the merged, time-ordered stream.
+
+        Returns:
+            Events in non-decreasing stamp order.
+        """
+        t = m.stamp_ns
+        if self._stream_t is None or t > self._stream_t:
+            self._stream_t = t
+        if isinstance(m, WheelTicks | WheelTwist | WheelAngles):
+            self._wheel(m)
+        elif isinstance(m, GpsFix):
+            self._enqueue(m, _GPS, "gps")
+        elif isinstance(m, Image):
+            if self.camera_mode:
+                self._enqueue(m, _IMAGE, "images")
+            else:
+                self._counts["images_ignored"] += 1
+        else:
+            self._counts["unknown_measurements_ignored"] += 1
+        return self._drain(final=False)
+
+    def flush(self) -> list[FrontendEvent]:
+        """End of stream: emit every event the wheel data cover; drop (and count) the rest."""
+        out = self._drain(final=True)
+        while self._pending:
+            _, prio, _, m = heapq.heappop(self._pending)
+            what = "images" if prio == _IMAGE else "gps"
+            where = "before_wheel" if self._t_cov is None else "after_wheel_end"
+            self._counts[f"{what}_{where}"] += 1
+        return out
+
+    # ------------------------------------------------------------------- input
+    def _wheel(self, m: WheelTicks | WheelTwist | WheelAngles) -> None:
+        if self._wheel_kind is None:
+            self._wheel_kind = type(m)
+        elif type(m) is not self._wheel_kind:
+            self.wheel.counters["other_kind_ignored"] += 1
+            return
+        seg = self.wheel.update(m)
+        if self._t_w0 is None:
+            self._t_w0 = m.stamp_ns
+            self._t_cov = m.stamp_ns
+            self._drop_before(m.stamp_ns)
+        if seg is not None:
+            self.preintegrator.add(seg)
+            self._t_cov = seg.t1_ns
+
+    def _enqueue(self, m: Image | GpsFix, prio: int, what: str) -> None:
+        s = m.stamp_ns
+        if self._t_w0 is not None and s < self._t_w0:
+            self._counts[f"{what}_before_wheel"] += 1
+            return
+        late = self._last_emitted is not None and s < self._last_emitted
+        if prio == _IMAGE and self._last_kf is not None and s <= self._last_kf:
+            late = True
+        if late:
+            self._counts[f"{what}_late"] += 1
+            return
+        heapq.heappush(self._pending, (s, prio, self._seq, m))
+        self._seq += 1
+
+    def _drop_before(self, t0: int) -> None:
+        keep = []
+        for item in self._pending:
+            if item[0] < t0:
+                what = "images" if item[1] == _IMAGE else "gps"
+                self._counts[f"{what}_before_wheel"] += 1
+            else:
+                keep.append(item)
+        heapq.heapify(keep)
+        self._pending = keep
+
+    # ------------------------------------------------------------------- output
+    def _next_synthetic(self) -> int | None:
+        """Stamp of the next wheel-only keyframe (None in camera mode's normal flow)."""
+        if self._t_w0 is None:
+            return None
+        if self._last_kf is None:
+            return self._t_w0
+        step = self._max_kf_ns if self.camera_mode else self._period_ns
+        return self._last_kf + step
+
+    def _drain(self, final: bool) -> list[FrontendEvent]:
+        out: list[FrontendEvent] = []
+        t_cov = self._t_cov
+        if t_cov is None:
+            return out
+        while True:
+            syn = self._next_synthetic()
+            head = self._pending[0] if self._pending else None
+            if head is not None and (syn is None or head[0] < syn
+                                     or (head[0] == syn and head[1] == _IMAGE)):
+                if head[0] > t_cov:
+                    break
+                if head[1] == _GPS and self._last_kf is None:
+                    break  # the first keyframe comes first
+                heapq.heappop(self._pending)
+                m = head[3]
+                if isinstance(m, Image):
+                    out.append(self._keyframe(m.stamp_ns, m))
+                else:
+                    assert isinstance(m, GpsFix)
+                    out.append(self._gps(m))
+                continue
+            if syn is None or syn > t_cov:
+                break
+            assert self._stream_t is not None
+            if not final and syn >= self._stream_t:
+                break  # an image with exactly this stamp could still come
+            out.append(self._keyframe(syn, None))
+        return out
+
+    def _keyframe(self, s: int, image: Image | None) -> KeyframeEvent:
+        if self._last_kf is None:
+            wheel = WheelDelta.identity(s)
+        else:
+            wheel = self._delta(self._last_kf, s)
+        lost = np.zeros(0, np.int64)
+        if image is not None:
+            assert self.tracker is not None
+            feats = self.tracker.process(s, image)
+            ids = np.asarray(feats.track_ids, dtype=np.int64)
+            lost = np.setdiff1d(self._prev_ids, ids).astype(np.int64)
+            self._prev_ids = ids
+            self._counts["keyframes_image"] += 1
+        else:
+            feats = FeatureObservations.empty(s)
+            self._counts["keyframes_wheel_only"] += 1
+        self._counts["keyframes"] += 1
+        self._last_kf = s
+        self._last_emitted = s
+        self.preintegrator.discard_before(s)
+        return KeyframeEvent(s, wheel, feats, lost, has_image=image is not None)
+
+    def _delta(self, t0: int, t1: int) -> WheelDelta:
+        begin = self.preintegrator.t_begin_ns
+        if begin is not None and t0 < begin:
+            # only after a buffer overflow (max_buffer_segments too small for the keyframe
+            # period): the motion before the buffer is lost
+            self._counts["wheel_delta_truncated"] += 1
+            t0 = begin
+        return self.preintegrator.delta(t0, t1)
+
+    def _gps(self, fix: GpsFix) -> GpsEvent:
+        assert self._last_kf is not None
+        d = self._delta(self._last_kf, fix.stamp_ns)
+        self._counts["gps_events"] += 1
+        self._last_emitted = fix.stamp_ns
+        return GpsEvent(fix, self._last_kf, d)
