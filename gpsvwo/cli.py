@@ -25,10 +25,8 @@ EXIT_INTERRUPTED = 130
 #: Commands that later issues build: name -> (one-line help, where it is planned).
 _PLANNED: dict[str, tuple[str, str]] = {
     "track": ("run the visual front-end on a data set and write the tracks", "issue 4"),
-    "run": ("run an estimator (msckf or smoother) on a data set", "issues 5 and 6"),
     "bench": ("run the benchmark suite and write Table I", "issue 7"),
     "demo": ("simulate a short drive and compare every method (no arguments)", "issue 7"),
-    "observability": ("observability analysis of the extrinsic parameterizations", "issue 8"),
 }
 
 
@@ -80,6 +78,25 @@ def build_parser() -> argparse.ArgumentParser:
     eval_command.add_arguments(p)
     _add_common(p)
     p.set_defaults(func=eval_command.run)
+
+    from gpsvwo import run_command
+
+    p = sub.add_parser("run", help="run an estimator (msckf or smoother) on a data set",
+                       description="Run an estimator on a data set and write trajectory.tum "
+                       "(pose of O in E), extrinsic.csv and metrics.json.")
+    run_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=run_command.run)
+
+    from gpsvwo import observability_command
+
+    p = sub.add_parser("observability",
+                       help="observability analysis of the extrinsic parameterizations",
+                       description="Rank and unobservable directions of the GPS-VWO system "
+                       "(Lie derivatives, paper Sec. IV) for a state design.")
+    observability_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=observability_command.run)
 
     for name, (help_text, planned) in _PLANNED.items():
         q = sub.add_parser(name, help=f"{help_text} [not available yet]",
@@ -136,7 +153,7 @@ def _dataset_arg(args: argparse.Namespace) -> str:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from gpsvwo.config import load_config
+    from gpsvwo.run_config import load_config
     from gpsvwo.datasets import open_dataset
     from gpsvwo.datasets.summary import summarize
 
