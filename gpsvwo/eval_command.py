@@ -72,11 +72,11 @@ def evaluate(estimate_path: str, gt_path: str, *, align: str = "se3", rpe: bool 
     Raises:
         GpsvwoError: unreadable input, no overlap, degenerate alignment.
     """
-    from gpsvwo.config import load_config
     from gpsvwo.datasets.base import SkipLog
     from gpsvwo.evaluation.ground_truth import load_reference
     from gpsvwo.evaluation.metrics import DEFAULT_MAX_GAP_S, associate, ate, rpe_kitti
     from gpsvwo.evaluation.trajectory_io import read_tum
+    from gpsvwo.run_config import load_config
 
     cfg = load_config(config)
     strict = strict or cfg.dataset.strict

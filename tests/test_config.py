@@ -2,8 +2,9 @@ from __future__ import annotations
 
 import pytest
 
-from gpsvwo.config import Config, DatasetConfig, from_dict, load_config, to_dict
+from gpsvwo.config import DatasetConfig, from_dict, to_dict
 from gpsvwo.errors import ConfigError
+from gpsvwo.run_config import Config, load_config
 
 
 def test_defaults_and_round_trip():

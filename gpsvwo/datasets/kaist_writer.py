@@ -450,6 +450,28 @@ class KaistWriter:
         self._entries.append((stamp_ns, "stereo"))
         return path
 
+    def register_image(self, stamp_ns: int) -> Path:
+        """Index ``image/stereo_left/<ns>.png`` written by someone else (e.g. a renderer).
+
+        The stamp goes into ``stereo_stamp.csv`` and ``data_stamp.csv`` as if
+        :meth:`add_image` had written the file.
+
+        Raises:
+            DatasetError: the PNG does not exist.
+            ValueError: the stamp does not increase.
+        """
+        stamp_ns = int(stamp_ns)
+        if self._closed:
+            raise ValueError("KaistWriter is closed")
+        if self._stereo and stamp_ns <= self._stereo[-1]:
+            raise ValueError(f"image stamp {stamp_ns} does not increase")
+        path = self.root / STEREO_LEFT_DIR / f"{stamp_ns}.png"
+        if not path.is_file():
+            raise DatasetError(f"cannot register {path}: no such file")
+        self._stereo.append(stamp_ns)
+        self._entries.append((stamp_ns, "stereo"))
+        return path
+
     def add_pose(self, stamp_ns: int, T_UTM_O: ArrayLike) -> None:
         """Append one ground-truth pose (4x4 or 3x4 ``T_UTM_O``) to ``global_pose.csv``."""
         self._append(GLOBAL_POSE_CSV, None, int(stamp_ns), global_pose_row(stamp_ns, T_UTM_O))

@@ -1,0 +1,540 @@
+"""KLT tracker: grid FAST/GFTT detection, pyramidal LK with a forward-backward check, RANSAC.
+
+The structure is OpenVINS ``TrackKLT``'s. One call per image, :meth:`KltTracker.process`,
+returns the :class:`FeatureObservations` of that frame. Per frame:
+
+1. optional CLAHE on the grey image (changing light);
+2. pyramidal Lucas-Kanade from the previous frame, then back again: a track survives when both
+   passes converge, ``|p_back - p_prev| < fb_threshold_px``, its window still looks alike
+   (mean absolute difference <= ``max_patch_error``) and it stays ``border_px`` inside the
+   image;
+3. RANSAC on the survivors: the fundamental matrix of undistorted pixels ``K·x_n``
+   (``ransac = fundamental``) or the essential matrix of undistorted normalized coordinates
+   ``x_n`` (``ransac = essential``, threshold ``ransac_threshold_px / f``);
+4. when fewer than ``redetect_below · max_features`` tracks remain, new corners are detected
+   only in grid cells below ``max_per_cell``, at least ``min_distance_px`` from every live
+   track and from each other, strongest first and spread round-robin over the cells.
+
+Bayer decoding is the reader's job (:meth:`gpsvwo.types.Image.gray`). OpenCV's Python binding
+cannot pass a pyramid from ``cv2.buildOpticalFlowPyramid`` to ``cv2.calcOpticalFlowPyrLK``
+(opencv/opencv#4777), so the previous frame is kept as its grey image and LK builds the
+pyramids itself.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from frontend.events import FeatureObservations
+from frontend.vision.camera import CameraModel
+from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError
+from gpsvwo.types import Image
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+I64 = NDArray[np.int64]
+
+
+class Detector(enum.Enum):
+    """Corner detector for new features."""
+
+    FAST = "fast"
+    GFTT = "gftt"
+
+
+class RansacModel(enum.Enum):
+    """Two-view model fitted by RANSAC to reject outlier tracks."""
+
+    FUNDAMENTAL = "fundamental"
+    ESSENTIAL = "essential"
+    NONE = "none"
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"klt.{key}: {msg}")
+
+
+@dataclass(frozen=True)
+class KltConfig:
+    """Tuning of the KLT tracker (the ``klt`` section of the run configuration).
+
+    Attributes:
+        max_features: number of live tracks to keep, N.
+        redetect_below: detect new corners only when fewer than ``redetect_below · N`` tracks
+            are live (1.0: top up at every frame), in (0, 1].
+        min_distance_px: minimum distance between a new corner and any other feature, px.
+        grid_rows: rows of the detection grid.
+        grid_cols: columns of the detection grid.
+        max_per_cell: cap of features per grid cell (live tracks included).
+        detector: ``fast`` (FAST-9 + non-max suppression) or ``gftt`` (Shi-Tomasi).
+        fast_threshold: FAST intensity threshold, grey levels.
+        gftt_quality: GFTT quality level, relative to the best corner of the cell.
+        gftt_block_size: GFTT block size, px.
+        subpixel_refine: refine new corners with ``cv2.cornerSubPix``.
+        subpixel_half_window_px: half side of its window, px (2: a 5x5 window).
+        pyramid_levels: LK pyramid levels above the full image (``maxLevel``).
+        window_px: LK window side, px (odd).
+        lk_max_iterations: LK iterations per level.
+        lk_epsilon_px: LK convergence threshold, px.
+        lk_min_eigen: LK minimum eigenvalue threshold (``minEigThreshold``).
+        fb_threshold_px: maximum forward-backward error, px.
+        max_patch_error: maximum mean absolute grey difference between a track's LK window in
+            the two frames (OpenCV's ``err``), grey levels; catches the occlusions the
+            forward-backward check misses on small motions.
+        border_px: tracks and new corners stay this far inside the image, px.
+        ransac: ``fundamental`` (undistorted pixels), ``essential`` (normalized) or ``none``.
+        ransac_threshold_px: RANSAC inlier threshold (epipolar distance), px.
+        ransac_confidence: RANSAC confidence.
+        ransac_max_iterations: RANSAC iterations.
+        ransac_min_flow_px: below this median flow the two views carry no epipolar geometry
+            (a stopped car) and RANSAC is skipped, px.
+        predict_flow: start LK at the position predicted from the track's last image motion
+            (constant image velocity; new tracks: the affine motion of the last frame's tracks).
+        clahe: apply CLAHE before tracking (changing light).
+        clahe_clip_limit: CLAHE clip limit.
+        clahe_tiles: CLAHE tiles per image side.
+    """
+
+    max_features: int = 200
+    redetect_below: float = 1.0
+    min_distance_px: float = 15.0
+    grid_rows: int = 4
+    grid_cols: int = 8
+    max_per_cell: int = 12
+    detector: Detector = Detector.FAST
+    fast_threshold: int = 15
+    gftt_quality: float = 0.01
+    gftt_block_size: int = 3
+    subpixel_refine: bool = True
+    subpixel_half_window_px: int = 2
+    pyramid_levels: int = 3
+    window_px: int = 11
+    lk_max_iterations: int = 20
+    lk_epsilon_px: float = 0.03
+    lk_min_eigen: float = 1e-4
+    fb_threshold_px: float = 0.3
+    max_patch_error: float = 40.0
+    border_px: int = 8
+    ransac: RansacModel = RansacModel.FUNDAMENTAL
+    ransac_threshold_px: float = 1.0
+    ransac_confidence: float = 0.999
+    ransac_max_iterations: int = 1000
+    ransac_min_flow_px: float = 0.5
+    predict_flow: bool = True
+    clahe: bool = False
+    clahe_clip_limit: float = 2.0
+    clahe_tiles: int = 8
+
+    def __post_init__(self) -> None:
+        for k in ("max_features", "grid_rows", "grid_cols", "max_per_cell", "lk_max_iterations",
+                  "ransac_max_iterations", "clahe_tiles", "fast_threshold"):
+            v = getattr(self, k)
+            _check(isinstance(v, int) and v >= 1, k, f"must be an integer >= 1, got {v!r}")
+        for k in ("min_distance_px", "fb_threshold_px", "max_patch_error",
+                  "ransac_threshold_px", "lk_epsilon_px", "clahe_clip_limit", "lk_min_eigen"):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v > 0, k, f"must be > 0, got {v!r}")
+        _check(0 < self.redetect_below <= 1, "redetect_below",
+               f"must be in (0, 1], got {self.redetect_below}")
+        _check(self.pyramid_levels >= 0, "pyramid_levels",
+               f"must be >= 0, got {self.pyramid_levels}")
+        _check(self.window_px >= 3 and self.window_px % 2 == 1, "window_px",
+               f"must be odd and >= 3, got {self.window_px}")
+        _check(1 <= self.subpixel_half_window_px <= 10, "subpixel_half_window_px",
+               f"must be in 1..10, got {self.subpixel_half_window_px}")
+        _check(self.border_px >= 0, "border_px", f"must be >= 0, got {self.border_px}")
+        _check(0 < self.gftt_quality < 1, "gftt_quality",
+               f"must be in (0, 1), got {self.gftt_quality}")
+        _check(self.gftt_block_size >= 2, "gftt_block_size",
+               f"must be >= 2, got {self.gftt_block_size}")
+        _check(0 < self.ransac_confidence < 1, "ransac_confidence",
+               f"must be in (0, 1), got {self.ransac_confidence}")
+        _check(self.ransac_min_flow_px >= 0, "ransac_min_flow_px",
+               f"must be >= 0, got {self.ransac_min_flow_px}")
+        _check(isinstance(self.detector, Detector), "detector",
+               f"must be one of {[d.value for d in Detector]}, got {self.detector!r}")
+        _check(isinstance(self.ransac, RansacModel), "ransac",
+               f"must be one of {[m.value for m in RansacModel]}, got {self.ransac!r}")
+
+
+@dataclass(frozen=True)
+class KltStats:
+    """What one :meth:`KltTracker.process` call did.
+
+    Attributes:
+        stamp_ns: image stamp, ns.
+        n_tracked: tracks carried over from the previous frame (after every check).
+        n_new: tracks started in this frame.
+        n_lost: tracks of the previous frame that were dropped.
+        n_fb_rejected: dropped by LK failure, the forward-backward or patch check, the border.
+        n_ransac_rejected: dropped by RANSAC.
+        inlier_ratio: RANSAC inliers / candidates (NaN when RANSAC did not run).
+        ms: tracking time of the call, ms (CLAHE, LK, RANSAC, detection, undistortion).
+        decode_ms: time spent obtaining the grey image (``Image.gray()``), ms.
+    """
+
+    stamp_ns: int
+    n_tracked: int
+    n_new: int
+    n_lost: int
+    n_fb_rejected: int
+    n_ransac_rejected: int
+    inlier_ratio: float
+    ms: float
+    decode_ms: float = 0.0
+
+    @property
+    def n_features(self) -> int:
+        """Features in the frame's observations."""
+        return self.n_tracked + self.n_new
+
+
+def epipolar_inliers(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camera: CameraModel,
+                     config: KltConfig, *, xn0: F64 | None = None, xn1: F64 | None = None
+                     ) -> NDArray[np.bool_] | None:
+    """RANSAC inlier mask of matched raw pixels under the two-view epipolar model.
+
+    ``fundamental``: ``F`` of the undistorted pixels ``K·x_n`` with the threshold in px;
+    ``essential``: ``E`` of the undistorted normalized points ``x_n`` with the threshold
+    ``ransac_threshold_px / f``.
+
+    Args:
+        uv0: (N, 2) raw pixels in the first image.
+        uv1: (N, 2) raw pixels of the same points in the second image.
+        camera: the camera model (undistortion).
+        config: ``ransac``, ``ransac_threshold_px``, ``ransac_confidence``,
+            ``ransac_max_iterations``, ``ransac_min_flow_px``.
+        xn0: (N, 2) undistorted normalized coordinates of ``uv0`` when already known.
+        xn1: (N, 2) the same for ``uv1``.
+
+    Returns:
+        (N,) bool inliers, or None when RANSAC cannot run: disabled, too few points (8 for F,
+        5 for E), a median flow below ``ransac_min_flow_px`` (no epipolar geometry), or a
+        degenerate sample set.
+    """
+    import cv2
+
+    c = config
+    if c.ransac is RansacModel.NONE:
+        return None
+    n_min = 8 if c.ransac is RansacModel.FUNDAMENTAL else 5
+    p0 = np.asarray(uv0, dtype=np.float64).reshape(-1, 2)
+    p1 = np.asarray(uv1, dtype=np.float64).reshape(-1, 2)
+    if p0.shape != p1.shape:
+        raise ValueError(f"uv0 {p0.shape} and uv1 {p1.shape} differ")
+    if len(p0) < n_min:
+        return None
+    if float(np.median(np.linalg.norm(p1 - p0, axis=1))) < c.ransac_min_flow_px:
+        return None
+    x0 = camera.undistort(p0) if xn0 is None else np.asarray(xn0, dtype=np.float64)
+    x1 = camera.undistort(p1) if xn1 is None else np.asarray(xn1, dtype=np.float64)
+    if c.ransac is RansacModel.FUNDAMENTAL:
+        K = camera.K
+        a0 = x0 @ K[:2, :2].T + K[:2, 2]
+        a1 = x1 @ K[:2, :2].T + K[:2, 2]
+        M, mask = cv2.findFundamentalMat(a0, a1, cv2.FM_RANSAC, c.ransac_threshold_px,
+                                         c.ransac_confidence, c.ransac_max_iterations)
+    else:
+        M, mask = cv2.findEssentialMat(x0, x1, np.eye(3), cv2.RANSAC, c.ransac_confidence,
+                                       c.ransac_threshold_px / camera.focal_px,
+                                       c.ransac_max_iterations)
+    if M is None or mask is None or M.shape[0] != 3:
+        return None  # degenerate sample set: keep the tracks, the next frame retries
+    return np.asarray(mask.ravel() != 0)
+
+
+class KltTracker:
+    """Track corners across images with pyramidal Lucas-Kanade.
+
+    Track ids are unique and increase monotonically (a new track always gets a larger id).
+
+    Args:
+        camera: the camera model (image size, undistortion).
+        config: tuning (defaults when ``None``).
+
+    Attributes:
+        last_stats: :class:`KltStats` of the latest call (None before the first).
+    """
+
+    def __init__(self, camera: CameraModel, config: KltConfig | None = None) -> None:
+        import cv2  # imported here: importing the front-end never pulls in OpenCV
+
+        self._cv2 = cv2
+        self.camera = camera
+        self.config = config or KltConfig()
+        c = self.config
+        self._lk_kwargs = dict(
+            winSize=(c.window_px, c.window_px), maxLevel=c.pyramid_levels,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, c.lk_max_iterations,
+                      c.lk_epsilon_px),
+            minEigThreshold=c.lk_min_eigen)
+        self._fast = cv2.FastFeatureDetector.create(threshold=c.fast_threshold,
+                                                    nonmaxSuppression=True)
+        self._clahe = (cv2.createCLAHE(clipLimit=c.clahe_clip_limit,
+                                       tileGridSize=(c.clahe_tiles, c.clahe_tiles))
+                       if c.clahe else None)
+        self._next_id = 0
+        self._prev_img: NDArray[np.uint8] | None = None
+        self._prev_uv: F32 = np.zeros((0, 2), np.float32)
+        self._prev_ids: I64 = np.zeros(0, np.int64)
+        self._prev_flow: F32 = np.zeros((0, 2), np.float32)
+        self._prev_xn: F64 = np.zeros((0, 2))
+        self.last_stats: KltStats | None = None
+
+    # ------------------------------------------------------------------ public
+    @property
+    def next_id(self) -> int:
+        """The id the next new track will get."""
+        return self._next_id
+
+    def reset(self) -> None:
+        """Drop every live track (ids keep increasing)."""
+        self._prev_img = None
+        self._prev_uv = np.zeros((0, 2), np.float32)
+        self._prev_ids = np.zeros(0, np.int64)
+        self._prev_flow = np.zeros((0, 2), np.float32)
+        self._prev_xn = np.zeros((0, 2))
+
+    def process(self, stamp_ns: int, image: Image | NDArray[np.uint8] | None
+                ) -> FeatureObservations:
+        """Track the live features into ``image`` and top them up with new corners.
+
+        Args:
+            stamp_ns: image stamp, ns.
+            image: the frame (its :meth:`~gpsvwo.types.Image.gray` is decoded here), a grey
+                ``(H, W) uint8`` array, or None (no usable image: every track ends and the
+                result is empty).
+
+        Returns:
+            The observations of this frame: tracked features first, then the new ones.
+
+        Raises:
+            CalibrationError: the image size differs from the calibration's.
+            DataFormatError: the image is not 8-bit grey (or its decoding failed).
+        """
+        t_decode = time.perf_counter()
+        n_prev = len(self._prev_ids)
+        if image is None:
+            self.reset()
+            self._set_stats(stamp_ns, 0, 0, n_prev, n_prev, 0, float("nan"), t_decode, t_decode)
+            return FeatureObservations.empty(int(stamp_ns))
+        gray = self._gray(image)
+        t0 = time.perf_counter()
+        if self._clahe is not None:
+            gray = np.asarray(self._clahe.apply(gray), dtype=np.uint8)
+
+        uv, ids, xn, flow, n_fb, n_rs, ratio = self._track(gray)
+        n_tracked = len(ids)
+        new_uv = self._detect(gray, uv)
+        new_ids = np.arange(self._next_id, self._next_id + len(new_uv), dtype=np.int64)
+        self._next_id += len(new_uv)
+        flow = np.concatenate([flow, self._predict_new_flow(uv, flow, new_uv)])
+        uv = np.concatenate([uv, new_uv]).astype(np.float32)
+        ids = np.concatenate([ids, new_ids])
+        xn = np.concatenate([xn, self.camera.undistort(new_uv.astype(np.float64))])
+
+        self._prev_img = gray
+        self._prev_uv = uv
+        self._prev_ids = ids
+        self._prev_flow = flow.astype(np.float32)
+        self._prev_xn = xn
+        obs = FeatureObservations(int(stamp_ns), ids.copy(), uv.astype(np.float64), xn.copy())
+        self._set_stats(stamp_ns, n_tracked, len(new_ids), n_prev - n_tracked, n_fb, n_rs,
+                        ratio, t_decode, t0)
+        return obs
+
+    # ------------------------------------------------------------------ steps
+    def _set_stats(self, stamp_ns: int, n_tracked: int, n_new: int, n_lost: int, n_fb: int,
+                   n_rs: int, ratio: float, t_decode: float, t0: float) -> None:
+        self.last_stats = KltStats(int(stamp_ns), n_tracked, n_new, n_lost, n_fb, n_rs, ratio,
+                                   (time.perf_counter() - t0) * 1e3, (t0 - t_decode) * 1e3)
+
+    def _gray(self, image: Image | NDArray[np.uint8]) -> NDArray[np.uint8]:
+        source = "array"
+        if isinstance(image, Image):
+            source = image.source
+            arr = np.asarray(image.gray())
+        else:
+            arr = np.asarray(image)
+        if arr.ndim != 2 or arr.dtype != np.uint8:
+            raise DataFormatError(
+                f"expected a grey (H, W) uint8 image, got {arr.dtype} {arr.shape}", file=source)
+        h, w = arr.shape
+        if (w, h) != (self.camera.width, self.camera.height):
+            raise CalibrationError(
+                f"{source}: image is {w}x{h} but the camera calibration says "
+                f"{self.camera.width}x{self.camera.height}")
+        return np.ascontiguousarray(arr)
+
+    def _inside(self, uv: F32) -> NDArray[np.bool_]:
+        b = self.config.border_px
+        h, w = self.camera.height, self.camera.width
+        with np.errstate(invalid="ignore"):
+            return np.asarray(np.isfinite(uv).all(axis=1)
+                              & (uv[:, 0] >= b) & (uv[:, 0] <= w - 1 - b)
+                              & (uv[:, 1] >= b) & (uv[:, 1] <= h - 1 - b))
+
+    def _track(self, gray: NDArray[np.uint8]) -> tuple[F32, I64, F64, F32, int, int, float]:
+        """LK forward and back, FB check, RANSAC.
+
+        Returns:
+            uv: (M, 2) surviving positions; ids: (M,); xn: (M, 2) their undistorted
+            normalized coordinates; flow: (M, 2) their image motion, px; the FB and RANSAC
+            drop counts; the RANSAC inlier ratio.
+        """
+        cv2 = self._cv2
+        p0 = self._prev_uv
+        if self._prev_img is None or len(p0) == 0:
+            z = np.zeros((0, 2), np.float32)
+            return z, np.zeros(0, np.int64), np.zeros((0, 2)), z, 0, 0, float("nan")
+        p0c = np.ascontiguousarray(p0.reshape(-1, 1, 2))
+        pred = (self._prev_flow if self.config.predict_flow
+                else np.zeros_like(p0)).reshape(-1, 1, 2)
+        flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+        p1, st1, err = cv2.calcOpticalFlowPyrLK(self._prev_img, gray, p0c, p0c + pred,
+                                                flags=flags, **self._lk_kwargs)
+        # the backward pass starts as far from p0 as the forward pass started from p1
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._prev_img, p1, p1 - pred,
+                                               flags=flags, **self._lk_kwargs)
+        p1 = p1.reshape(-1, 2)
+        fb = np.linalg.norm(p0b.reshape(-1, 2) - p0, axis=1)
+        ok = ((st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.config.fb_threshold_px)
+              & (err.ravel() <= self.config.max_patch_error) & self._inside(p1))
+        n_fb = int((~ok).sum())
+        idx = np.flatnonzero(ok)
+        xn1 = self.camera.undistort(p1[idx].astype(np.float64))
+        n_rs = 0
+        ratio = float("nan")
+        inl = epipolar_inliers(p0[idx], p1[idx], self.camera, self.config,
+                               xn0=self._prev_xn[idx], xn1=xn1)
+        if inl is not None:
+            n_rs = int((~inl).sum())
+            ratio = float(inl.mean()) if len(inl) else float("nan")
+            idx = idx[inl]
+            xn1 = xn1[inl]
+        uv = np.ascontiguousarray(p1[idx], dtype=np.float32)
+        flow = np.ascontiguousarray(p1[idx] - p0[idx], dtype=np.float32)
+        return uv, self._prev_ids[idx].copy(), xn1, flow, n_fb, n_rs, ratio
+
+    def _predict_new_flow(self, uv: F32, flow: F32, new_uv: F32) -> F32:
+        """(K, 2) image motion of new corners: the affine fit of the tracked flow at them."""
+        if len(new_uv) == 0 or len(uv) < 3 or not self.config.predict_flow:
+            return np.zeros((len(new_uv), 2), np.float32)
+        A, _ = self._cv2.estimateAffine2D(uv, uv + flow, method=self._cv2.LMEDS)
+        if A is None:
+            return np.zeros((len(new_uv), 2), np.float32)
+        return np.asarray(new_uv @ A[:, :2].T + A[:, 2] - new_uv, dtype=np.float32)
+
+    def _detect(self, gray: NDArray[np.uint8], existing: F32) -> F32:
+        """New corners in the cells that lack features, away from ``existing`` (K, 2)."""
+        cv2 = self._cv2
+        c = self.config
+        need = c.max_features - len(existing)
+        if need <= 0 or len(existing) > c.redetect_below * c.max_features:
+            return np.zeros((0, 2), np.float32)
+        h, w = gray.shape
+        rows, cols = c.grid_rows, c.grid_cols
+        counts = np.bincount(self._cell_of(existing, w, h), minlength=rows * cols)
+        free = c.max_per_cell - counts
+        if np.all(free <= 0):
+            return np.zeros((0, 2), np.float32)
+        # circles are drawn at rounded centres and refinement may move a corner: the margin
+        # keeps the true distances >= min_distance_px
+        r = int(math.ceil(c.min_distance_px + 3.0))
+        mask = np.zeros((h, w), np.uint8)
+        b = c.border_px
+        mask[b:h - b, b:w - b] = 255
+        for x, y in np.rint(existing).astype(np.int32).tolist():
+            cv2.circle(mask, (x, y), r, 0, -1)
+        # integer pixel y lies in cell floor(y * rows / h): cell i spans [ceil(i h / rows), ...)
+        ys = -(-np.arange(rows + 1) * h // rows)
+        xs = -(-np.arange(cols + 1) * w // cols)
+        for cell in np.flatnonzero(free <= 0).tolist():
+            i, j = divmod(cell, cols)
+            mask[ys[i]:ys[i + 1], xs[j]:xs[j + 1]] = 0
+        xy, score = self._candidates(gray, mask, free, xs, ys)
+        if len(xy) == 0:
+            return np.zeros((0, 2), np.float32)
+        # per cell, the best few (by score); then round-robin over the cells: the k-th best
+        # of every cell before any (k+1)-th, ties by score
+        cells = self._cell_of(xy, w, h)
+        order = np.lexsort((-score, cells))
+        cs = cells[order]
+        rank = np.arange(len(order)) - np.searchsorted(cs, cs, side="left")
+        keep = rank < 8 * free[cs]
+        order, rank = order[keep], rank[keep]
+        order = order[np.lexsort((-score[order], rank))]
+        cand = np.rint(xy[order]).astype(np.int32)
+        cand_cells = cells[order]
+        taken: list[int] = []
+        for k, (x, y) in enumerate(cand.tolist()):
+            cell = int(cand_cells[k])
+            if free[cell] <= 0 or mask[y, x] == 0:
+                continue
+            taken.append(int(order[k]))
+            free[cell] -= 1
+            cv2.circle(mask, (x, y), r, 0, -1)
+            if len(taken) >= need:
+                break
+        new = np.ascontiguousarray(xy[taken], dtype=np.float32)
+        if c.subpixel_refine and len(new):
+            hw = c.subpixel_half_window_px
+            ref = cv2.cornerSubPix(gray, new.reshape(-1, 1, 2).copy(), (hw, hw), (-1, -1),
+                                   (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01))
+            ref = ref.reshape(-1, 2)
+            # keep the refinement only where it stays put (a corner, not an edge)
+            moved = np.linalg.norm(ref - new, axis=1) <= 1.0
+            new[moved] = ref[moved]
+        return new[self._inside(new)]
+
+    def _candidates(self, gray: NDArray[np.uint8], mask: NDArray[np.uint8],
+                    free: NDArray[np.int64], xs: NDArray[np.int64], ys: NDArray[np.int64]
+                    ) -> tuple[F32, NDArray[np.float64]]:
+        """Corners (M, 2) allowed by ``mask`` and their scores (M,), higher is better.
+
+        FAST runs once over the image (its response is the score); GFTT runs per cell that
+        has room, so a dim cell still gets its own best corners (the order is the score).
+        """
+        cv2 = self._cv2
+        c = self.config
+        if c.detector is Detector.FAST:
+            kps = self._fast.detect(gray, mask)
+            if not kps:
+                return np.zeros((0, 2), np.float32), np.zeros(0)
+            xy = np.asarray(cv2.KeyPoint_convert(kps), dtype=np.float32).reshape(-1, 2)
+            return xy, np.fromiter((k.response for k in kps), np.float64, len(kps))
+        out_xy: list[F32] = []
+        out_score: list[NDArray[np.float64]] = []
+        for cell in np.flatnonzero(free > 0).tolist():
+            i, j = divmod(cell, c.grid_cols)
+            y0, y1, x0, x1 = int(ys[i]), int(ys[i + 1]), int(xs[j]), int(xs[j + 1])
+            roi_mask = mask[y0:y1, x0:x1]
+            if not roi_mask.any():
+                continue
+            pts = cv2.goodFeaturesToTrack(gray[y0:y1, x0:x1], maxCorners=4 * c.max_per_cell,
+                                          qualityLevel=c.gftt_quality,
+                                          minDistance=c.min_distance_px, mask=roi_mask,
+                                          blockSize=c.gftt_block_size)
+            if pts is None:
+                continue
+            xy = pts.reshape(-1, 2).astype(np.float32) + np.array([x0, y0], np.float32)
+            out_xy.append(xy)
+            out_score.append(-np.arange(len(xy), dtype=np.float64))  # strongest first
+        if not out_xy:
+            return np.zeros((0, 2), np.float32), np.zeros(0)
+        return np.concatenate(out_xy), np.concatenate(out_score)
+
+    def _cell_of(self, uv: F32, w: int, h: int) -> NDArray[np.intp]:
+        c = self.config
+        if len(uv) == 0:
+            return np.zeros(0, np.intp)
+        i = np.clip((uv[:, 1] * c.grid_rows / h).astype(np.intp), 0, c.grid_rows - 1)
+        j = np.clip((uv[:, 0] * c.grid_cols / w).astype(np.intp), 0, c.grid_cols - 1)
+        return np.asarray(i * c.grid_cols + j)
