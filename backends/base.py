@@ -55,6 +55,14 @@ class Backend(Protocol):
         """Counters and timings (updates, rejections, ...), JSON-serializable."""
         ...
 
+    def current_extrinsic(self) -> tuple[Any, Any] | None:
+        """The current ``(R_E_V (3, 3), p_E_V (3,))``, or None before the GPS alignment."""
+        ...
+
+    def extrinsic_history(self) -> list[Any]:
+        """Samples with ``stamp_ns``, ``yaw_rad`` ... ``roll_sigma_rad`` per keyframe."""
+        ...
+
 
 _REGISTRY: dict[str, Callable[..., Backend]] = {}
 

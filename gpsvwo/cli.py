@@ -24,7 +24,6 @@ EXIT_INTERRUPTED = 130
 
 #: Commands that later issues build: name -> (one-line help, where it is planned).
 _PLANNED: dict[str, tuple[str, str]] = {
-    "track": ("run the visual front-end on a data set and write the tracks", "issue 4"),
     "bench": ("run the benchmark suite and write Table I", "issue 7"),
     "demo": ("simulate a short drive and compare every method (no arguments)", "issue 7"),
 }
@@ -78,6 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
     eval_command.add_arguments(p)
     _add_common(p)
     p.set_defaults(func=eval_command.run)
+
+    from gpsvwo import track_command
+
+    p = sub.add_parser("track", help="run the visual front-end on a data set and write the tracks",
+                       description="Run the KLT (or simulated) tracker on every image of a data "
+                       "set; write t_ns,track_id,u_px,v_px and print tracking statistics.")
+    track_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=track_command.run)
 
     from gpsvwo import run_command
 
@@ -153,9 +161,9 @@ def _dataset_arg(args: argparse.Namespace) -> str:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from gpsvwo.run_config import load_config
     from gpsvwo.datasets import open_dataset
     from gpsvwo.datasets.summary import summarize
+    from gpsvwo.run_config import load_config
 
     if not args.verbose:
         # the report itself lists warnings and skip counts; do not print them twice
@@ -185,6 +193,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gpsvwo`` console script; returns the exit code."""
+    # The estimators multiply small matrices; OpenBLAS's worker threads only cost there
+    # (30-150x slower on a loaded 2-core machine). Must be set before numpy loads.
+    import os
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -1,8 +1,12 @@
 """Frozen, validated configuration dataclasses, loaded from YAML or a dict.
 
-One dataclass per component (conventions.md §8). Every value is checked in
-``__post_init__``; an unknown key is a :class:`gpsvwo.errors.ConfigError` that names the key
-and lists the valid ones. Tuning lives here; calibration stays in the data set's files.
+One dataclass per component (conventions.md §8), each defined next to its component and
+validated in its ``__post_init__``; this module holds the generic loader (:func:`from_dict`,
+:func:`to_dict`, :func:`read_yaml_mapping`) and the reader's section. An unknown key is a
+:class:`gpsvwo.errors.ConfigError` that names the key and lists the valid ones. The root of
+a run's configuration is :class:`gpsvwo.run_config.Config` (it ties the front-end and the
+back-ends together, which core modules may not import). Tuning lives in these files;
+calibration stays in the data set's files.
 """
 
 from __future__ import annotations
@@ -86,17 +90,6 @@ class DatasetConfig:
             lat, lon, _ = self.origin_lat_lon_alt
             _check(-90 <= lat <= 90 and -180 <= lon <= 180, "dataset.origin_lat_lon_alt",
                    f"latitude/longitude out of range: {self.origin_lat_lon_alt}")
-
-
-@dataclass(frozen=True)
-class Config:
-    """The root configuration.
-
-    Attributes:
-        dataset: reader options.
-    """
-
-    dataset: DatasetConfig = field(default_factory=DatasetConfig)
 
 
 # --------------------------------------------------------------------------- loading
@@ -202,19 +195,15 @@ def to_dict(cfg: Any) -> Any:
     return cfg
 
 
-def load_config(source: str | Path | Mapping[str, Any] | None = None) -> Config:
-    """Load the root :class:`Config` from a YAML file, a mapping, or defaults (``None``).
+def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
+    """Read a YAML file whose top level is a mapping (an empty file gives ``{}``).
 
     Raises:
-        ConfigError: unreadable file, invalid YAML, unknown key or bad value.
+        ConfigError: the file cannot be read, is not valid YAML, or is not a mapping.
     """
-    if source is None:
-        return Config()
-    if isinstance(source, Mapping):
-        return from_dict(Config, source)
     import yaml
 
-    path = Path(source)
+    path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
@@ -224,10 +213,7 @@ def load_config(source: str | Path | Mapping[str, Any] | None = None) -> Config:
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: invalid YAML: {e}") from None
     if data is None:
-        data = {}
+        return {}
     if not isinstance(data, Mapping):
         raise ConfigError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
-    try:
-        return from_dict(Config, data)
-    except ConfigError as e:
-        raise ConfigError(f"{path}: {e}") from None
+    return dict(data)

@@ -1,0 +1,176 @@
+"""Tuning of the MSCKF GPS-VWO back-end: one frozen dataclass, validated on construction."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from backends.base import ExtrinsicParam, Variant
+from gpsvwo.errors import ConfigError
+
+__all__ = ["MsckfConfig"]
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"msckf.{key}: {msg}")
+
+
+@dataclass(frozen=True)
+class MsckfConfig:
+    """Options of :class:`backends.msckf.MsckfBackend` (tuning only; calibration is separate).
+
+    Attributes:
+        variant: how GPS is used (paper Sec. V): ``vwo``, ``gps-vwo-fixed`` or ``gps-vwo``.
+        extrinsic: the part of ``R_E_V = Rz(yaw) Ry(pitch) Rx(roll)`` estimated online by
+            ``gps-vwo`` (eq. 7): one active angle, or ``3dof`` (a full right perturbation).
+        max_clones: sliding-window size N (eq. 1): clones kept after marginalization.
+        init_min_fixes: GPS fixes K collected before the V→E alignment.
+        init_min_distance_m: distance D the antenna must have travelled (in V) before it, m.
+        init_alignment: ``se3`` (the paper), ``4dof`` (yaw + translation; pitch = roll = 0)
+            or ``auto``: SE(3), unless the alignment's pitch or roll sigma exceeds
+            ``init_max_tilt_sigma_deg`` (or SE(3) is degenerate), then 4-DoF.
+        init_max_tilt_sigma_deg: see ``init_alignment``, deg.
+        init_tilt_sigma_deg: 1-sigma given to pitch and roll after a 4-DoF alignment, deg.
+        init_yaw_error_deg: start the extrinsic from the TRUE ``R_E_V`` (backend argument
+            ``initial_extrinsic``) with this yaw perturbation (paper Sec. V-A), deg.
+            ``None``: no perturbation. Any of the three set selects the truth start.
+        init_pitch_error_deg: as ``init_yaw_error_deg``, for pitch.
+        init_roll_error_deg: as ``init_yaw_error_deg``, for roll.
+        init_perturbed_sigma_deg: 1-sigma of every estimated extrinsic angle after a truth
+            start (default 180/√3 deg: the std of a uniform error on [-180, 180]), deg.
+        init_pose_sigma_rad: prior 1-sigma of the attitude at the first keyframe (V = O), rad.
+        init_pose_sigma_m: prior 1-sigma of the position at the first keyframe, m.
+        gps_covariance: where a fix's covariance comes from: ``fix`` (``covariance_enu``;
+            falls back to the config when not finite/positive) or ``config``.
+        gps_sigma_m: (east, north, up) 1-sigma used when the covariance comes from the
+            config, m.
+        gps_chi2_prob: chi² gate probability of a GPS update (3 dof).
+        gps_iterations: iterations of the GPS update in the nonlinear regime (while the gate
+            is suspended, see ``gps_gate_nonlinearity``): an iterated EKF that moves the mean
+            to the posterior mode instead of a linearized step; 1 = plain EKF. In the linear
+            regime one EKF step is taken.
+        gps_second_order: add the second-order term of the extrinsic rotation to the GPS
+            noise (:func:`backends.msckf.models.extrinsic_second_order_cov`).
+        gps_gate_nonlinearity: the GPS gate is suspended while the second-order term of
+            the extrinsic rotation at 3 sigma, ``½ (3 σ_e)² |p_V_G|``, exceeds this many GPS
+            sigmas: a residual that large is the linearization's error, not an outlier, and
+            a linearized gate would reject every fix of a large-error start (Sec. V-A).
+        gps_degraded_after_s: status DEGRADED after this long without an accepted fix, s.
+        pixel_sigma_px: 1-sigma of a feature observation, px (converted by the focal length
+            to normalized coordinates).
+        visual_chi2_prob: chi² gate probability of each feature's projected residual.
+        max_features_per_update: longest tracks first; the others are dropped.
+        tri_min_observations: fewest clones a feature must be seen in.
+        tri_min_parallax_deg: smallest angle between the anchor bearing and another bearing.
+        tri_min_depth_m: nearest admissible depth in every camera, m.
+        tri_max_depth_m: farthest admissible depth in the anchor camera, m.
+        tri_max_condition: largest condition number of the linear triangulation system.
+        tri_gn_iterations: Gauss-Newton (Levenberg-Marquardt) iterations in inverse depth.
+        tri_max_reprojection_px: largest reprojection error after refinement, px.
+        fej: first-estimate Jacobians for the propagation and the visual update (Li &
+            Mourikis 2013): keeps the unobservable VWO directions (global translation and
+            rotation) unobservable in the linearized filter, so it stays consistent.
+        joseph_form: Joseph-form covariance update (else the symmetric ``P - K S Kᵀ``).
+        psd_tolerance: relative tolerance of the positive-semi-definiteness check.
+    """
+
+    variant: Variant = Variant.GPS_VWO
+    extrinsic: ExtrinsicParam = ExtrinsicParam.YAW
+    max_clones: int = 11
+    init_min_fixes: int = 10
+    init_min_distance_m: float = 20.0
+    init_alignment: Literal["se3", "4dof", "auto"] = "auto"
+    init_max_tilt_sigma_deg: float = 3.0
+    init_tilt_sigma_deg: float = 2.0
+    init_yaw_error_deg: float | None = None
+    init_pitch_error_deg: float | None = None
+    init_roll_error_deg: float | None = None
+    init_perturbed_sigma_deg: float = 180.0 / math.sqrt(3.0)
+    init_pose_sigma_rad: float = 1e-6
+    init_pose_sigma_m: float = 1e-6
+    gps_covariance: Literal["fix", "config"] = "fix"
+    gps_sigma_m: tuple[float, float, float] = (1.0, 1.0, 2.0)
+    gps_chi2_prob: float = 0.95
+    gps_iterations: int = 5
+    gps_second_order: bool = True
+    gps_gate_nonlinearity: float = 1.0
+    gps_degraded_after_s: float = 10.0
+    pixel_sigma_px: float = 1.0
+    visual_chi2_prob: float = 0.95
+    max_features_per_update: int = 100
+    tri_min_observations: int = 3
+    tri_min_parallax_deg: float = 1.0
+    tri_min_depth_m: float = 0.5
+    tri_max_depth_m: float = 150.0
+    tri_max_condition: float = 1e4
+    tri_gn_iterations: int = 10
+    tri_max_reprojection_px: float = 5.0
+    fej: bool = True
+    joseph_form: bool = True
+    psd_tolerance: float = 1e-9
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.variant, Variant), "variant",
+               f"must be one of {[v.value for v in Variant]}, got {self.variant!r}")
+        _check(isinstance(self.extrinsic, ExtrinsicParam), "extrinsic",
+               f"must be one of {[v.value for v in ExtrinsicParam]}, got {self.extrinsic!r}")
+        _check(self.max_clones >= 2, "max_clones", f"must be >= 2, got {self.max_clones}")
+        _check(self.init_min_fixes >= 3, "init_min_fixes",
+               f"must be >= 3 (an alignment needs 3 points), got {self.init_min_fixes}")
+        _check(self.init_min_distance_m >= 0, "init_min_distance_m",
+               f"must be >= 0, got {self.init_min_distance_m}")
+        _check(self.init_alignment in ("se3", "4dof", "auto"), "init_alignment",
+               f"must be one of ['se3', '4dof', 'auto'], got {self.init_alignment!r}")
+        _check(self.gps_covariance in ("fix", "config"), "gps_covariance",
+               f"must be one of ['fix', 'config'], got {self.gps_covariance!r}")
+        for k in ("init_max_tilt_sigma_deg", "init_tilt_sigma_deg", "init_perturbed_sigma_deg",
+                  "init_pose_sigma_rad", "init_pose_sigma_m", "gps_degraded_after_s",
+                  "gps_gate_nonlinearity",
+                  "pixel_sigma_px", "tri_min_depth_m", "tri_max_condition",
+                  "tri_max_reprojection_px", "psd_tolerance"):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v > 0, k, f"must be finite and > 0, got {v}")
+        for k in ("init_yaw_error_deg", "init_pitch_error_deg", "init_roll_error_deg"):
+            v = getattr(self, k)
+            _check(v is None or (math.isfinite(v) and abs(v) <= 180.0), k,
+                   f"must be None or within [-180, 180] deg, got {v}")
+        _check(len(self.gps_sigma_m) == 3 and all(math.isfinite(s) and s > 0
+                                                  for s in self.gps_sigma_m),
+               "gps_sigma_m", f"must be three finite values > 0, got {self.gps_sigma_m}")
+        for k in ("gps_chi2_prob", "visual_chi2_prob"):
+            v = getattr(self, k)
+            _check(0.0 < v < 1.0, k, f"must be in (0, 1), got {v}")
+        _check(self.gps_iterations >= 1, "gps_iterations",
+               f"must be >= 1, got {self.gps_iterations}")
+        _check(self.max_features_per_update >= 1, "max_features_per_update",
+               f"must be >= 1, got {self.max_features_per_update}")
+        _check(self.tri_min_observations >= 2, "tri_min_observations",
+               f"must be >= 2, got {self.tri_min_observations}")
+        _check(self.tri_min_observations <= self.max_clones + 1, "tri_min_observations",
+               f"must be <= max_clones + 1 = {self.max_clones + 1}, "
+               f"got {self.tri_min_observations}")
+        _check(math.isfinite(self.tri_min_parallax_deg) and self.tri_min_parallax_deg >= 0,
+               "tri_min_parallax_deg", f"must be >= 0, got {self.tri_min_parallax_deg}")
+        _check(self.tri_max_depth_m > self.tri_min_depth_m, "tri_max_depth_m",
+               f"must exceed tri_min_depth_m = {self.tri_min_depth_m}, "
+               f"got {self.tri_max_depth_m}")
+        _check(self.tri_gn_iterations >= 1, "tri_gn_iterations",
+               f"must be >= 1, got {self.tri_gn_iterations}")
+
+    @property
+    def perturbed_start(self) -> bool:
+        """Whether the extrinsic starts from the true one plus a perturbation (Sec. V-A)."""
+        return any(v is not None for v in (self.init_yaw_error_deg, self.init_pitch_error_deg,
+                                           self.init_roll_error_deg))
+
+    @property
+    def fuses_gps(self) -> bool:
+        """Whether GPS fixes are fused after the initialization."""
+        return self.variant is not Variant.VWO
+
+    @property
+    def estimates_extrinsic(self) -> bool:
+        """Whether the extrinsic rotation is part of the filter state after initialization."""
+        return self.variant is Variant.GPS_VWO

@@ -1,0 +1,532 @@
+"""The MSCKF GPS-VWO back-end (the paper): wheel propagation, visual and GPS updates, V→E init."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backends.base import register
+from backends.common.gps_init import GpsAligner, GpsAlignment
+from backends.msckf import helper
+from backends.msckf.config import MsckfConfig
+from backends.msckf.models import (
+    extrinsic_second_order_cov,
+    fej_transition,
+    gps_residual,
+    pose_in_E,
+    propagate_pose,
+)
+from backends.msckf.state import (
+    EXTRINSIC,
+    POSE,
+    ExtrinsicState,
+    MsckfState,
+    clone_name,
+    ypr_rates_to_body,
+)
+from backends.msckf.visual import FeatureStore, focal_length, visual_update
+from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
+from gpsvwo.errors import AlignmentError, ConfigError, GeometryError
+from gpsvwo.geodesy import GeodeticPoint, LocalFrame
+from gpsvwo.geometry import check_rotation, so3_exp, ypr_from_rot
+from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
+
+F64 = NDArray[np.float64]
+
+__all__ = ["ExtrinsicSample", "MsckfBackend", "NeesInputs"]
+
+_TMP_P_E_V = "p_E_V(init)"
+
+
+@dataclass(frozen=True)
+class ExtrinsicSample:
+    """The extrinsic ``R_E_V`` at one keyframe (angles of eq. 7; sigma NaN when not estimated).
+
+    Attributes:
+        stamp_ns: keyframe stamp, ns.
+        yaw_rad: yaw, rad.
+        pitch_rad: pitch, rad.
+        roll_rad: roll, rad.
+        yaw_sigma_rad: 1-sigma of the yaw, rad.
+        pitch_sigma_rad: 1-sigma of the pitch, rad.
+        roll_sigma_rad: 1-sigma of the roll, rad.
+    """
+
+    stamp_ns: int
+    yaw_rad: float
+    pitch_rad: float
+    roll_rad: float
+    yaw_sigma_rad: float
+    pitch_sigma_rad: float
+    roll_sigma_rad: float
+
+
+@dataclass(frozen=True, eq=False)
+class NeesInputs:
+    """The current estimate and its covariance, for consistency (NEES) tests.
+
+    Error conventions: ``R_V_O = R̂ Exp(δθ)``, ``p_V_O = p̂ + δp``; extrinsic error as
+    :class:`backends.msckf.state.ExtrinsicState` (additive angle or right perturbation).
+
+    Attributes:
+        stamp_ns: stamp, ns.
+        R_V_O: (3, 3) attitude in V.
+        p_V_O: (3,) position in V, m.
+        P_pose: (6, 6) covariance of ``(δθ, δp)``.
+        R_E_V: (3, 3) extrinsic rotation, or None before the initialization.
+        p_E_V: (3,) extrinsic translation, m, or None.
+        ypr_E_V: (3,) extrinsic angles, rad, or None.
+        P_ext: (d, d) covariance of the estimated extrinsic error (d = 0 when not estimated).
+        P_pose_ext: (6 + d, 6 + d) joint covariance.
+    """
+
+    stamp_ns: int
+    R_V_O: F64
+    p_V_O: F64
+    P_pose: F64
+    R_E_V: F64 | None
+    p_E_V: F64 | None
+    ypr_E_V: F64 | None
+    P_ext: F64
+    P_pose_ext: F64
+
+
+def _ms_stats(v: list[float]) -> dict[str, float]:
+    if not v:
+        return {"n": 0, "mean": float("nan"), "median": float("nan"), "p99": float("nan")}
+    a = np.asarray(v)
+    return {"n": int(a.size), "mean": float(a.mean()), "median": float(np.median(a)),
+            "p99": float(np.percentile(a, 99))}
+
+
+@register("msckf")
+class MsckfBackend:
+    """MSCKF GPS-VWO (the paper): implements :class:`backends.base.Backend`.
+
+    Args:
+        calibration: sensors (camera intrinsics and ``R_O_C``/``p_O_C`` enable the visual
+            update; ``p_O_G`` is the GPS lever arm).
+        config: tuning (defaults: ``gps-vwo`` with the 1-DoF yaw).
+        origin: origin of E; None = the first GPS fix.
+        initial_extrinsic: the TRUE ``(R_E_V (3, 3), p_E_V (3,))`` in that E, needed by the
+            ``init_*_error_deg`` experiments (paper Sec. V-A); ignored otherwise.
+
+    Raises:
+        ConfigError: a perturbed start without ``initial_extrinsic``, or a bad one.
+    """
+
+    def __init__(self, calibration: Calibration, config: MsckfConfig | None = None, *,
+                 origin: GeodeticPoint | None = None,
+                 initial_extrinsic: tuple[F64, F64] | None = None) -> None:
+        self.config = cfg = config if config is not None else MsckfConfig()
+        if not isinstance(cfg, MsckfConfig):
+            raise ConfigError(f"msckf: config must be a MsckfConfig, got {type(cfg).__name__}")
+        self.calibration = calibration
+        self._truth: tuple[F64, F64] | None = None
+        if cfg.perturbed_start:
+            if initial_extrinsic is None:
+                raise ConfigError(
+                    "msckf: init_yaw/pitch/roll_error_deg start the extrinsic from the true "
+                    "R_E_V, p_E_V (paper Sec. V-A), which needs ground truth: pass "
+                    "initial_extrinsic=(R_E_V, p_E_V)")
+            try:
+                R = check_rotation(np.asarray(initial_extrinsic[0], dtype=np.float64), "R_E_V")
+                p = np.asarray(initial_extrinsic[1], dtype=np.float64)
+            except (GeometryError, ValueError, TypeError, IndexError) as exc:
+                raise ConfigError(f"msckf: bad initial_extrinsic: {exc}") from exc
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise ConfigError(f"msckf: initial_extrinsic p_E_V must be a finite (3,), "
+                                  f"got shape {p.shape}")
+            self._truth = (R, p)
+        cam = calibration.camera
+        self._camera_on = (cam is not None and calibration.R_O_C is not None
+                           and calibration.p_O_C is not None)
+        self._R_O_C: F64 = (calibration.R_O_C if calibration.R_O_C is not None else np.eye(3))
+        self._p_O_C: F64 = (calibration.p_O_C if calibration.p_O_C is not None
+                            else np.zeros(3))
+        self._focal = focal_length(cam.fx, cam.fy) if cam is not None else 1.0
+        self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
+        self._window = cfg.max_clones if self._camera_on else 2
+        self._frame = LocalFrame(origin) if origin is not None else None
+        self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
+                                   cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
+                                   cfg.init_tilt_sigma_deg)
+        self._state: MsckfState | None = None
+        self._store = FeatureStore()
+        self._estimate: Estimate | None = None
+        self._history: list[ExtrinsicSample] = []
+        self._init_info: dict[str, Any] | None = None
+        self._init_stamp: int | None = None
+        self._last_gps_ok: int | None = None
+        self._c: Counter[str] = Counter()
+        self._rej: Counter[str] = Counter()
+        self._gps_nis: list[float] = []
+        self._vis_c2: list[float] = []
+        self._t_kf: list[float] = []
+        self._t_vis: list[float] = []
+        self._t_gps: list[float] = []
+
+    # ------------------------------------------------------------------ protocol
+    def process(self, event: FrontendEvent) -> Estimate | None:
+        """Consume one event; a keyframe returns the new estimate, a GPS fix returns None."""
+        if isinstance(event, KeyframeEvent):
+            return self._on_keyframe(event)
+        if isinstance(event, GpsEvent):
+            t0 = time.perf_counter()
+            self._on_gps(event)
+            self._t_gps.append(1e3 * (time.perf_counter() - t0))
+            return None
+        raise TypeError(f"msckf: unknown event type {type(event).__name__}")
+
+    def estimate(self) -> Estimate | None:
+        """The estimate at the latest keyframe (None before the first)."""
+        return self._estimate
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters, chi² statistics and timings (JSON-serializable)."""
+        c = self._c
+        st = self._state
+        return {
+            "keyframes": c["keyframes"],
+            "clones": len(st.clones) if st is not None else 0,
+            "state_dim": st.dim if st is not None else 0,
+            "visual_updates": c["visual_updates"],
+            "features_candidates": c["features_candidates"],
+            "features_used": c["features_used"],
+            "features_rejected": dict(self._rej),
+            "visual_chi2_per_dof_mean": (float(np.mean(self._vis_c2)) if self._vis_c2
+                                         else float("nan")),
+            "gps_fixes": c["gps_fixes"],
+            "gps_used": c["gps_used"],
+            "gps_rejected": c["gps_rejected"],
+            "gps_used_for_init": c["gps_init"],
+            "gps_ungated": c["gps_ungated"],
+            "gps_not_fused": c["gps_not_fused"],
+            "gps_before_first_keyframe": c["gps_before_first_keyframe"],
+            "gps_unplaceable": c["gps_unplaceable"],
+            "gps_covariance_from_config": c["gps_cov_config"],
+            "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
+            "gps_nis_per_dof_mean": (float(np.mean(self._gps_nis)) / 3.0 if self._gps_nis
+                                     else float("nan")),
+            "init": self._init_info,
+            "warnings": {k: c[k] for k in ("wheel_gap", "keyframe_out_of_order",
+                                           "alignment_failed") if c[k]},
+            "timing_ms": {"keyframe": _ms_stats(self._t_kf),
+                          "visual_update": _ms_stats(self._t_vis),
+                          "gps_event": _ms_stats(self._t_gps)},
+        }
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def state(self) -> MsckfState | None:
+        """The filter state (read it; never write it)."""
+        return self._state
+
+    @property
+    def initialized(self) -> bool:
+        """Whether the V→E extrinsic has been initialized."""
+        return self._state is not None and self._state.extrinsic is not None
+
+    def current_extrinsic(self) -> tuple[F64, F64] | None:
+        """The current ``(R_E_V (3, 3), p_E_V (3,))``, or None before the initialization."""
+        st = self._state
+        if st is None or st.extrinsic is None:
+            return None
+        return st.extrinsic.R_E_V.copy(), st.extrinsic.p_E_V.copy()
+
+    def extrinsic_history(self) -> list[ExtrinsicSample]:
+        """The extrinsic at every keyframe since the initialization."""
+        return list(self._history)
+
+    def nees_inputs(self) -> NeesInputs | None:
+        """The current pose, extrinsic and their covariance (None before the first keyframe)."""
+        st = self._state
+        if st is None:
+            return None
+        ext = st.extrinsic
+        names = [POSE] + ([EXTRINSIC] if st.has(EXTRINSIC) else [])
+        P = st.cov(names)
+        return NeesInputs(st.stamp_ns, st.R_V_O.copy(), st.p_V_O.copy(), P[:6, :6],
+                          None if ext is None else ext.R_E_V.copy(),
+                          None if ext is None else ext.p_E_V.copy(),
+                          None if ext is None else ext.ypr, P[6:, 6:], P)
+
+    # ------------------------------------------------------------------ keyframes
+    def _on_keyframe(self, ev: KeyframeEvent) -> Estimate | None:
+        t0 = time.perf_counter()
+        cfg = self.config
+        st = self._state
+        if st is None:
+            P0 = np.diag([cfg.init_pose_sigma_rad**2] * 3 + [cfg.init_pose_sigma_m**2] * 3)
+            st = self._state = MsckfState(ev.stamp_ns, np.eye(3), np.zeros(3), P0)
+        else:
+            if ev.stamp_ns <= st.stamp_ns:
+                self._c["keyframe_out_of_order"] += 1
+                return None
+            w = ev.wheel
+            if w.t0_ns != st.stamp_ns or w.t1_ns != ev.stamp_ns:
+                self._c["wheel_gap"] += 1
+            R1, p1, Phi, G = propagate_pose(st.R_V_O, st.p_V_O, w.R_O0_O1, w.p_O0_O1)
+            if cfg.fej:
+                R0f, p0f = st.fej[POSE]
+                Phi = fej_transition(R0f, p0f, R1, p1)
+            helper.propagate(st, ev.stamp_ns, R1, p1, Phi, G @ w.covariance @ G.T)
+        self._c["keyframes"] += 1
+        helper.clone(st)
+        stamp = st.stamp_ns
+        if self._camera_on and len(ev.features):
+            self._store.add(stamp, ev.features.track_ids, ev.features.xn)
+        n_marg = max(0, len(st.clones) - self._window)
+        marg = set(list(st.clones)[:n_marg])
+        if self._camera_on and len(self._store):
+            lost = {int(t) for t in ev.lost_track_ids.tolist() if int(t) in self._store}
+            lost |= self._store.not_seen_at(stamp)
+            cand = lost | self._store.seen_at(marg)
+            if cand:
+                tv = time.perf_counter()
+                ordered = sorted(cand, key=lambda t: -self._store.length(t))
+                res = visual_update(st, self._store, ordered, self._R_O_C, self._p_O_C,
+                                    self._focal, cfg)
+                self._t_vis.append(1e3 * (time.perf_counter() - tv))
+                self._c["features_candidates"] += res.candidates
+                self._c["features_used"] += res.used
+                self._rej.update(res.rejected)
+                if res.accepted:
+                    self._c["visual_updates"] += 1
+                    self._vis_c2.append(res.chi2_per_dof)
+        for s in sorted(marg):
+            helper.marginalize(st, clone_name(s))
+            self._store.drop_stamp(s)
+        self._record_extrinsic()
+        self._estimate = self._make_estimate()
+        self._t_kf.append(1e3 * (time.perf_counter() - t0))
+        return self._estimate
+
+    # ------------------------------------------------------------------ GPS
+    def _base_pose(self, stamp_ns: int) -> tuple[str, F64, F64] | None:
+        st = self._state
+        assert st is not None
+        if stamp_ns == st.stamp_ns:
+            return POSE, st.R_V_O, st.p_V_O
+        if stamp_ns in st.clones:
+            R, p = st.clones[stamp_ns]
+            return clone_name(stamp_ns), R, p
+        return None
+
+    def _gps_covariance(self, fix: GpsFix) -> F64:
+        if self.config.gps_covariance == "fix":
+            C = fix.covariance_enu
+            if np.all(np.isfinite(C)):
+                C = 0.5 * (C + C.T)
+                try:
+                    np.linalg.cholesky(C)
+                    return np.asarray(C, dtype=np.float64)
+                except np.linalg.LinAlgError:
+                    pass
+        self._c["gps_cov_config"] += 1
+        return np.diag(np.square(np.asarray(self.config.gps_sigma_m, dtype=np.float64)))
+
+    def _on_gps(self, ev: GpsEvent) -> None:
+        cfg = self.config
+        self._c["gps_fixes"] += 1
+        st = self._state
+        if st is None:
+            self._c["gps_before_first_keyframe"] += 1
+            return
+        base = self._base_pose(ev.keyframe_stamp_ns)
+        if base is None:
+            self._c["gps_unplaceable"] += 1
+            return
+        name, R_k, p_k = base
+        fix = ev.fix
+        if self._frame is None:
+            self._frame = LocalFrame(GeodeticPoint(fix.lat_deg, fix.lon_deg, fix.alt_m))
+        z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
+                         dtype=np.float64).reshape(3)
+        R_gps = self._gps_covariance(fix)
+        d = ev.wheel_from_keyframe
+        if st.extrinsic is None:
+            if self._truth is not None:
+                self._init_from_truth(fix.stamp_ns)
+            else:
+                p_V_G = p_k + R_k @ (d.p_O0_O1 + d.R_O0_O1 @ self._p_O_G)
+                self._aligner.add(fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)))
+                self._c["gps_init"] += 1
+                if self._aligner.ready():
+                    try:
+                        sol = self._aligner.solve()
+                    except AlignmentError:
+                        self._c["alignment_failed"] += 1
+                        return
+                    self._init_from_alignment(sol)
+                return
+        ext = st.extrinsic
+        assert ext is not None
+        if not cfg.fuses_gps:
+            self._c["gps_not_fused"] += 1
+            return
+        A = ext.axes() if ext.estimated else np.zeros((3, 0))
+        g = gps_residual(z_E, R_k, p_k, d.R_O0_O1, d.p_O0_O1, self._p_O_G, ext.R_E_V,
+                         ext.p_E_V, A)
+        names = [name] + ([EXTRINSIC] if ext.estimated else [])
+        gate: float | None = cfg.gps_chi2_prob
+        P_e = st.cov([EXTRINSIC]) if ext.estimated else np.zeros((0, 0))
+        if ext.estimated:
+            s_e = float(np.sqrt(np.max(np.linalg.eigvalsh(P_e))))
+            s_gps = float(np.sqrt(np.min(np.linalg.eigvalsh(R_gps))))
+            if 0.5 * (3.0 * s_e) ** 2 * float(np.linalg.norm(g.p_V_G)) > (
+                    cfg.gps_gate_nonlinearity * s_gps):
+                gate = None
+                self._c["gps_ungated"] += 1
+        p_O_G = self._p_O_G
+
+        def model(dx: F64) -> tuple[F64, F64, F64]:
+            """GPS residual at the iterate x̂ ⊞ dx (base pose, then extrinsic)."""
+            Rb = R_k @ so3_exp(dx[:3])
+            pb = p_k + dx[3:6]
+            if ext.estimated:
+                e = ext.copy()
+                e.retract(dx[6:])
+                Ri, Ai = e.R_E_V, e.axes()
+            else:
+                Ri, Ai = ext.R_E_V, A
+            gi = gps_residual(z_E, Rb, pb, d.R_O0_O1, d.p_O0_O1, p_O_G, Ri, ext.p_E_V, Ai)
+            # the delta's noise enters through its Jacobian (independent of the state)
+            Rx = gi.H_r_D_delta @ d.covariance @ gi.H_r_D_delta.T
+            H = gi.H_r_D_pose
+            if ext.estimated:
+                H = np.hstack([H, gi.H_r_D_ext])
+                if cfg.gps_second_order:
+                    Rx = Rx + extrinsic_second_order_cov(Ri, gi.p_V_G, Ai, P_e)
+            return gi.r, H, Rx
+
+        # nonlinear regime (gate suspended): iterated EKF; otherwise one EKF step
+        iters = cfg.gps_iterations if gate is None else 1
+        out = helper.iterated_update(st, names, model, R_gps, gate, iters, 1e-9,
+                                     cfg.joseph_form, cfg.psd_tolerance)
+        if out.accepted:
+            self._c["gps_used"] += 1
+            self._gps_nis.append(out.chi2)
+            self._last_gps_ok = fix.stamp_ns
+        else:
+            self._c["gps_rejected"] += 1
+
+    # ------------------------------------------------------------------ initialization
+    def _init_from_truth(self, stamp_ns: int) -> None:
+        """Start from the true extrinsic perturbed by ``init_*_error_deg`` (Sec. V-A)."""
+        cfg = self.config
+        st = self._state
+        assert st is not None and self._truth is not None
+        R_true, p_true = self._truth
+        err = np.radians([cfg.init_yaw_error_deg or 0.0, cfg.init_pitch_error_deg or 0.0,
+                          cfg.init_roll_error_deg or 0.0])
+        ypr = np.array(ypr_from_rot(R_true)) + err
+        ext = ExtrinsicState.from_ypr(ypr, p_true, cfg.extrinsic, cfg.estimates_extrinsic)
+        st.extrinsic = ext
+        if ext.estimated:
+            s = math.radians(cfg.init_perturbed_sigma_deg)
+            helper.insert_block(st, EXTRINSIC, s**2 * np.eye(ext.dim))
+        self._init_stamp = stamp_ns
+        self._init_info = {"method": "truth+perturbation", "stamp_ns": int(stamp_ns),
+                           "yaw_deg": math.degrees(ypr[0]), "pitch_deg": math.degrees(ypr[1]),
+                           "roll_deg": math.degrees(ypr[2]),
+                           "error_deg": np.degrees(err).tolist()}
+
+    def _init_from_alignment(self, sol: GpsAlignment) -> None:
+        """Initialize from the SE(3)/4-DoF alignment; fold the p_E_V uncertainty into V."""
+        cfg = self.config
+        st = self._state
+        assert st is not None
+        ext = ExtrinsicState(sol.R_E_V, sol.p_E_V, cfg.extrinsic, cfg.estimates_extrinsic)
+        st.extrinsic = ext
+        C = sol.covariance
+        C_tt = C[3:, 3:]
+        if ext.estimated:
+            # right perturbation δθ of R_E_V -> error state: identity (3-DoF), or the
+            # active row of A⁻¹ (1-DoF, marginal of the active angle)
+            J: F64 = np.eye(3)
+            if ext.dim == 1:
+                i = ext.active_index
+                assert i is not None
+                _, pitch, roll = ext.ypr
+                Jyp = np.linalg.solve(ypr_rates_to_body(float(pitch), float(roll)), np.eye(3))
+                J = np.asarray(Jyp[i:i + 1], dtype=np.float64)
+            C_ee = J @ C[:3, :3] @ J.T
+            C_et = J @ C[:3, 3:]
+            helper.insert_block(st, EXTRINSIC, C_ee)
+        if cfg.fuses_gps:
+            # p_E_V is held fixed (unobservable, Sec. IV): its uncertainty δt becomes a common
+            # offset R_E_Vᵀ δt of every position in V (exact change of variables), then δt
+            # is marginalized.
+            cross = np.zeros((st.dim, 3))
+            if ext.estimated:
+                cross[st.block(EXTRINSIC).slice] = C_et
+            helper.insert_block(st, _TMP_P_E_V, C_tt, cross)
+            M = np.eye(st.dim)
+            t = st.block(_TMP_P_E_V).slice
+            for b in st.blocks:
+                if b.name == POSE or b.name.startswith("clone:"):
+                    M[b.offset + 3:b.offset + 6, t] = ext.R_E_V.T
+            helper.linear_map(st, M)
+            helper.marginalize(st, _TMP_P_E_V)
+        self._init_stamp = sol.stamp_ns
+        y, p, r = ext.ypr
+        self._init_info = {"method": f"alignment-{sol.mode.value}", "stamp_ns": sol.stamp_ns,
+                           "fixes": sol.n, "distance_m": sol.distance_m, "rmse_m": sol.rmse_m,
+                           "yaw_deg": math.degrees(y), "pitch_deg": math.degrees(p),
+                           "roll_deg": math.degrees(r),
+                           "sigma_deg": np.degrees(np.sqrt(np.diag(C[:3, :3]))).tolist(),
+                           "sigma_p_E_V_m": np.sqrt(np.diag(C_tt)).tolist()}
+
+    # ------------------------------------------------------------------ outputs
+    def _ext_sigmas(self) -> F64:
+        st = self._state
+        assert st is not None and st.extrinsic is not None
+        out = np.full(3, np.nan)
+        if st.has(EXTRINSIC):
+            J = st.extrinsic.ypr_jacobian()
+            C = J @ st.cov([EXTRINSIC]) @ J.T
+            est = np.abs(J).sum(axis=1) > 0
+            out[est] = np.sqrt(np.clip(np.diag(C)[est], 0.0, None))
+        return out
+
+    def _record_extrinsic(self) -> None:
+        st = self._state
+        assert st is not None
+        if st.extrinsic is None:
+            return
+        y, p, r = st.extrinsic.ypr
+        s = self._ext_sigmas()
+        self._history.append(ExtrinsicSample(st.stamp_ns, float(y), float(p), float(r),
+                                             float(s[0]), float(s[1]), float(s[2])))
+
+    def _make_estimate(self) -> Estimate:
+        st = self._state
+        assert st is not None
+        ext = st.extrinsic
+        if ext is None:
+            T = np.eye(4)
+            T[:3, :3] = st.R_V_O
+            T[:3, 3] = st.p_V_O
+            J = np.eye(6)
+            J[3:, 3:] = st.R_V_O.T
+            cov = J @ st.cov([POSE]) @ J.T
+            return Estimate(st.stamp_ns, T, 0.5 * (cov + cov.T),
+                            status=EstimateStatus.VWO_ONLY, frame="V")
+        A = ext.axes() if st.has(EXTRINSIC) else np.zeros((3, 0))
+        names = [POSE] + ([EXTRINSIC] if st.has(EXTRINSIC) else [])
+        T, J = pose_in_E(st.R_V_O, st.p_V_O, ext.R_E_V, ext.p_E_V, A)
+        cov = J @ st.cov(names) @ J.T
+        status = EstimateStatus.GPS_ALIGNED
+        if self.config.fuses_gps:
+            ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp
+            if ref is not None and (st.stamp_ns - ref) * 1e-9 > self.config.gps_degraded_after_s:
+                status = EstimateStatus.DEGRADED
+        return Estimate(st.stamp_ns, T, 0.5 * (cov + cov.T), yaw_E_V_rad=float(ext.ypr[0]),
+                        yaw_sigma_rad=float(self._ext_sigmas()[0]), status=status, frame="E")

@@ -1,0 +1,155 @@
+"""``gpsvwo run``: run an estimator on a data set and write its trajectory and metrics."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from gpsvwo.errors import ConfigError, GpsvwoError
+
+VARIANTS = ("vwo", "gps-vwo-fixed", "gps-vwo")
+EXTRINSICS = ("yaw", "pitch", "roll", "3dof")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``gpsvwo run``."""
+    p.add_argument("dataset", metavar="DATASET",
+                   help="KAIST-format folder (real or simulated), ROS1 bag or ROS2 bag folder")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="output folder: trajectory.tum, extrinsic.csv, metrics.json")
+    p.add_argument("--backend", choices=("msckf", "smoother"), default=None,
+                   help="estimator (default: the config's, msckf)")
+    p.add_argument("--variant", choices=VARIANTS, default=None,
+                   help="vwo (no GPS fused), gps-vwo-fixed (extrinsic fixed after "
+                   "initialization), gps-vwo (1-DoF extrinsic online; default)")
+    p.add_argument("--extrinsic", choices=EXTRINSICS, default=None,
+                   help="which part of R_E_V gps-vwo estimates (default yaw)")
+    p.add_argument("--config", metavar="FILE", help="YAML configuration")
+    p.add_argument("--no-camera", action="store_true", help="ignore the camera")
+    p.add_argument("--tracker", choices=("auto", "klt", "sim", "none"), default=None,
+                   help="visual tracker (default auto: KLT on images, the simulator's "
+                   "feature file otherwise)")
+    p.add_argument("--max-seconds", type=float, default=None, metavar="S",
+                   help="process only the first S seconds of data")
+    for ang in ("yaw", "pitch", "roll"):
+        p.add_argument(f"--init-{ang}-error-deg", type=float, default=None, metavar="X",
+                       help=f"start the extrinsic from the ground truth with {ang} off by X "
+                       "degrees and a large sigma (paper Sec. V-A; needs ground truth)")
+    p.add_argument("--strict", action="store_true", help="stop at the first malformed record")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out folder")
+    p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+
+
+def build_config(args: argparse.Namespace) -> Any:
+    """The root config: the file (or defaults) with the command-line overrides applied."""
+    from gpsvwo.run_config import TrackerKind, load_config
+
+    cfg = load_config(args.config)
+    backend = args.backend or cfg.backend
+    changes: dict[str, Any] = {"backend": backend}
+    if args.no_camera:
+        changes["frontend"] = dataclasses.replace(cfg.frontend, use_camera=False)
+        changes["tracker"] = TrackerKind.NONE
+    elif args.tracker is not None:
+        changes["tracker"] = TrackerKind(args.tracker)
+    if args.strict:
+        changes["dataset"] = dataclasses.replace(cfg.dataset, strict=True)
+    if args.max_seconds is not None:
+        changes["run"] = dataclasses.replace(cfg.run, max_seconds=args.max_seconds)
+    section = getattr(cfg, backend, None)
+    if section is None:
+        raise ConfigError(f"backend '{backend}' is not available yet")
+    sec: dict[str, Any] = {}
+    from backends.base import ExtrinsicParam, Variant
+
+    if args.variant is not None:
+        sec["variant"] = Variant(args.variant)
+    if args.extrinsic is not None:
+        sec["extrinsic"] = ExtrinsicParam(args.extrinsic)
+    for ang in ("yaw", "pitch", "roll"):
+        v = getattr(args, f"init_{ang}_error_deg")
+        if v is not None:
+            sec[f"init_{ang}_error_deg"] = v
+    if sec:
+        try:
+            changes[backend] = dataclasses.replace(section, **sec)
+        except TypeError as e:
+            raise ConfigError(f"{backend}: {e}") from None
+    return dataclasses.replace(cfg, **changes)
+
+
+def _prepare_out(out: Path, force: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise GpsvwoError(f"--out {out} exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise GpsvwoError(f"--out {out} is not empty; use --force to overwrite it")
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def format_summary(metrics: dict[str, Any], out: Path) -> str:
+    """The one-screen summary printed after a run."""
+
+    def f(key: str, unit: str = "", fmt: str = ".2f") -> str:
+        v = metrics.get(key)
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return "n/a"
+        return f"{v:{fmt}}{unit}"
+
+    lines = [
+        f"gpsvwo run: {metrics.get('dataset')}  backend={metrics.get('backend')}  "
+        f"variant={metrics.get('variant')}  extrinsic={metrics.get('extrinsic')}  "
+        f"tracker={metrics.get('tracker')}",
+        f"  data {f('duration_s', ' s', '.1f')}   runtime {f('runtime_s', ' s', '.1f')}   "
+        f"realtime x{f('realtime_factor', '', '.1f')}   frames {metrics.get('frames')}   "
+        f"ms/frame median {f('ms_per_frame_median')} p99 {f('ms_per_frame_p99')}",
+        f"  GPS fixes used {metrics.get('gps_fixes_used')}  rejected "
+        f"{metrics.get('gps_fixes_rejected')}",
+    ]
+    if "ate_rmse_m" in metrics:
+        lines.append(
+            f"  ATE (SE3-aligned) {f('ate_rmse_m', ' m')}   unaligned "
+            f"{f('ate_rmse_unaligned_m', ' m')}   GPS ATE {f('gps_ate_rmse_m', ' m')}")
+    if "final_yaw_error_deg" in metrics:
+        lines.append(f"  final yaw error {f('final_yaw_error_deg', ' deg', '.3f')}"
+                     f" (1σ {f('final_yaw_sigma_deg', ' deg', '.3f')})")
+    lines.append(f"  wrote {out}/trajectory.tum, extrinsic.csv, metrics.json")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``gpsvwo run``; returns the exit code."""
+    from gpsvwo.datasets import open_dataset
+    from gpsvwo.pipeline import Estimator
+
+    cfg = build_config(args)
+    ds = open_dataset(args.dataset, cfg.dataset)
+    _prepare_out(args.out, args.force)
+    perturbed = any(getattr(args, f"init_{a}_error_deg") is not None
+                    for a in ("yaw", "pitch", "roll"))
+    bar = None
+    if not args.no_progress and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(desc=f"{cfg.backend} {ds.name}", unit=" s", file=sys.stderr, leave=False,
+                   bar_format="{desc}: {n:.0f} s of data [{elapsed}, {rate_fmt}]")
+
+    def progress(t_s: float) -> None:
+        if bar is not None:
+            bar.n = t_s
+            bar.refresh()
+
+    try:
+        res = Estimator(cfg).run(ds, out_dir=args.out, ground_truth_extrinsic=perturbed,
+                                 progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    print(format_summary(res.metrics, args.out))
+    if getattr(args, "json", False):
+        print(json.dumps(res.metrics))
+    return 0

@@ -1,0 +1,107 @@
+"""The root configuration of a run: one frozen section per component, loaded from YAML.
+
+``gpsvwo.config`` holds the loading machinery and the reader's section; this module ties the
+components' own config dataclasses (front-end, tracker, back-ends) together, which core
+modules may not import. The back-end is chosen by ``backend:`` alone.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from backends.msckf.config import MsckfConfig
+from frontend.frontend import FrontendConfig
+from frontend.vision.klt import KltConfig
+from gpsvwo.config import DatasetConfig, from_dict, read_yaml_mapping
+from gpsvwo.errors import ConfigError
+
+
+class TrackerKind(enum.Enum):
+    """Which visual tracker feeds the back-end.
+
+    * ``auto`` — KLT on the data set's images; the simulator's feature side file when the
+      data set has no images but has ``simulation/features.csv``; none otherwise.
+    * ``klt`` — the KLT tracker (needs images).
+    * ``sim`` — the simulated tracker (needs ``simulation/features.csv``).
+    * ``none`` — no camera: keyframes at a fixed rate.
+    """
+
+    AUTO = "auto"
+    KLT = "klt"
+    SIM = "sim"
+    NONE = "none"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """How a run is driven.
+
+    Attributes:
+        max_seconds: stop after this many seconds of data (None: the whole data set).
+        flush_every_s: write the trajectory to disk at least this often (wall time), s.
+    """
+
+    max_seconds: float | None = None
+    flush_every_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.max_seconds is not None and not self.max_seconds > 0:
+            raise ConfigError(f"run.max_seconds: must be > 0, got {self.max_seconds}")
+        if not self.flush_every_s > 0:
+            raise ConfigError(f"run.flush_every_s: must be > 0, got {self.flush_every_s}")
+
+
+BACKENDS = ("msckf", "smoother")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything a run is tuned by (calibration comes from the data set).
+
+    Attributes:
+        dataset: reader options.
+        frontend: wheel model and keyframe driver.
+        tracker: which tracker (:class:`TrackerKind`).
+        klt: KLT tracker options.
+        backend: ``msckf`` or ``smoother``.
+        msckf: options of the MSCKF back-end.
+        run: run control.
+    """
+
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    frontend: FrontendConfig = field(default_factory=FrontendConfig)
+    tracker: TrackerKind = TrackerKind.AUTO
+    klt: KltConfig = field(default_factory=KltConfig)
+    backend: str = "msckf"
+    msckf: MsckfConfig = field(default_factory=MsckfConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ConfigError(
+                f"backend: unknown backend '{self.backend}'; valid: {', '.join(BACKENDS)}")
+
+
+def load_config(source: str | Path | Mapping[str, Any] | Config | None = None) -> Config:
+    """Load the root :class:`Config` from a YAML file, a mapping, or defaults (``None``).
+
+    Raises:
+        ConfigError: unreadable file, invalid YAML, unknown key (named, with the valid keys
+            listed) or bad value.
+    """
+    if source is None:
+        return Config()
+    if isinstance(source, Config):
+        return source
+    if isinstance(source, Mapping):
+        return from_dict(Config, source)
+    path = Path(source)
+    data = read_yaml_mapping(path)
+    try:
+        return from_dict(Config, data)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
