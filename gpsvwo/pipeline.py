@@ -185,7 +185,8 @@ class Estimator:
 
     # ------------------------------------------------------------------ streaming
     def start(self, calibration: Calibration, *, origin: Any = None,
-              initial_extrinsic: tuple[F64, F64] | None = None, tracker: Any = None) -> None:
+              initial_extrinsic: tuple[F64, F64] | None = None, tracker: Any = None,
+              _defer_backend: bool = False) -> None:
         """Prepare for :meth:`feed`: build the front-end and the back-end.
 
         Args:
@@ -198,7 +199,8 @@ class Estimator:
 
         self._calibration = calibration
         self._frontend = Frontend(calibration, self.config.frontend, tracker)
-        self._backend = self._make_backend(calibration, origin, initial_extrinsic)
+        self._backend = (None if _defer_backend
+                         else self._make_backend(calibration, origin, initial_extrinsic))
         self._latest = None
 
     def feed(self, measurement: Measurement) -> Estimate | None:
@@ -282,16 +284,19 @@ class Estimator:
 
             gt_E = ground_truth_in_E(dataset, origin=origin,
                                      utm_zone=self.config.dataset.utm_zone)
-        if ground_truth_extrinsic and initial_extrinsic is None:
-            initial_extrinsic = None  # resolved at the first keyframe, see below
-            if gt_E is None:
-                raise ConfigError("init_*_error_deg start the extrinsic from the ground truth, "
-                                  "and this data set has none (or no GPS to anchor E)")
-        self.start(cal, origin=origin, initial_extrinsic=initial_extrinsic, tracker=tracker)
-        if ground_truth_extrinsic and initial_extrinsic is None:
-            self._backend = None  # built lazily at the first keyframe, when V is known
+        # the true extrinsic of a perturbed start is known only at the first keyframe
+        # (V = O there): the back-end is then built when that keyframe arrives
+        defer = ground_truth_extrinsic and initial_extrinsic is None
+        if defer and gt_E is None:
+            raise ConfigError("init_*_error_deg start the extrinsic from the ground truth, "
+                              "and this data set has none (or no GPS to anchor E)")
+        self.start(cal, origin=origin, initial_extrinsic=initial_extrinsic, tracker=tracker,
+                   _defer_backend=defer)
 
-        stream: Iterable[Measurement] = dataset.stream()
+        # Only the consumer GPS is fused. The VRS/RTK receiver (KAIST's vrs_gps.csv) is a
+        # reference of cm accuracy that the ground truth is built from, never an input.
+        stream: Iterable[Measurement] = dataset.stream(
+            sensors=[s for s in sensors if s != "vrs_gps"])
         if tracker_kind is TrackerKind.SIM and not has_images and path is not None:
             side = path / "simulation"
             stamps = side / "camera_stamps.csv"
@@ -454,6 +459,8 @@ class Estimator:
             "ms_per_frame_median": float(np.median(frame_ms)) if frame_ms else float("nan"),
             "ms_per_frame_p99": (float(np.percentile(frame_ms, 99)) if frame_ms
                                  else float("nan")),
+            "gps_aligned": len(traj) > 0,
+            "poses_left_in_V": int(diag.get("poses_left_in_V", 0)),
             "gps_fixes_used": int(b.get("gps_used", 0)),
             "gps_fixes_rejected": int(b.get("gps_rejected", 0)),
         }
@@ -467,7 +474,8 @@ class Estimator:
                 m["ate_rmse_unaligned_m"] = ate(traj, gt_E, "none").rmse
             except GpsvwoError as e:
                 m["ate_error"] = str(e)
-            m["gps_ate_rmse_m"] = _gps_ate(dataset, gt_E, origin)
+            span = (int(traj.stamps_ns[0]), int(traj.stamps_ns[-1]))
+            m["gps_ate_rmse_m"] = _gps_ate(dataset, gt_E, origin, span)
             if len(ext.stamps_ns) and first_keyframe_ns is not None:
                 true = self._truth_extrinsic(gt_E, first_keyframe_ns)
                 if true is not None:
@@ -480,8 +488,12 @@ class Estimator:
         return m
 
 
-def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any) -> float | None:
-    """ATE of the raw consumer-GPS fixes against the ground-truth antenna, SE(3)-aligned."""
+def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any,
+             span_ns: tuple[int, int] | None = None) -> float | None:
+    """ATE of the raw consumer-GPS fixes against the ground-truth antenna, SE(3)-aligned.
+
+    Only the fixes inside ``span_ns`` (the processed part of the data) count.
+    """
     from gpsvwo.evaluation.metrics import ate
     from gpsvwo.geodesy import LocalFrame
 
@@ -491,6 +503,8 @@ def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any) -> float | None:
     stamps, pts = [], []
     for m in dataset.stream(sensors={"gps"}):
         if isinstance(m, GpsFix) and m.source is GpsSource.GPS:
+            if span_ns is not None and not span_ns[0] <= m.stamp_ns <= span_ns[1]:
+                continue
             stamps.append(m.stamp_ns)
             pts.append(frame.to_enu(m.lat_deg, m.lon_deg, m.alt_m))
     if len(stamps) < 3:

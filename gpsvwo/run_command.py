@@ -110,6 +110,9 @@ def format_summary(metrics: dict[str, Any], out: Path) -> str:
         f"  GPS fixes used {metrics.get('gps_fixes_used')}  rejected "
         f"{metrics.get('gps_fixes_rejected')}",
     ]
+    if not metrics.get("gps_aligned", True):
+        lines.append(f"  GPS alignment never happened ({metrics.get('poses_left_in_V')} poses "
+                     "stayed in V and were not written): too few fixes or too little travel")
     if "ate_rmse_m" in metrics:
         lines.append(
             f"  ATE (SE3-aligned) {f('ate_rmse_m', ' m')}   unaligned "

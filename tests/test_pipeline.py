@@ -1,0 +1,125 @@
+"""End-to-end: data set -> front-end -> MSCKF -> outputs and metrics (gpsvwo run)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gpsvwo.cli import main
+from gpsvwo.data import sample_dataset_path
+from gpsvwo.errors import ConfigError, GpsvwoError
+from gpsvwo.evaluation.trajectory_io import read_tum
+from gpsvwo.pipeline import Estimator
+from gpsvwo.run_config import load_config
+
+METRIC_KEYS = {"dataset", "backend", "variant", "frames", "duration_s", "runtime_s",
+               "realtime_factor", "ms_per_frame_median", "ms_per_frame_p99", "gps_fixes_used",
+               "gps_fixes_rejected", "ate_rmse_m", "ate_rmse_unaligned_m", "gps_ate_rmse_m",
+               "final_yaw_error_deg"}
+
+
+@pytest.fixture(scope="module")
+def sample_runs(tmp_path_factory):
+    """The shipped Plaza1 sample (real wheel odometry, simulated white GPS), 3 variants."""
+    out = {}
+    for variant in ("vwo", "gps-vwo-fixed", "gps-vwo"):
+        d = tmp_path_factory.mktemp(variant)
+        cfg = load_config({"msckf": {"variant": variant}, "tracker": "none"})
+        res = Estimator(cfg).run(sample_dataset_path(), out_dir=d)
+        out[variant] = (res, d)
+    return out
+
+
+def test_outputs_and_metric_keys(sample_runs):
+    res, d = sample_runs["gps-vwo"]
+    metrics = json.loads((d / "metrics.json").read_text())
+    assert METRIC_KEYS <= set(metrics)
+    traj = read_tum(d / "trajectory.tum")
+    assert len(traj) == len(res.trajectory) == metrics["poses"]
+    np.testing.assert_allclose(traj.p_A_B, res.trajectory.p_A_B, atol=1e-5)
+    # the poses before the GPS alignment are written too, through the initial alignment
+    assert traj.stamps_ns[0] == res.trajectory.stamps_ns[0]
+    assert metrics["duration_s"] == pytest.approx(119.9, abs=0.2)
+    header = (d / "extrinsic.csv").read_text().splitlines()[0]
+    assert header.startswith("t_s,yaw_deg,pitch_deg,roll_deg,yaw_sigma_deg")
+    # fixes before the 20 m initialization are used for the alignment only
+    assert metrics["gps_fixes_used"] > 300
+
+
+def test_gps_fusion_beats_gps_on_real_wheel_odometry(sample_runs):
+    m = {k: v[0].metrics for k, v in sample_runs.items()}
+    gps = m["gps-vwo"]["gps_ate_rmse_m"]
+    assert 1.5 < gps < 3.5                    # white N(0, diag(1,1,4)) fixes
+    assert m["gps-vwo"]["ate_rmse_m"] < 0.5 * gps
+    assert m["gps-vwo-fixed"]["ate_rmse_m"] < gps
+    # VWO is aligned once and never corrected: it cannot beat the fused variants in E
+    assert m["vwo"]["gps_fixes_used"] == 0
+    assert m["vwo"]["ate_rmse_unaligned_m"] > m["gps-vwo"]["ate_rmse_unaligned_m"]
+
+
+def test_yaw_converges_from_120_degrees(tmp_path):
+    cfg = load_config({"msckf": {"variant": "gps-vwo", "init_yaw_error_deg": 120.0},
+                       "tracker": "none"})
+    res = Estimator(cfg).run(sample_dataset_path(), ground_truth_extrinsic=True)
+    m = res.metrics
+    # 130 m of slow driving: from 120 deg off, the yaw ends within a few sigma of the truth
+    assert abs(m["final_yaw_error_deg"]) < 15.0
+    assert abs(m["final_yaw_error_deg"]) < 3.0 * m["final_yaw_sigma_deg"]
+    assert m["ate_rmse_m"] < m["gps_ate_rmse_m"]
+
+
+def test_perturbed_start_needs_ground_truth(tmp_path):
+    bag_free = load_config({"msckf": {"init_yaw_error_deg": 30.0}, "tracker": "none"})
+    with pytest.raises(ConfigError, match="initial_extrinsic|ground truth"):
+        Estimator(bag_free).run(sample_dataset_path())
+
+
+def test_cli_run_and_refusal_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(sample_dataset_path()), "--no-camera", "--max-seconds", "80",
+                 "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "ATE" in text and "GPS ATE" in text
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["duration_s"] <= 80.0 + 1e-6
+    assert main(["run", str(sample_dataset_path()), "--no-camera", "--out", str(out)]) == 1
+    assert "not empty" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # argparse rejects the choice
+        main(["run", str(sample_dataset_path()), "--out", str(tmp_path / "x"),
+              "--backend", "nope"])
+    assert e.value.code == 2
+
+
+def test_streaming_feed_matches_batch(tmp_path):
+    from gpsvwo.datasets import open_dataset
+
+    ds = open_dataset(sample_dataset_path())
+    seen = []
+    est = Estimator(load_config({"tracker": "none"}), on_estimate=seen.append)
+    est.start(ds.calibration)
+    for i, m in enumerate(ds.stream()):
+        est.feed(m)
+        if i > 3000:
+            break
+    est.finish()
+    assert seen and est.latest() is seen[-1]
+    assert all(b.stamp_ns >= a.stamp_ns for a, b in zip(seen, seen[1:], strict=False))
+    with pytest.raises(GpsvwoError, match="start"):
+        Estimator().feed(next(iter(ds.stream())))
+
+
+def test_simulated_drive_with_simulated_tracker(tmp_path):
+    from gpsvwo.simulation.scenarios import scenario_config
+    from gpsvwo.simulation.simulate import simulate
+
+    seq = tmp_path / "seq"
+    simulate(scenario_config("city", {"trajectory": {"duration_s": 45.0}}, seed=3), seq,
+             images=False)
+    res = Estimator(load_config({})).run(seq)
+    m = res.metrics
+    assert m["tracker"] == "sim"
+    assert m["frames"] > 400                      # 10 Hz camera keyframes
+    assert res.diagnostics["backend"]["visual_updates"] > 100
+    assert m["ate_rmse_m"] < 0.5 * m["gps_ate_rmse_m"]
