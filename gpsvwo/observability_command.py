@@ -5,9 +5,16 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-from typing import Any
+import math
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["add_arguments", "run"]
+if TYPE_CHECKING:
+    import numpy as np
+
+    from gpsvwo.observability.filter_check import FilterCheck, SyntheticDrive
+    from gpsvwo.types import Calibration
+
+__all__ = ["add_arguments", "run", "MsckfProbe", "to_event", "msckf_filter_check"]
 
 _PARAMETERIZATIONS = ("yaw", "pitch", "roll", "3dof")
 _MOTIONS = ("general", "straight", "still")
@@ -24,9 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "default: V free, as in the paper")
     parser.add_argument("--motion", choices=_MOTIONS, default="general",
                         help="general (turns), straight (constant velocity) or still")
-    parser.add_argument("--method", choices=("symbolic", "numeric"), default="symbolic",
-                        help="Lie derivatives with sympy (needs gpsvwo[analysis]) or the "
-                        "stacked H·Φ of a simulated window (default symbolic)")
+    parser.add_argument("--method", choices=("symbolic", "numeric", "filter"),
+                        default="symbolic",
+                        help="Lie derivatives with sympy (needs gpsvwo[analysis]), the "
+                        "stacked H·Φ of a simulated window, or the running MSCKF on a "
+                        "built-in synthetic drive (the information it gains about its first "
+                        "pose and extrinsic; p_E_V is held fixed) (default symbolic)")
     parser.add_argument("--twist", choices=("planar", "full"), default="planar",
                         help="body twist: planar (v_x, ω_z) or the full 6-D twist")
     parser.add_argument("--p-E-V-known", dest="p_E_V_known", action="store_true",
@@ -40,8 +50,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "vehicle (V z-up), or the vehicle at the start where V = O")
     parser.add_argument("--table", action="store_true",
                         help="analyse every parameterization x lever arm x anchoring x motion")
-    parser.add_argument("--tol", type=float, default=1e-9,
-                        help="relative singular-value tolerance (default 1e-9)")
+    parser.add_argument("--duration", type=float, default=40.0, metavar="S",
+                        help="filter method: length of the built-in drive, s (default 40)")
+    parser.add_argument("--noise", action="store_true",
+                        help="filter method: noisy measurements (default noise-free, so the "
+                        "filter linearizes at the truth)")
+    parser.add_argument("--tol", type=float, default=None,
+                        help="relative singular-value tolerance (default 1e-9; 1e-5 for the "
+                        "filter method, whose information comes from covariances)")
     parser.add_argument("--seed", type=int, default=0, help="random state seed (default 0)")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
@@ -58,14 +74,22 @@ def _analyse(args: argparse.Namespace, parameterization: str, lever_arm: bool,
         symbolic_analysis,
     )
 
+    if args.method == "filter":
+        if not args.duration > 0:
+            raise ConfigError(f"--duration must be > 0, got {args.duration}")
+        return msckf_filter_check(parameterization, anchored=anchored, motion=motion,
+                                  lever_arm=lever_arm, seed=args.seed,
+                                  duration_s=args.duration, noise=args.noise,
+                                  tol=1e-5 if args.tol is None else args.tol).report
+    tol = 1e-9 if args.tol is None else args.tol
     case = Case(Parameterization(parameterization), lever_arm=lever_arm, anchored=anchored,
                 motion=Motion(motion), twist=Twist(args.twist),
                 estimate_translation=not args.p_E_V_known)
     if args.method == "symbolic":
-        return symbolic_analysis(case, seed=args.seed, tol=args.tol, state_kind=args.state)
+        return symbolic_analysis(case, seed=args.seed, tol=tol, state_kind=args.state)
     if args.features < 1:
         raise ConfigError(f"--features must be >= 1, got {args.features}")
-    return numeric_analysis(case, seed=args.seed, tol=args.tol, n_features=args.features,
+    return numeric_analysis(case, seed=args.seed, tol=tol, n_features=args.features,
                             camera=args.camera, state_kind=args.state)
 
 
@@ -76,16 +100,23 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rep.to_json_dict(), indent=2) if args.json else rep.format_text())
         return 0
     reports = []
-    for par, lever, anch, mot in itertools.product(_PARAMETERIZATIONS, (False, True),
+    # the filter runs a drive per case: the lever arm follows --lever-arm instead of both
+    levers = (args.lever_arm,) if args.method == "filter" else (False, True)
+    for par, lever, anch, mot in itertools.product(_PARAMETERIZATIONS, levers,
                                                    (False, True), _MOTIONS):
         reports.append(_analyse(args, par, lever, anch, mot))
     if args.json:
         print(json.dumps([r.to_json_dict() for r in reports], indent=2))
         return 0
     head = f"{'param':6} {'lever':5} {'V':8} {'motion':8} {'rank':>9}  unobservable directions"
-    print(f"observability table ({args.method}, twist {args.twist}"
-          f"{', p_E_V known' if args.p_E_V_known else ''}, state {args.state}, "
-          f"seed {args.seed})")
+    if args.method == "filter":
+        print(f"observability table (filter: MSCKF on a {args.duration:g} s built-in drive, "
+              f"p_E_V fixed, {'noisy' if args.noise else 'noise-free'} measurements, "
+              f"seed {args.seed}; V anchored: the extrinsic given the first pose)")
+    else:
+        print(f"observability table ({args.method}, twist {args.twist}"
+              f"{', p_E_V known' if args.p_E_V_known else ''}, state {args.state}, "
+              f"seed {args.seed})")
     print(head)
     print("-" * len(head))
     for r in reports:
@@ -99,3 +130,197 @@ def run(args: argparse.Namespace) -> int:
 def _short(description: str) -> str:
     """The head of a direction description: its name and DoF."""
     return description.split(":")[0]
+
+
+# --------------------------------------------------------------------------- --method filter
+# The MSCKF side of gpsvwo.observability.filter_check: it lives here because only the CLI
+# layer, the pipeline and gpsvwo.evaluation may import backends/ and frontend/.
+_ANCHOR = "observability:anchor"
+
+
+def to_event(record: Any) -> Any:
+    """A record of :func:`~gpsvwo.observability.filter_check.synthetic_drive` as a front-end event.
+
+    Front-end events (``KeyframeEvent``, ``GpsEvent``) are returned unchanged.
+    """
+    from frontend.events import FeatureObservations, GpsEvent, KeyframeEvent, WheelDelta
+    from gpsvwo.observability.filter_check import GpsRecord, KeyframeRecord, MeasuredDelta
+
+    def delta(d: MeasuredDelta) -> WheelDelta:
+        return WheelDelta(d.t0_ns, d.t1_ns, d.R, d.p, d.covariance, d.distance_m)
+
+    if isinstance(record, KeyframeRecord):
+        feats = FeatureObservations(record.stamp_ns, record.track_ids, record.uv, record.xn)
+        return KeyframeEvent(record.stamp_ns, delta(record.wheel), feats,
+                             record.lost_track_ids, has_image=record.has_image)
+    if isinstance(record, GpsRecord):
+        return GpsEvent(record.fix, record.keyframe_stamp_ns, delta(record.wheel_from_keyframe))
+    return record
+
+
+class MsckfProbe:
+    """The MSCKF back-end as a :class:`~gpsvwo.observability.filter_check.FilterProbe`.
+
+    The filter runs at its default configuration except for:
+
+    - a truth start (``init_yaw_error_deg = 0``): the extrinsic starts at the true
+      ``(R_E_V, p_E_V)`` at the first GPS fix with a 1-sigma of ``ext_sigma_deg`` on every
+      estimated angle, and ``p_E_V`` stays fixed there (the MSCKF never estimates it);
+    - V free: a prior of ``free_sigma_rad`` / ``free_sigma_m`` on the first pose instead of the
+      default ``init_pose_sigma_rad`` / ``init_pose_sigma_m`` (1e-6, the anchor).
+
+    :meth:`add_anchor` appends an unmeasured copy of the first pose to the filter's state
+    through ``backends.msckf.helper.insert_block`` (the filter ignores blocks it does not own:
+    no propagation, update of its mean or marginalization touches it).
+
+    Args:
+        calibration: the drive's sensors.
+        parameterization: ``yaw``, ``pitch``, ``roll`` or ``3dof``.
+        anchored: keep the default tiny prior on the first pose (else V free).
+        R_E_V: (3, 3) true extrinsic rotation; p_E_V: (3,) translation, m.
+        origin: origin of E.
+        ext_sigma_deg: prior 1-sigma of the extrinsic angles, deg.
+        free_sigma_rad, free_sigma_m: the V-free prior on the first pose.
+        **config: further :class:`backends.msckf.MsckfConfig` fields.
+    """
+
+    def __init__(self, calibration: Calibration, parameterization: str, *, anchored: bool,
+                 R_E_V: np.ndarray, p_E_V: np.ndarray, origin: Any = None,
+                 ext_sigma_deg: float = 10.0, free_sigma_rad: float = 10.0,
+                 free_sigma_m: float = 1e3, **config: Any) -> None:
+        from backends.base import ExtrinsicParam
+        from backends.msckf import MsckfBackend, MsckfConfig
+
+        base = MsckfConfig()
+        sr = base.init_pose_sigma_rad if anchored else free_sigma_rad
+        sm = base.init_pose_sigma_m if anchored else free_sigma_m
+        self.config = MsckfConfig(extrinsic=ExtrinsicParam(parameterization),
+                                  init_yaw_error_deg=0.0, init_perturbed_sigma_deg=ext_sigma_deg,
+                                  init_pose_sigma_rad=sr, init_pose_sigma_m=sm, **config)
+        self.backend = MsckfBackend(calibration, self.config, origin=origin,
+                                    initial_extrinsic=(R_E_V, p_E_V))
+        self._dof = 3 if parameterization == "3dof" else 1
+        self._anchor: tuple[np.ndarray, np.ndarray] | None = None
+
+    def process(self, record: Any) -> None:
+        """Feed a record or a front-end event to the filter."""
+        self.backend.process(to_event(record))
+
+    def add_anchor(self) -> bool:
+        """Append the anchor copy of the pose once the filter has a state (first keyframe)."""
+        if self._anchor is not None:
+            return True
+        st = self.backend.state
+        if st is None:
+            return False
+        import numpy as np
+
+        from backends.msckf import helper
+        from backends.msckf.state import POSE
+
+        s = st.block(POSE).slice
+        helper.insert_block(st, _ANCHOR, np.array(st.P[s, s]), np.array(st.P[:, s]))
+        self._anchor = (st.R_V_O.copy(), st.p_V_O.copy())
+        return True
+
+    def joint_covariance(self) -> np.ndarray | None:
+        """Covariance of (anchor, extrinsic), or None before the extrinsic exists."""
+        from backends.msckf.state import EXTRINSIC
+
+        st = self.backend.state
+        if st is None or not st.has(_ANCHOR) or not st.has(EXTRINSIC):
+            return None
+        return st.cov([_ANCHOR, EXTRINSIC])
+
+    def prior_covariance(self) -> np.ndarray:
+        """The prior of (first pose, extrinsic): the config's sigmas, independent blocks."""
+        import numpy as np
+
+        c = self.config
+        return np.diag([c.init_pose_sigma_rad**2] * 3 + [c.init_pose_sigma_m**2] * 3
+                       + [math.radians(c.init_perturbed_sigma_deg) ** 2] * self._dof)
+
+    def anchor_mean(self) -> tuple[np.ndarray, np.ndarray]:
+        """The first pose ``(R_V_O, p_V_O)`` (identity and zero: V = O at the start)."""
+        if self._anchor is None:
+            raise RuntimeError("no anchor yet: process the first keyframe first")
+        return self._anchor
+
+    def extrinsic(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current ``(R_E_V, ypr)``."""
+        st = self.backend.state
+        if st is None or st.extrinsic is None:
+            raise RuntimeError("the extrinsic is not initialized yet")
+        return st.extrinsic.R_E_V.copy(), st.extrinsic.ypr
+
+
+def msckf_filter_check(parameterization: str = "yaw", *, anchored: bool = False,
+                       motion: str = "general", lever_arm: bool = False, seed: int = 0,
+                       duration_s: float = 40.0, noise: bool = False,
+                       camera: bool | None = None,
+                       tol: float = 1e-5, drive: SyntheticDrive | None = None,
+                       **probe_options: Any) -> FilterCheck:
+    """The empirical observability check of the MSCKF on the built-in synthetic drive.
+
+    Runs :class:`MsckfProbe` over :func:`~gpsvwo.observability.filter_check.synthetic_drive`
+    (single-threaded BLAS) and analyses the information the drive added about the first pose
+    and the extrinsic (:func:`~gpsvwo.observability.filter_check.run_filter_check`).
+
+    Args:
+        parameterization: ``yaw``, ``pitch``, ``roll`` or ``3dof``.
+        anchored: V anchored (the default tiny prior on the first pose) or free (1e3 m, 10 rad).
+        motion: ``general``, ``straight`` or ``still``.
+        lever_arm: GPS antenna away from O.
+        seed: drive seed.
+        duration_s: drive length, s.
+        noise: noisy measurements (default exact, so the filter linearizes at the truth).
+        camera: camera features (visual updates); None: on, except standing still (no
+            parallax, so no visual update; and exact, identical bearings make the MSCKF's
+            linear triangulation solve a singular system).
+        tol: relative singular-value tolerance.
+        drive: use this drive instead of generating one (the other drive options are ignored).
+        **probe_options: passed to :class:`MsckfProbe` (e.g. ``ext_sigma_deg``).
+
+    Returns:
+        The :class:`~gpsvwo.observability.filter_check.FilterCheck`.
+    """
+    from gpsvwo.blas import single_threaded_blas
+    from gpsvwo.geometry import ypr_from_rot
+    from gpsvwo.observability.filter_check import run_filter_check, synthetic_drive
+
+    if drive is None:
+        cam = motion != "still" if camera is None else camera
+        drive = synthetic_drive(motion, duration_s=duration_s, lever_arm=lever_arm,
+                                camera=cam, noise=noise, seed=seed)
+    probe = MsckfProbe(drive.calibration, parameterization, anchored=anchored,
+                       R_E_V=drive.R_E_V, p_E_V=drive.p_E_V, origin=drive.origin,
+                       **probe_options)
+    details = {"drive": f"{drive.motion}, {drive.duration_s:.0f} s, {drive.distance_m:.0f} m, "
+                        f"{'camera' if drive.calibration.camera is not None else 'no camera'}, "
+                        f"{'noisy' if drive.noise else 'noise-free'} measurements",
+               "filter": "MSCKF gps-vwo, truth start, p_E_V fixed, V "
+                         + ("anchored (prior 1e-6 on the first pose)" if anchored else
+                            f"free (prior {probe.config.init_pose_sigma_m:g} m, "
+                            f"{probe.config.init_pose_sigma_rad:g} rad on the first pose)")}
+    with single_threaded_blas():
+        check = run_filter_check(probe, drive.records, parameterization=parameterization,
+                                 anchored=anchored, p_O_G=drive.calibration.p_O_G,
+                                 motion=drive.motion,
+                                 motion_direction_E=drive.motion_direction_E,
+                                 truth_ypr_E_V=ypr_from_rot(drive.R_E_V), tol=tol,
+                                 details=details)
+    diag = probe.backend.diagnostics()
+    extra = {
+        "extrinsic sigma prior -> posterior (deg)": ", ".join(
+            f"{a:.3g} -> {b:.3g}" for a, b in zip(check.ext_sigma_prior_deg,
+                                                   check.ext_sigma_post_deg, strict=True)),
+        "posterior/prior variance of the extrinsic": ", ".join(
+            f"{x:.3g}" for x in check.ext_variance_ratio),
+        "posterior/prior information along each unobservable direction": ", ".join(
+            f"{x:.6f}" for x in check.null_information_ratio) or "-",
+        "extrinsic error (deg)": ", ".join(f"{x:.3g}" for x in check.ext_error_deg),
+        "updates": f"{diag['gps_used']} GPS ({diag['gps_rejected']} rejected), "
+                   f"{diag['visual_updates']} visual",
+    }
+    check.report.details.update(extra)
+    return check

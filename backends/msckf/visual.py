@@ -164,7 +164,7 @@ def triangulate(xn: F64, R_V_C: F64, p_V_C: F64, cfg: MsckfConfig, focal_px: flo
     ev = np.linalg.eigvalsh(A)
     with np.errstate(divide="ignore", invalid="ignore"):
         cond = ev[:, 2] / ev[:, 0]
-    bad_cond = ~(cond < cfg.tri_max_condition)
+    bad_cond = ~((ev[:, 0] > 0) & (cond < cfg.tri_max_condition))  # round-off can make ev0 < 0
     reason[(reason == "") & bad_cond] = "condition"
     A_safe = np.where(bad_cond[:, None, None], np.eye(3), A)
     p_A_f = np.linalg.solve(A_safe, rhs[..., None])[..., 0]
