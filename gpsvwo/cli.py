@@ -23,10 +23,7 @@ EXIT_NOT_AVAILABLE = 2
 EXIT_INTERRUPTED = 130
 
 #: Commands that later issues build: name -> (one-line help, where it is planned).
-_PLANNED: dict[str, tuple[str, str]] = {
-    "bench": ("run the benchmark suite and write Table I", "issue 7"),
-    "demo": ("simulate a short drive and compare every method (no arguments)", "issue 7"),
-}
+_PLANNED: dict[str, tuple[str, str]] = {}
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -105,6 +102,26 @@ def build_parser() -> argparse.ArgumentParser:
     observability_command.add_arguments(p)
     _add_common(p)
     p.set_defaults(func=observability_command.run)
+
+    from gpsvwo import bench_command
+
+    p = sub.add_parser("bench", help="run the benchmark suite and write Table I",
+                       description="Run every sequence x back-end x variant (plus the raw GPS "
+                       "row) on local processes or Dask, and write results.json, a Table I "
+                       "shaped table.md and the Figs. 4-6 plots of each sequence.")
+    bench_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=bench_command.run)
+
+    from gpsvwo import demo_command
+
+    p = sub.add_parser("demo", help="simulate a short drive and compare every method "
+                       "(no arguments)",
+                       description="Simulate a short city drive, run GPS / VWO / GPS-VWO-fixed "
+                       "/ GPS-VWO on both back-ends, print the table and write the plots.")
+    demo_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=demo_command.run)
 
     for name, (help_text, planned) in _PLANNED.items():
         q = sub.add_parser(name, help=f"{help_text} [not available yet]",

@@ -36,11 +36,16 @@ def test_help_does_not_import_heavy_modules():
     assert r.stdout.strip().splitlines()[-1] == "[]"
 
 
-@pytest.mark.parametrize("command", sorted(_PLANNED))
-def test_unbuilt_commands_say_so_and_exit_2(command, capsys):
-    assert main([command, "whatever", "--flag"]) == 2
+def test_unbuilt_commands_say_so_and_exit_2(capsys):
+    """Every command is built now; the mechanism for planned ones still says so and exits 2."""
+    import argparse
+
+    from gpsvwo.cli import _not_available
+
+    assert _PLANNED == {}
+    assert _not_available("future", "issue 99")(argparse.Namespace()) == 2
     captured = capsys.readouterr()
-    assert "not available yet" in captured.err
+    assert "not available yet" in captured.err and "issue 99" in captured.err
     assert captured.out == ""
 
 

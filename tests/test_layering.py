@@ -41,7 +41,7 @@ def test_frontend_never_imports_backends():
 
 
 def test_core_readers_and_simulator_do_not_import_frontend_or_backends():
-    allowed = {"pipeline.py", "cli.py", "run_config.py"}
+    allowed = {"pipeline.py", "cli.py", "run_config.py", "bench.py", "demo.py"}
     for f in files("gpsvwo"):
         rel = f.relative_to(REPO / "gpsvwo")
         # the CLI layer (cli.py and its *_command.py modules), the pipeline and the
