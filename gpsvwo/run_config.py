@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from backends.msckf.config import MsckfConfig
+from backends.smoother.config import SmootherConfig
 from frontend.frontend import FrontendConfig
 from frontend.vision.klt import KltConfig
 from gpsvwo.config import DatasetConfig, from_dict, read_yaml_mapping
@@ -69,6 +70,7 @@ class Config:
         klt: KLT tracker options.
         backend: ``msckf`` or ``smoother``.
         msckf: options of the MSCKF back-end.
+        smoother: options of the GTSAM fixed-lag smoother back-end.
         run: run control.
     """
 
@@ -78,6 +80,7 @@ class Config:
     klt: KltConfig = field(default_factory=KltConfig)
     backend: str = "msckf"
     msckf: MsckfConfig = field(default_factory=MsckfConfig)
+    smoother: SmootherConfig = field(default_factory=SmootherConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     def __post_init__(self) -> None:

@@ -60,6 +60,13 @@ def load_plaza1(folder: Path = PLAZA1) -> tuple[np.ndarray, np.ndarray]:
     return dr, gt
 
 
+def first_motion_s(folder: Path = PLAZA1, threshold_m: float = 0.01) -> float:
+    """Seconds from the first ground-truth stamp to the first odometry step longer than
+    ``threshold_m`` (the robot stands still for the first ~45 s)."""
+    dr, gt = load_plaza1(folder)
+    return float(dr[int(np.argmax(np.abs(dr[:, 1]) > threshold_m)), 0] - gt[0, 0])
+
+
 def wheel_ticks(dr: np.ndarray, gt_t0_s: float, rate_hz: float = 100.0,
                 enc: EncoderCalibration = ENCODER) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cumulative ticks at ``rate_hz`` from the per-step odometry.

@@ -1,0 +1,864 @@
+"""The GTSAM fixed-lag smoother back-end: keyframe poses, wheel/visual/GPS factors, online yaw."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from backends.common.gps_init import GpsAligner, GpsAlignment
+from backends.smoother.config import SmootherConfig
+from backends.smoother.factors import (
+    antenna_in_keyframe,
+    floor_covariance,
+    gps_fixed_factor,
+    gps_yaw_error,
+    gps_yaw_factor,
+    pose_in_E,
+    robust_noise,
+    rot_pr,
+    wrap_angle,
+    yaw_second_order_cov,
+    yaw_sigma_of_rotation_cov,
+)
+from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
+from gpsvwo.errors import AlignmentError, ConfigError, GeometryError
+from gpsvwo.geodesy import GeodeticPoint, LocalFrame
+from gpsvwo.geometry import check_rotation, rot_from_ypr, ypr_from_rot
+from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
+
+F64 = NDArray[np.float64]
+
+__all__ = ["ExtrinsicSample", "SmootherBackend"]
+
+log = logging.getLogger("gpsvwo.smoother")
+
+YAW_KEY = gtsam.symbol("e", 0)
+"""Key of the extrinsic yaw (a 1-D ``Vector`` value)."""
+
+
+def pose_key(i: int) -> int:
+    """Key of the i-th keyframe's ``Pose3`` (O in V)."""
+    return int(gtsam.symbol("x", i))
+
+
+@dataclass(frozen=True)
+class ExtrinsicSample:
+    """The extrinsic ``R_E_V`` at one keyframe (angles of eq. 7; sigma NaN when not estimated).
+
+    Attributes:
+        stamp_ns: keyframe stamp, ns.
+        yaw_rad: yaw, rad.
+        pitch_rad: pitch, rad.
+        roll_rad: roll, rad.
+        yaw_sigma_rad: 1-sigma of the yaw, rad.
+        pitch_sigma_rad: 1-sigma of the pitch, rad (NaN: held fixed).
+        roll_sigma_rad: 1-sigma of the roll, rad (NaN: held fixed).
+    """
+
+    stamp_ns: int
+    yaw_rad: float
+    pitch_rad: float
+    roll_rad: float
+    yaw_sigma_rad: float
+    pitch_sigma_rad: float
+    roll_sigma_rad: float
+
+
+@dataclass
+class _Extrinsic:
+    """The V→E extrinsic after the initialization: yaw (variable or constant), the rest fixed."""
+
+    yaw: float
+    pitch: float
+    roll: float
+    p_E_V: F64
+    estimated: bool
+    yaw_sigma: float
+
+    @property
+    def R_pr(self) -> F64:
+        return rot_pr(self.pitch, self.roll)
+
+    @property
+    def R_E_V(self) -> F64:
+        return rot_from_ypr(self.yaw, self.pitch, self.roll)
+
+
+@dataclass
+class _Track:
+    """Observations of one feature track: keyframe stamps and undistorted pixels."""
+
+    stamps: list[int]
+    uv: list[F64]
+
+
+def _ms_stats(v: list[float]) -> dict[str, float]:
+    if not v:
+        return {"n": 0, "mean": float("nan"), "median": float("nan"), "p99": float("nan")}
+    a = np.asarray(v)
+    return {"n": int(a.size), "mean": float(a.mean()), "median": float(np.median(a)),
+            "p99": float(np.percentile(a, 99))}
+
+
+def _factor_keys(f: Any) -> list[int]:
+    return [int(k) for k in f.keys()]
+
+
+class SmootherBackend:
+    """GTSAM fixed-lag smoother GPS-VWO: implements :class:`backends.base.Backend`.
+
+    Variables: a ``Pose3`` of O in V per keyframe and, for ``gps-vwo``, the extrinsic yaw.
+    Factors: the wheel deltas (``BetweenFactorPose3``), smart projection factors per feature
+    track, GPS fixes (a ``CustomFactor`` on pose and yaw, or the built-in ``GPSFactorArm``
+    with a constant yaw) and a prior on the first pose (V's anchor). See docs/smoother.md.
+
+    Args:
+        calibration: sensors (camera intrinsics and ``R_O_C``/``p_O_C`` enable the visual
+            factors; ``p_O_G`` is the GPS lever arm).
+        config: tuning (defaults: ``gps-vwo``, iSAM2 with QR, a 1.1 s lag).
+        origin: origin of E; None = the first GPS fix.
+        initial_extrinsic: the TRUE ``(R_E_V (3, 3), p_E_V (3,))`` in that E, needed by the
+            ``init_*_error_deg`` experiments (paper Sec. V-A); ignored otherwise.
+
+    Raises:
+        ConfigError: a perturbed start without ``initial_extrinsic``, or a bad one.
+    """
+
+    def __init__(self, calibration: Calibration, config: SmootherConfig | None = None, *,
+                 origin: GeodeticPoint | None = None,
+                 initial_extrinsic: tuple[F64, F64] | None = None) -> None:
+        self.config = cfg = config if config is not None else SmootherConfig()
+        if not isinstance(cfg, SmootherConfig):
+            raise ConfigError(
+                f"smoother: config must be a SmootherConfig, got {type(cfg).__name__}")
+        self.calibration = calibration
+        self._truth: tuple[F64, F64] | None = None
+        if cfg.perturbed_start:
+            if initial_extrinsic is None:
+                raise ConfigError(
+                    "smoother: init_yaw/pitch/roll_error_deg start the extrinsic from the "
+                    "true R_E_V, p_E_V (paper Sec. V-A), which needs ground truth: pass "
+                    "initial_extrinsic=(R_E_V, p_E_V)")
+            try:
+                R = check_rotation(np.asarray(initial_extrinsic[0], dtype=np.float64), "R_E_V")
+                p = np.asarray(initial_extrinsic[1], dtype=np.float64)
+            except (GeometryError, ValueError, TypeError, IndexError) as exc:
+                raise ConfigError(f"smoother: bad initial_extrinsic: {exc}") from exc
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise ConfigError(f"smoother: initial_extrinsic p_E_V must be a finite (3,), "
+                                  f"got shape {p.shape}")
+            self._truth = (R, p)
+        cam = calibration.camera
+        self._camera_on = (cam is not None and calibration.R_O_C is not None
+                           and calibration.p_O_C is not None)
+        self._K_np = np.eye(3)
+        self._K: Any = None
+        self._T_O_C: Any = None
+        self._smart_params: Any = None
+        self._pixel_noise: Any = None
+        if self._camera_on:
+            assert cam is not None and calibration.R_O_C is not None
+            K = np.asarray(cam.K, dtype=np.float64)
+            self._K_np = K
+            # undistorted pixels u = K (x/z, y/z, 1): the pinhole Cal3_S2 of the camera's K
+            self._K = gtsam.Cal3_S2(float(K[0, 0]), float(K[1, 1]), float(K[0, 1]),
+                                    float(K[0, 2]), float(K[1, 2]))
+            self._T_O_C = gtsam.Pose3(gtsam.Rot3(np.asarray(calibration.R_O_C)),
+                                      np.asarray(calibration.p_O_C, dtype=np.float64))
+            sp = gtsam.SmartProjectionParams(gtsam.LinearizationMode.JACOBIAN_SVD,
+                                             gtsam.DegeneracyMode.ZERO_ON_DEGENERACY)
+            sp.setRankTolerance(cfg.smart_rank_tolerance)
+            sp.setLandmarkDistanceThreshold(cfg.smart_max_distance_m)
+            sp.setDynamicOutlierRejectionThreshold(cfg.smart_outlier_px)
+            sp.setEnableEPI(cfg.smart_refine)
+            self._smart_params = sp
+            self._pixel_noise = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma_px)
+        self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
+        self._frame = LocalFrame(origin) if origin is not None else None
+        self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
+                                   cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
+                                   cfg.init_tilt_sigma_deg)
+        if cfg.gps_chi2_prob < 1.0:
+            from scipy.stats import chi2
+
+            self._gate = float(chi2.ppf(cfg.gps_chi2_prob, 3))
+        else:
+            self._gate = math.inf
+        self._smoother: Any = self._new_smoother()
+        self._t0_ns: int | None = None
+        self._alive: dict[int, int] = {}          # stamp_ns -> pose key, in the smoother
+        self._key_t: dict[int, float] = {}        # pose key -> its smoother timestamp, s
+        self._held: dict[int, int] = {}           # pose key -> stamp_ns, held (converging)
+        self._next_index = 0
+        self._latest: tuple[int, int] | None = None   # (stamp_ns, key)
+        self._pose: Any = None                    # gtsam.Pose3 of the newest keyframe
+        self._cov = np.eye(6) * 1e-12             # joint marginal of (ξ, δyaw): 6 or 7
+        self._ext: _Extrinsic | None = None
+        self._pending_graph = gtsam.NonlinearFactorGraph()
+        self._pending_values = gtsam.Values()
+        self._tracks: dict[int, _Track] = {}
+        self._last_dt_ns = 100_000_000
+        self._estimate: Estimate | None = None
+        self._history: list[ExtrinsicSample] = []
+        self._init_info: dict[str, Any] | None = None
+        self._init_stamp: int | None = None
+        self._last_gps_ok: int | None = None
+        self._degraded_now = False
+        self._dead_reckoning = False
+        self._yaw_step = 0.0
+        self._c: Counter[str] = Counter()
+        self._failures: Counter[str] = Counter()
+        self._logged: set[str] = set()
+        self._gps_nis: list[float] = []
+        self._t_kf: list[float] = []
+        self._t_update: list[float] = []
+        self._t_marg: list[float] = []
+        self._t_gps: list[float] = []
+
+    # ------------------------------------------------------------------ protocol
+    def process(self, event: FrontendEvent) -> Estimate | None:
+        """Consume one event; a keyframe returns the new estimate, a GPS fix returns None."""
+        if isinstance(event, KeyframeEvent):
+            return self._on_keyframe(event)
+        if isinstance(event, GpsEvent):
+            t0 = time.perf_counter()
+            self._on_gps(event)
+            self._t_gps.append(1e3 * (time.perf_counter() - t0))
+            return None
+        raise TypeError(f"smoother: unknown event type {type(event).__name__}")
+
+    def estimate(self) -> Estimate | None:
+        """The estimate at the latest keyframe (None before the first)."""
+        return self._estimate
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters, failures, recoveries and timings (JSON-serializable)."""
+        c = self._c
+        return {
+            "keyframes": c["keyframes"],
+            "smoother": self.config.smoother,
+            "lag_s": self.config.lag_s,
+            "poses_held_max": self._c["held_max"],
+            "poses_in_window": len(self._alive),
+            "smart_factors": c["smart_factors"],
+            "smart_observations": c["smart_observations"],
+            "tracks_too_short": c["tracks_too_short"],
+            "tracks_dropped_cap": c["tracks_dropped_cap"],
+            "gps_fixes": c["gps_fixes"],
+            "gps_used": c["gps_used"],
+            "gps_rejected": c["gps_rejected"],
+            "gps_used_for_init": c["gps_init"],
+            "gps_ungated": c["gps_ungated"],
+            "gps_not_fused": c["gps_not_fused"],
+            "gps_before_first_keyframe": c["gps_before_first_keyframe"],
+            "gps_unplaceable": c["gps_unplaceable"],
+            "gps_covariance_from_config": c["gps_cov_config"],
+            "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
+            "extra_iterations": c["extra_iterations"],
+            "orphan_keys_guarded": c["orphan_keys_guarded"],
+            "failures": dict(self._failures),
+            "recoveries": c["recoveries"],
+            "dead_reckoning_keyframes": c["dead_reckoning"],
+            "marginal_failures": c["marginal_failures"],
+            "init": self._init_info,
+            "warnings": {k: c[k] for k in ("wheel_gap", "keyframe_out_of_order",
+                                           "alignment_failed") if c[k]},
+            "timing_ms": {"keyframe": _ms_stats(self._t_kf),
+                          "smoother_update": _ms_stats(self._t_update),
+                          "marginal_covariance": _ms_stats(self._t_marg),
+                          "gps_event": _ms_stats(self._t_gps)},
+        }
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def initialized(self) -> bool:
+        """Whether the V→E extrinsic has been initialized."""
+        return self._ext is not None
+
+    @property
+    def smoother(self) -> Any:
+        """The GTSAM smoother (read it; never update it from outside)."""
+        return self._smoother
+
+    def current_extrinsic(self) -> tuple[F64, F64] | None:
+        """The current ``(R_E_V (3, 3), p_E_V (3,))``, or None before the initialization."""
+        if self._ext is None:
+            return None
+        return self._ext.R_E_V, self._ext.p_E_V.copy()
+
+    def extrinsic_history(self) -> list[ExtrinsicSample]:
+        """The extrinsic at every keyframe since the initialization."""
+        return list(self._history)
+
+    def pose_covariance(self) -> F64:
+        """(6, 6) or (7, 7) joint marginal covariance of the newest pose ``ξ`` (and yaw)."""
+        return self._cov.copy()
+
+    # ------------------------------------------------------------------ smoother
+    def _new_smoother(self) -> Any:
+        cfg = self.config
+        if cfg.smoother == "batch":
+            lm = gtsam.LevenbergMarquardtParams()
+            lm.setMaxIterations(cfg.batch_max_iterations)
+            lm.setLinearSolverType("MULTIFRONTAL_QR" if cfg.factorization == "QR"
+                                   else "MULTIFRONTAL_CHOLESKY")
+            return gtsam.BatchFixedLagSmoother(cfg.lag_s, lm)
+        p = gtsam.ISAM2Params()
+        p.setFactorization(cfg.factorization)
+        p.setRelinearizeThreshold(cfg.relinearize_threshold)
+        p.relinearizeSkip = cfg.relinearize_skip
+        return gtsam.IncrementalFixedLagSmoother(cfg.lag_s, p)
+
+    def _converging(self) -> bool:
+        """Whether the yaw is estimated and not converged: a large sigma, or still moving."""
+        ext = self._ext
+        cfg = self.config
+        return (ext is not None and ext.estimated
+                and (ext.yaw_sigma > math.radians(cfg.converged_yaw_sigma_deg)
+                     or self._yaw_step > math.radians(cfg.converged_yaw_step_deg)))
+
+    def _iterate(self, yaw0: float) -> None:
+        """Extra iSAM2 iterations (relinearize, one Gauss-Newton step) while the yaw moves."""
+        prev = yaw0
+        for _ in range(self.config.extra_iterations):
+            try:
+                self._smoother.update()
+                self._c["extra_iterations"] += 1
+                y = float(self._smoother.calculateEstimateVector(YAW_KEY)[0])
+            except Exception as exc:  # noqa: BLE001
+                self._failure("iteration", exc)
+                return
+            if abs(y - prev) < math.radians(0.01):
+                return
+            prev = y
+
+    def _hold(self, t_s: float, stamps: dict[int, float]) -> None:
+        """Refresh the held GPS keyframes while the yaw converges; release them after."""
+        if not self._held:
+            return
+        if not self._converging():
+            self._held.clear()                    # marginalized one lag later
+            return
+        for k in self._held:
+            stamps[k] = t_s
+
+    def _t(self, stamp_ns: int) -> float:
+        assert self._t0_ns is not None
+        return (stamp_ns - self._t0_ns) * 1e-9
+
+    def _failure(self, where: str, exc: BaseException) -> None:
+        kind = f"{where}:{type(exc).__name__}"
+        self._failures[kind] += 1
+        if kind not in self._logged:
+            self._logged.add(kind)
+            msg = " ".join(str(exc).split())[:200]
+            log.warning("smoother: %s failed (%s: %s); recovering (logged once)", where,
+                        type(exc).__name__, msg)
+
+    def _guard_orphans(self, graph: Any, values: Any) -> None:
+        """Give every new value without a factor a weak prior (a key without a factor)."""
+        missing = {int(k) for k in values.keys()}
+        for i in range(graph.size()):
+            if not missing:
+                return
+            f = graph.at(i)
+            if f is not None:
+                missing.difference_update(_factor_keys(f))
+        for k in sorted(missing):
+            self._c["orphan_keys_guarded"] += 1
+            if int(k) == YAW_KEY:
+                graph.add(gtsam.PriorFactorVector(
+                    k, values.atVector(k), gtsam.noiseModel.Isotropic.Sigma(1, math.pi)))
+            else:
+                graph.add(gtsam.PriorFactorPose3(
+                    k, values.atPose3(k), gtsam.noiseModel.Isotropic.Sigma(6, 1e3)))
+
+    def _update(self, graph: Any, values: Any, stamps: dict[int, float]) -> bool:
+        """One smoother update; on a GTSAM failure, reset from the last estimate and retry.
+
+        Returns:
+            True when the graph is updated (possibly after a reset), False when the
+            keyframe could only be dead-reckoned.
+        """
+        self._guard_orphans(graph, values)
+        try:
+            self._smoother.update(graph, values, stamps)
+            return True
+        except Exception as exc:  # noqa: BLE001 - gtsam raises RuntimeError/IndexError/...
+            self._failure("update", exc)
+        return self._recover(graph, values, stamps)
+
+    def _recover(self, graph: Any, values: Any, stamps: dict[int, float]) -> bool:
+        """Reset the smoother around the newest estimate and re-add what still fits.
+
+        The previous keyframe's pose and the yaw get priors from their last marginals
+        (inflated 4× in variance); the new factors whose keys are among them and the new
+        keys are re-added; the visual factors reaching further back are dropped.
+        """
+        cfg = self.config
+        if self._c["recoveries"] >= cfg.max_recoveries:
+            self._c["dead_reckoning"] += 1
+            return False
+        self._c["recoveries"] += 1
+        self._degraded_now = True
+        new_keys = {int(k) for k in values.keys()}
+        for attempt in (0, 1):
+            self._smoother = self._new_smoother()
+            g = gtsam.NonlinearFactorGraph()
+            v = gtsam.Values()
+            ts: dict[int, float] = {}
+            keep = set(new_keys)
+            anchor: tuple[int, int] | None = None
+            if attempt == 0 and self._latest is not None and self._pose is not None \
+                    and self._latest[1] not in new_keys:
+                anchor = self._latest
+                keep.add(anchor[1])
+                v.insert(anchor[1], self._pose)
+                C = floor_covariance(4.0 * self._cov[:6, :6], 1e-10)
+                g.add(gtsam.PriorFactorPose3(anchor[1], self._pose,
+                                             gtsam.noiseModel.Gaussian.Covariance(C)))
+                ts[anchor[1]] = self._t(anchor[0])
+            ext = self._ext
+            if ext is not None and ext.estimated:
+                keep.add(YAW_KEY)
+                if YAW_KEY not in new_keys:
+                    v.insert(YAW_KEY, np.array([ext.yaw]))
+                    s = max(2.0 * ext.yaw_sigma, 1e-4)
+                    g.add(gtsam.PriorFactorVector(YAW_KEY, np.array([ext.yaw]),
+                                                  gtsam.noiseModel.Isotropic.Sigma(1, s)))
+            for i in range(graph.size()):
+                f = graph.at(i)
+                if f is not None and set(_factor_keys(f)) <= keep:
+                    g.add(f)
+            for k in new_keys:
+                if values.exists(k):
+                    if int(k) == YAW_KEY:
+                        v.insert(k, values.atVector(k))
+                    else:
+                        v.insert(k, values.atPose3(k))
+            if attempt == 1 or anchor is None:
+                # no anchor: the new poses get a prior at their prediction
+                for k in new_keys:
+                    if int(k) != YAW_KEY:
+                        C = floor_covariance(4.0 * self._cov[:6, :6], 1e-8)
+                        g.add(gtsam.PriorFactorPose3(k, values.atPose3(k),
+                                                     gtsam.noiseModel.Gaussian.Covariance(C)))
+            for k, t in stamps.items():
+                if int(k) in keep:
+                    ts[int(k)] = t
+            self._guard_orphans(g, v)
+            try:
+                self._smoother.update(g, v, ts)
+            except Exception as exc:  # noqa: BLE001
+                self._failure(f"recovery{attempt}", exc)
+                continue
+            self._alive = {s: k for s, k in self._alive.items() if k in ts}
+            self._key_t = {k: t for k, t in self._key_t.items() if k in ts}
+            self._held.clear()
+            self._tracks.clear()
+            return True
+        self._c["dead_reckoning"] += 1
+        self._smoother = self._new_smoother()
+        self._alive.clear()
+        self._key_t.clear()
+        self._held.clear()
+        self._tracks.clear()
+        return False
+
+    def _marginal(self, key: int) -> F64:
+        """Joint marginal covariance of ``key``'s pose and the yaw (when estimated)."""
+        t0 = time.perf_counter()
+        with_yaw = self._ext is not None and self._ext.estimated
+        try:
+            if self.config.smoother == "batch":
+                m = gtsam.Marginals(self._smoother.getFactors(),
+                                    self._smoother.calculateEstimate())
+                C = (m.jointMarginalCovariance([key, YAW_KEY]).fullMatrix() if with_yaw
+                     else m.marginalCovariance(key))
+            elif with_yaw:
+                C = self._smoother.getISAM2().jointMarginalCovariance(
+                    [key, YAW_KEY]).fullMatrix()
+            else:
+                C = self._smoother.marginalCovariance(key)
+            C = np.asarray(C, dtype=np.float64)
+            if not np.all(np.isfinite(C)):
+                raise FloatingPointError("non-finite marginal covariance")
+        except Exception as exc:  # noqa: BLE001
+            self._failure("marginal", exc)
+            self._c["marginal_failures"] += 1
+            n = 7 if with_yaw else 6
+            C = np.zeros((n, n))
+            m0 = min(n, self._cov.shape[0])
+            C[:m0, :m0] = self._cov[:m0, :m0]
+            if with_yaw and self._cov.shape[0] < 7:
+                assert self._ext is not None
+                C[6, 6] = self._ext.yaw_sigma**2
+        self._t_marg.append(1e3 * (time.perf_counter() - t0))
+        return np.asarray(0.5 * (C + C.T), dtype=np.float64)
+
+    # ------------------------------------------------------------------ keyframes
+    def _on_keyframe(self, ev: KeyframeEvent) -> Estimate | None:
+        t0 = time.perf_counter()
+        cfg = self.config
+        stamp = int(ev.stamp_ns)
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        stamps: dict[int, float] = {}
+        if self._latest is not None and stamp <= self._latest[0]:
+            self._c["keyframe_out_of_order"] += 1
+            return None
+        key = pose_key(self._next_index)
+        self._next_index += 1
+        if self._latest is None or self._pose is None:
+            self._t0_ns = stamp
+            pose = gtsam.Pose3()
+            sig = np.array([cfg.init_pose_sigma_rad] * 3 + [cfg.init_pose_sigma_m] * 3)
+            graph.add(gtsam.PriorFactorPose3(key, pose, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+        else:
+            w = ev.wheel
+            if w.t0_ns != self._latest[0] or w.t1_ns != stamp:
+                self._c["wheel_gap"] += 1
+            self._last_dt_ns = stamp - self._latest[0]
+            delta = gtsam.Pose3(gtsam.Rot3(w.R_O0_O1), np.asarray(w.p_O0_O1, dtype=np.float64))
+            S = floor_covariance(cfg.wheel_cov_scale * np.asarray(w.covariance),
+                                 cfg.wheel_cov_floor)
+            pose = self._pose.compose(delta)
+            if self._dead_reckoning or self._latest[1] not in self._alive.values():
+                # the previous pose is gone (failed update): restart from the prediction
+                C = floor_covariance(self._cov[:6, :6] + S, 1e-8)
+                graph.add(gtsam.PriorFactorPose3(key, pose,
+                                                 gtsam.noiseModel.Gaussian.Covariance(C)))
+                self._c["restarts_from_prediction"] += 1
+            else:
+                graph.add(gtsam.BetweenFactorPose3(self._latest[1], key, delta,
+                                                   gtsam.noiseModel.Gaussian.Covariance(S)))
+        values.insert(key, pose)
+        t_s = self._t(stamp)
+        stamps[key] = t_s
+        if cfg.planar_sigma_rad is not None:
+            self._add_planar_prior(graph, key, pose)
+        self._c["keyframes"] += 1
+        if self._camera_on:
+            self._add_visual(ev, key, stamp, graph)
+        graph.push_back(self._pending_graph)
+        values.insert(self._pending_values)
+        self._pending_graph = gtsam.NonlinearFactorGraph()
+        self._pending_values = gtsam.Values()
+        if self._ext is not None and self._ext.estimated:
+            stamps[YAW_KEY] = t_s                 # refreshed: never marginalized
+        self._hold(t_s, stamps)
+        self._degraded_now = False
+        tu = time.perf_counter()
+        yaw0 = self._ext.yaw if self._ext is not None else 0.0
+        ok = self._update(graph, values, stamps)
+        if ok and cfg.extra_iterations and self._converging():
+            self._iterate(yaw0)
+        self._t_update.append(1e3 * (time.perf_counter() - tu))
+        self._dead_reckoning = not ok
+        self._latest = (stamp, key)
+        if ok:
+            self._alive[stamp] = key
+            for k, t in stamps.items():
+                if k != YAW_KEY:
+                    self._key_t[k] = t
+            horizon = t_s - cfg.lag_s
+            self._alive = {s: k for s, k in self._alive.items()
+                           if self._key_t.get(k, -math.inf) >= horizon}
+            self._key_t = {k: t for k, t in self._key_t.items() if t >= horizon}
+            self._read_estimate(key, pose)
+            if self._ext is not None and self._ext.estimated:
+                self._yaw_step = abs(self._ext.yaw - yaw0)
+        else:
+            self._degraded_now = True
+            self._alive.clear()
+            self._key_t.clear()
+            self._pose = pose
+            self._cov = self._cov.copy()
+            self._cov[:6, :6] = self._cov[:6, :6] + floor_covariance(
+                np.asarray(ev.wheel.covariance), cfg.wheel_cov_floor)
+        self._record_extrinsic(stamp)
+        self._estimate = self._make_estimate(stamp)
+        self._t_kf.append(1e3 * (time.perf_counter() - t0))
+        return self._estimate
+
+    def _read_estimate(self, key: int, fallback: Any) -> None:
+        try:
+            self._pose = self._smoother.calculateEstimatePose3(key)
+            if self._ext is not None and self._ext.estimated:
+                self._ext.yaw = float(self._smoother.calculateEstimateVector(YAW_KEY)[0])
+        except Exception as exc:  # noqa: BLE001
+            self._failure("estimate", exc)
+            self._pose = fallback
+        if self.config.marginal_covariance or self._cov.shape[0] != (
+                7 if self._ext is not None and self._ext.estimated else 6):
+            self._cov = self._marginal(key)
+        if self._ext is not None and self._ext.estimated and self._cov.shape[0] == 7:
+            self._ext.yaw_sigma = math.sqrt(max(float(self._cov[6, 6]), 0.0))
+
+    def _add_planar_prior(self, graph: Any, key: int, pose: Any) -> None:
+        """Soft planar motion: roll, pitch and height of the keyframe in V pulled to 0."""
+        cfg = self.config
+        assert cfg.planar_sigma_rad is not None
+        yaw = math.atan2(pose.rotation().matrix()[1, 0], pose.rotation().matrix()[0, 0])
+        t = pose.translation()
+        mean = gtsam.Pose3(gtsam.Rot3.Rz(yaw), np.array([t[0], t[1], 0.0]))
+        free = 1e3
+        sig = np.array([cfg.planar_sigma_rad, cfg.planar_sigma_rad, free, free, free,
+                        cfg.planar_sigma_m])
+        graph.add(gtsam.PriorFactorPose3(key, mean, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+
+    def _add_visual(self, ev: KeyframeEvent, key: int, stamp: int, graph: Any) -> None:
+        """Store the observations; turn finished or window-spanning tracks into smart factors.
+
+        A track becomes a factor when it is lost, or when its oldest observation would leave
+        the window at the next keyframe; it is then removed (a continuing track starts
+        afresh, as the MSCKF does).
+        """
+        cfg = self.config
+        feats = ev.features
+        if len(feats):
+            ones = np.ones((len(feats), 1))
+            uv = (np.hstack([feats.xn, ones]) @ self._K_np.T)[:, :2]
+            for tid, u in zip(feats.track_ids.tolist(), uv, strict=True):
+                tr = self._tracks.get(int(tid))
+                if tr is None:
+                    self._tracks[int(tid)] = _Track([stamp], [u])
+                else:
+                    tr.stamps.append(stamp)
+                    tr.uv.append(u)
+        alive = dict(self._alive)
+        alive[stamp] = key
+        horizon_now = self._t(stamp) - cfg.lag_s
+        horizon_next = self._t(stamp) + self._last_dt_ns * 1e-9 - cfg.lag_s
+        seen = set(feats.track_ids.tolist()) if len(feats) else set()
+        ready: list[tuple[int, list[int], list[F64]]] = []
+        done: list[int] = []
+        for tid, tr in self._tracks.items():
+            lost = tid not in seen
+            spans = self._t(tr.stamps[0]) < horizon_next
+            if not (lost or spans):
+                continue
+            done.append(tid)
+            obs = [(s, u) for s, u in zip(tr.stamps, tr.uv, strict=True)
+                   if s in alive and self._t(s) >= horizon_now]
+            if len(obs) < cfg.smart_min_observations:
+                self._c["tracks_too_short"] += 1
+                continue
+            ready.append((tid, [alive[s] for s, _ in obs], [u for _, u in obs]))
+        for tid in done:
+            del self._tracks[tid]
+        ready.sort(key=lambda r: -len(r[1]))
+        if len(ready) > cfg.max_features_per_keyframe:
+            self._c["tracks_dropped_cap"] += len(ready) - cfg.max_features_per_keyframe
+            ready = ready[:cfg.max_features_per_keyframe]
+        for _, keys, uvs in ready:
+            f = gtsam.SmartProjectionPoseFactorCal3_S2(self._pixel_noise, self._K,
+                                                        self._T_O_C, self._smart_params)
+            for k, u in zip(keys, uvs, strict=True):
+                f.add(u, k)
+            graph.add(f)
+            self._c["smart_factors"] += 1
+            self._c["smart_observations"] += len(keys)
+
+    # ------------------------------------------------------------------ GPS
+    def _gps_covariance(self, fix: GpsFix) -> F64:
+        if self.config.gps_covariance == "fix":
+            C = fix.covariance_enu
+            if np.all(np.isfinite(C)):
+                C = 0.5 * (C + C.T)
+                try:
+                    np.linalg.cholesky(C)
+                    return np.asarray(C, dtype=np.float64)
+                except np.linalg.LinAlgError:
+                    pass
+        self._c["gps_cov_config"] += 1
+        return np.diag(np.square(np.asarray(self.config.gps_sigma_m, dtype=np.float64)))
+
+    def _on_gps(self, ev: GpsEvent) -> None:
+        cfg = self.config
+        self._c["gps_fixes"] += 1
+        if self._latest is None:
+            self._c["gps_before_first_keyframe"] += 1
+            return
+        kstamp = int(ev.keyframe_stamp_ns)
+        key = self._alive.get(kstamp)
+        if key is None:
+            self._c["gps_unplaceable"] += 1
+            return
+        fix = ev.fix
+        if self._frame is None:
+            self._frame = LocalFrame(GeodeticPoint(fix.lat_deg, fix.lon_deg, fix.alt_m))
+        z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
+                         dtype=np.float64).reshape(3)
+        R_gps = self._gps_covariance(fix)
+        d = ev.wheel_from_keyframe
+        v, H_v_D = antenna_in_keyframe(np.asarray(d.R_O0_O1), np.asarray(d.p_O0_O1),
+                                       self._p_O_G)
+        latest = key == self._latest[1]
+        if latest:
+            pose, C = self._pose, self._cov
+        else:
+            try:
+                pose = self._smoother.calculateEstimatePose3(key)
+            except Exception as exc:  # noqa: BLE001
+                self._failure("estimate", exc)
+                self._c["gps_unplaceable"] += 1
+                return
+            C = self._marginal(key)
+        R_V_O = pose.rotation().matrix()
+        p_V_O = np.asarray(pose.translation(), dtype=np.float64)
+        if self._ext is None:
+            if self._truth is not None:
+                self._init_from_truth(fix.stamp_ns)
+            else:
+                self._aligner.add(fix.stamp_ns, p_V_O + R_V_O @ v, z_E, np.sqrt(np.diag(R_gps)))
+                self._c["gps_init"] += 1
+                if self._aligner.ready():
+                    try:
+                        sol = self._aligner.solve()
+                    except AlignmentError:
+                        self._c["alignment_failed"] += 1
+                        return
+                    self._init_from_alignment(sol)
+                return
+        ext = self._ext
+        assert ext is not None
+        if not cfg.fuses_gps:
+            self._c["gps_not_fused"] += 1
+            return
+        g = gps_yaw_error(z_E, R_V_O, p_V_O, v, ext.yaw, ext.R_pr, ext.p_E_V)
+        H_d = g.H_e_D_v @ H_v_D
+        noise = R_gps + H_d @ np.asarray(d.covariance) @ H_d.T
+        gate = self._gate
+        if ext.estimated:
+            s_y = ext.yaw_sigma
+            s_gps = float(np.sqrt(np.min(np.linalg.eigvalsh(R_gps))))
+            if 0.5 * (3.0 * s_y) ** 2 * float(np.linalg.norm(g.p_V_G[:2])) > (
+                    cfg.gps_gate_nonlinearity * s_gps):
+                gate = math.inf
+                self._c["gps_ungated"] += 1
+            if cfg.gps_second_order:
+                noise = noise + yaw_second_order_cov(ext.R_E_V, g.p_V_G, s_y)
+        H = np.hstack([g.H_e_D_pose, g.H_e_D_yaw]) if ext.estimated else g.H_e_D_pose
+        n = H.shape[1]
+        Cx = C[:n, :n] if C.shape[0] >= n else np.pad(C, ((0, n - C.shape[0]),) * 2)
+        S = H @ Cx @ H.T + noise
+        try:
+            nis = float(g.e @ np.linalg.solve(S, g.e))
+        except np.linalg.LinAlgError:
+            nis = math.inf
+        if not nis <= gate:
+            self._c["gps_rejected"] += 1
+            return
+        noise = floor_covariance(noise, 1e-6)
+        if ext.estimated:
+            # an ungated fix (nonlinear regime) is fused without the robust loss: its large
+            # residual is the yaw's linearization error, not an outlier (Huber would stall
+            # the yaw half-way and the gate would then lock it out)
+            nm = robust_noise(gtsam.noiseModel.Gaussian.Covariance(noise),
+                              cfg.gps_robust if math.isfinite(gate) else "none",
+                              cfg.gps_robust_k)
+            f = gps_yaw_factor(key, YAW_KEY, z_E, v, ext.R_pr, ext.p_E_V, nm)
+        else:
+            f = gps_fixed_factor(key, z_E, v, ext.R_E_V, ext.p_E_V, noise, cfg.gps_robust,
+                                 cfg.gps_robust_k)
+        self._pending_graph.add(f)
+        if ext.estimated and cfg.hold_gps_poses and self._converging():
+            self._held[key] = kstamp
+            while len(self._held) > cfg.hold_max_poses:
+                del self._held[next(iter(self._held))]
+            self._c["held_max"] = max(self._c["held_max"], len(self._held))
+        self._c["gps_used"] += 1
+        if math.isfinite(nis):
+            self._gps_nis.append(nis)
+        self._last_gps_ok = fix.stamp_ns
+
+    # ------------------------------------------------------------------ initialization
+    def _set_extrinsic(self, R_E_V: F64, p_E_V: F64, yaw_sigma: float) -> None:
+        cfg = self.config
+        y, p, r = ypr_from_rot(R_E_V)
+        est = cfg.estimates_yaw
+        self._ext = _Extrinsic(float(y), float(p), float(r), np.asarray(p_E_V, dtype=np.float64),
+                               est, float(yaw_sigma) if est else float("nan"))
+        if est:
+            s = max(float(yaw_sigma), 1e-4)
+            self._ext.yaw_sigma = s
+            self._pending_values.insert(YAW_KEY, np.array([float(y)]))
+            self._pending_graph.add(gtsam.PriorFactorVector(
+                YAW_KEY, np.array([float(y)]), gtsam.noiseModel.Isotropic.Sigma(1, s)))
+            C = np.zeros((7, 7))
+            C[:6, :6] = self._cov[:6, :6]
+            C[6, 6] = s**2
+            self._cov = C
+
+    def _init_from_truth(self, stamp_ns: int) -> None:
+        """Start from the true extrinsic perturbed by ``init_*_error_deg`` (Sec. V-A)."""
+        cfg = self.config
+        assert self._truth is not None
+        R_true, p_true = self._truth
+        err = np.radians([cfg.init_yaw_error_deg or 0.0, cfg.init_pitch_error_deg or 0.0,
+                          cfg.init_roll_error_deg or 0.0])
+        ypr = np.array(ypr_from_rot(R_true)) + err
+        self._set_extrinsic(rot_from_ypr(*ypr), p_true,
+                            math.radians(cfg.init_perturbed_sigma_deg))
+        self._init_stamp = stamp_ns
+        self._init_info = {"method": "truth+perturbation", "stamp_ns": int(stamp_ns),
+                           "yaw_deg": math.degrees(ypr[0]), "pitch_deg": math.degrees(ypr[1]),
+                           "roll_deg": math.degrees(ypr[2]),
+                           "error_deg": np.degrees(err).tolist()}
+
+    def _init_from_alignment(self, sol: GpsAlignment) -> None:
+        """Initialize from the shared SE(3)/4-DoF alignment (pitch, roll, p_E_V then fixed)."""
+        C = sol.covariance
+        self._set_extrinsic(sol.R_E_V, sol.p_E_V, yaw_sigma_of_rotation_cov(sol.R_E_V, C[:3, :3]))
+        self._init_stamp = sol.stamp_ns
+        assert self._ext is not None
+        self._init_info = {"method": f"alignment-{sol.mode.value}", "stamp_ns": sol.stamp_ns,
+                           "fixes": sol.n, "distance_m": sol.distance_m, "rmse_m": sol.rmse_m,
+                           "yaw_deg": math.degrees(self._ext.yaw),
+                           "pitch_deg": math.degrees(self._ext.pitch),
+                           "roll_deg": math.degrees(self._ext.roll),
+                           "sigma_deg": np.degrees(np.sqrt(np.diag(C[:3, :3]))).tolist(),
+                           "sigma_p_E_V_m": np.sqrt(np.diag(C[3:, 3:])).tolist()}
+
+    # ------------------------------------------------------------------ outputs
+    def _record_extrinsic(self, stamp: int) -> None:
+        ext = self._ext
+        if ext is None:
+            return
+        s = ext.yaw_sigma if ext.estimated else float("nan")
+        self._history.append(ExtrinsicSample(stamp, wrap_angle(ext.yaw), ext.pitch, ext.roll,
+                                             s, float("nan"), float("nan")))
+
+    def _make_estimate(self, stamp: int) -> Estimate:
+        assert self._pose is not None
+        R_V_O = self._pose.rotation().matrix()
+        p_V_O = np.asarray(self._pose.translation(), dtype=np.float64)
+        ext = self._ext
+        if ext is None:
+            T = np.eye(4)
+            T[:3, :3] = R_V_O
+            T[:3, 3] = p_V_O
+            C6 = self._cov[:6, :6]
+            return Estimate(stamp, T, 0.5 * (C6 + C6.T), status=EstimateStatus.VWO_ONLY,
+                            frame="V")
+        T, J = pose_in_E(R_V_O, p_V_O, ext.R_E_V, ext.p_E_V)
+        cov = J @ self._cov @ J.T if self._cov.shape[0] == 7 else self._cov[:6, :6]
+        status = EstimateStatus.GPS_ALIGNED
+        if self._degraded_now:
+            status = EstimateStatus.DEGRADED
+        elif self.config.fuses_gps:
+            ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp
+            if ref is not None and (stamp - ref) * 1e-9 > self.config.gps_degraded_after_s:
+                status = EstimateStatus.DEGRADED
+        return Estimate(stamp, T, 0.5 * (cov + cov.T), yaw_E_V_rad=wrap_angle(ext.yaw),
+                        yaw_sigma_rad=ext.yaw_sigma if ext.estimated else float("nan"),
+                        status=status, frame="E")

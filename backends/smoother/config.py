@@ -1,0 +1,211 @@
+"""Tuning of the GTSAM fixed-lag smoother back-end: one frozen dataclass, validated when built."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from backends.base import ExtrinsicParam, Variant
+from gpsvwo.errors import ConfigError
+
+__all__ = ["SmootherConfig"]
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"smoother.{key}: {msg}")
+
+
+@dataclass(frozen=True)
+class SmootherConfig:
+    """Options of :class:`backends.smoother.SmootherBackend` (tuning only; calibration apart).
+
+    Attributes:
+        variant: how GPS is used (paper Sec. V): ``vwo``, ``gps-vwo-fixed`` or ``gps-vwo``.
+        extrinsic: the part of ``R_E_V`` estimated online; only ``yaw`` is supported (the
+            issue's 1-DoF variable; pitch, roll and ``p_E_V`` stay at the initialization).
+        lag_s: the fixed lag: keyframes older than the newest by more than this are
+            marginalized, s (default 1.1 s: the MSCKF's 11-clone window at 10 Hz).
+        hold_gps_poses: while the yaw is estimated and not converged (sigma above
+            ``converged_yaw_sigma_deg``), the keyframes that carry a GPS factor are kept in
+            the smoother (their timestamps refreshed, like the yaw's), so that those factors
+            are relinearized as the yaw moves instead of being marginalized at a wrong yaw:
+            with a plain 1.1 s lag a 120° start locks 20° off with a 2° sigma. The other
+            keyframes are marginalized at the lag as usual.
+        hold_max_poses: at most this many held keyframes (the oldest are released first).
+        smoother: ``incremental`` (``IncrementalFixedLagSmoother``: iSAM2) or ``batch``
+            (``BatchFixedLagSmoother``: Levenberg-Marquardt over the window at every update).
+        factorization: iSAM2's ``QR`` (default; Cholesky was seen to fail with
+            ``IndeterminantLinearSystem`` after minutes of data) or ``CHOLESKY``.
+        relinearize_threshold: iSAM2 relinearizes a variable whose update exceeds this
+            (rad / m, applied to every tangent component).
+        relinearize_skip: iSAM2 checks for relinearization every this many updates.
+        extra_iterations: at most this many additional iSAM2 updates (no new factors: a
+            relinearization and a Gauss-Newton step each) after a keyframe's update while the
+            yaw is not converged; they stop when the yaw moves less than 0.01°.
+        converged_yaw_sigma_deg: the yaw counts as converged below this sigma, deg ...
+        converged_yaw_step_deg: ... and when the last keyframe moved it less than this, deg.
+        batch_max_iterations: Levenberg-Marquardt iterations of the batch smoother.
+        init_min_fixes: GPS fixes K collected before the V→E alignment (shared initializer).
+        init_min_distance_m: distance D the antenna must have travelled in V before it, m.
+        init_alignment: ``se3``, ``4dof`` or ``auto`` (see ``backends.common.gps_init``).
+        init_max_tilt_sigma_deg: ``auto`` keeps the SE(3) tilt only below this sigma, deg.
+        init_tilt_sigma_deg: pitch/roll sigma after a 4-DoF alignment (reported only), deg.
+        init_yaw_error_deg: start the extrinsic from the TRUE ``R_E_V`` (backend argument
+            ``initial_extrinsic``) with this yaw perturbation (paper Sec. V-A), deg; ``None``:
+            no perturbation. Any of the three set selects the truth start.
+        init_pitch_error_deg: as ``init_yaw_error_deg`` for pitch (held fixed: the smoother
+            estimates the yaw only).
+        init_roll_error_deg: as ``init_yaw_error_deg`` for roll (held fixed).
+        init_perturbed_sigma_deg: prior 1-sigma of the yaw after a truth start, deg
+            (default 180/√3: the std of a uniform error on [-180, 180]).
+        init_pose_sigma_rad: prior 1-sigma of the attitude of the first keyframe (V = O), rad.
+        init_pose_sigma_m: prior 1-sigma of its position, m.
+        wheel_cov_floor: eigenvalue floor of a wheel delta's 6×6 covariance (rad², m²): keeps a
+            zero or singular covariance (identical stamps, a still vehicle) invertible.
+        wheel_cov_scale: multiplies every wheel delta's covariance.
+        planar_sigma_rad: soft planar-motion prior (``None``: off): every keyframe's roll and
+            pitch in V are pulled to 0 with this 1-sigma, rad (flat-ground assumption, V is
+            z-up at start).
+        planar_sigma_m: the same prior pulls every keyframe's height in V to 0, m.
+        gps_covariance: ``fix`` (``covariance_enu``; the config when not finite/PD) or
+            ``config``.
+        gps_sigma_m: (east, north, up) 1-sigma used when the covariance comes from the
+            config, m.
+        gps_robust: robust loss of the GPS factors: ``none``, ``huber`` or ``cauchy``.
+        gps_robust_k: its threshold, in sigmas of the whitened residual.
+        gps_chi2_prob: chi² gate probability at insertion (3 dof), against the cached joint
+            marginal of the pose and the yaw; a rejected fix is not added. 1.0 disables it.
+        gps_gate_nonlinearity: the gate is suspended while the yaw's second-order term at
+            3 sigma, ``½ (3 σ_yaw)² |p_V_G|``, exceeds this many GPS sigmas (as the MSCKF).
+        gps_second_order: add the covariance of the yaw's second-order term at insertion to
+            the GPS noise (``factors.yaw_second_order_cov``) while the yaw is uncertain.
+        gps_degraded_after_s: status DEGRADED after this long without an accepted fix, s.
+        pixel_sigma_px: 1-sigma of a feature observation on the undistorted image, px.
+        smart_min_observations: fewest keyframes a track must be seen in to become a factor.
+        smart_rank_tolerance: ``SmartProjectionParams.setRankTolerance`` (triangulation).
+        smart_outlier_px: ``setDynamicOutlierRejectionThreshold``: a triangulated point
+            whose reprojection error exceeds this is dropped, px.
+        smart_refine: refine each DLT triangulation by Gauss-Newton (``setEnableEPI``);
+            the outlier test then uses the refined point.
+        smart_max_distance_m: ``setLandmarkDistanceThreshold``: farther points are dropped, m.
+        max_features_per_keyframe: longest tracks first; the others wait or are dropped.
+        marginal_covariance: compute the joint marginal of the newest pose (and the yaw) at
+            every keyframe (``Estimate.covariance``, the yaw sigma and the GPS gate); off, the
+            last one is reused (faster, but the gate then uses stale sigmas).
+        max_recoveries: after this many smoother resets the run goes on dead-reckoning.
+    """
+
+    variant: Variant = Variant.GPS_VWO
+    extrinsic: ExtrinsicParam = ExtrinsicParam.YAW
+    lag_s: float = 1.1
+    hold_gps_poses: bool = True
+    hold_max_poses: int = 200
+    smoother: Literal["incremental", "batch"] = "incremental"
+    factorization: Literal["QR", "CHOLESKY"] = "QR"
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1
+    extra_iterations: int = 3
+    converged_yaw_sigma_deg: float = 5.0
+    converged_yaw_step_deg: float = 0.1
+    batch_max_iterations: int = 10
+    init_min_fixes: int = 10
+    init_min_distance_m: float = 20.0
+    init_alignment: Literal["se3", "4dof", "auto"] = "auto"
+    init_max_tilt_sigma_deg: float = 3.0
+    init_tilt_sigma_deg: float = 2.0
+    init_yaw_error_deg: float | None = None
+    init_pitch_error_deg: float | None = None
+    init_roll_error_deg: float | None = None
+    init_perturbed_sigma_deg: float = 180.0 / math.sqrt(3.0)
+    init_pose_sigma_rad: float = 1e-6
+    init_pose_sigma_m: float = 1e-6
+    wheel_cov_floor: float = 1e-12
+    wheel_cov_scale: float = 1.0
+    planar_sigma_rad: float | None = None
+    planar_sigma_m: float = 0.05
+    gps_covariance: Literal["fix", "config"] = "fix"
+    gps_sigma_m: tuple[float, float, float] = (1.0, 1.0, 2.0)
+    gps_robust: Literal["none", "huber", "cauchy"] = "huber"
+    gps_robust_k: float = 2.5
+    gps_chi2_prob: float = 0.95
+    gps_gate_nonlinearity: float = 1.0
+    gps_second_order: bool = True
+    gps_degraded_after_s: float = 10.0
+    pixel_sigma_px: float = 1.0
+    smart_min_observations: int = 3
+    smart_rank_tolerance: float = 1.0
+    smart_outlier_px: float = 10.0
+    smart_refine: bool = False
+    smart_max_distance_m: float = 150.0
+    max_features_per_keyframe: int = 100
+    marginal_covariance: bool = True
+    max_recoveries: int = 50
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.variant, Variant), "variant",
+               f"must be one of {[v.value for v in Variant]}, got {self.variant!r}")
+        _check(isinstance(self.extrinsic, ExtrinsicParam), "extrinsic",
+               f"must be one of {[v.value for v in ExtrinsicParam]}, got {self.extrinsic!r}")
+        _check(self.extrinsic is ExtrinsicParam.YAW, "extrinsic",
+               f"the smoother estimates the yaw only (issue 6), got {self.extrinsic.value!r}; "
+               "use the msckf back-end for pitch, roll or 3dof")
+        _check(self.smoother in ("incremental", "batch"), "smoother",
+               f"must be 'incremental' or 'batch', got {self.smoother!r}")
+        _check(self.factorization in ("QR", "CHOLESKY"), "factorization",
+               f"must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
+        _check(self.init_alignment in ("se3", "4dof", "auto"), "init_alignment",
+               f"must be one of ['se3', '4dof', 'auto'], got {self.init_alignment!r}")
+        _check(self.gps_covariance in ("fix", "config"), "gps_covariance",
+               f"must be one of ['fix', 'config'], got {self.gps_covariance!r}")
+        _check(self.gps_robust in ("none", "huber", "cauchy"), "gps_robust",
+               f"must be one of ['none', 'huber', 'cauchy'], got {self.gps_robust!r}")
+        for k in ("lag_s", "relinearize_threshold", "converged_yaw_sigma_deg",
+                  "converged_yaw_step_deg",
+                  "init_max_tilt_sigma_deg", "init_tilt_sigma_deg", "init_perturbed_sigma_deg",
+                  "init_pose_sigma_rad", "init_pose_sigma_m", "wheel_cov_floor",
+                  "wheel_cov_scale", "planar_sigma_m", "gps_robust_k",
+                  "gps_gate_nonlinearity", "gps_degraded_after_s", "pixel_sigma_px",
+                  "smart_rank_tolerance", "smart_outlier_px", "smart_max_distance_m"):
+            v = getattr(self, k)
+            _check(isinstance(v, int | float) and math.isfinite(v) and v > 0, k,
+                   f"must be finite and > 0, got {v!r}")
+        _check(self.planar_sigma_rad is None or (math.isfinite(self.planar_sigma_rad)
+                                                 and self.planar_sigma_rad > 0),
+               "planar_sigma_rad", f"must be None or > 0, got {self.planar_sigma_rad}")
+        for k in ("init_yaw_error_deg", "init_pitch_error_deg", "init_roll_error_deg"):
+            v = getattr(self, k)
+            _check(v is None or (math.isfinite(v) and abs(v) <= 180.0), k,
+                   f"must be None or within [-180, 180] deg, got {v}")
+        _check(len(self.gps_sigma_m) == 3 and all(math.isfinite(s) and s > 0
+                                                  for s in self.gps_sigma_m),
+               "gps_sigma_m", f"must be three finite values > 0, got {self.gps_sigma_m}")
+        _check(0.0 < self.gps_chi2_prob <= 1.0, "gps_chi2_prob",
+               f"must be in (0, 1], got {self.gps_chi2_prob}")
+        _check(self.init_min_fixes >= 3, "init_min_fixes",
+               f"must be >= 3 (an alignment needs 3 points), got {self.init_min_fixes}")
+        _check(math.isfinite(self.init_min_distance_m) and self.init_min_distance_m >= 0,
+               "init_min_distance_m", f"must be >= 0, got {self.init_min_distance_m}")
+        for k, lo in (("relinearize_skip", 1), ("extra_iterations", 0),
+                      ("batch_max_iterations", 1), ("smart_min_observations", 2),
+                      ("max_features_per_keyframe", 1), ("max_recoveries", 0),
+                      ("hold_max_poses", 1)):
+            v = getattr(self, k)
+            _check(isinstance(v, int) and v >= lo, k, f"must be an integer >= {lo}, got {v!r}")
+
+    @property
+    def perturbed_start(self) -> bool:
+        """Whether the extrinsic starts from the true one plus a perturbation (Sec. V-A)."""
+        return any(v is not None for v in (self.init_yaw_error_deg, self.init_pitch_error_deg,
+                                           self.init_roll_error_deg))
+
+    @property
+    def fuses_gps(self) -> bool:
+        """Whether GPS fixes become factors after the initialization."""
+        return self.variant is not Variant.VWO
+
+    @property
+    def estimates_yaw(self) -> bool:
+        """Whether the yaw is a variable of the graph (``gps-vwo``)."""
+        return self.variant is Variant.GPS_VWO

@@ -1,0 +1,313 @@
+"""The smoother's measurement models: pure functions with analytic Jacobians, and their factors.
+
+Conventions (docs/conventions.md): GTSAM's ``Pose3`` right perturbation ``T = T̂ Exp(ξ)``,
+``ξ = (δθ, δρ)``, so ``R = R̂ Exp(δθ)`` and ``p = p̂ + R̂ δρ`` to first order; a wheel delta
+perturbs the same way (``frontend.events.WheelDelta``). GTSAM factors return the error
+``e = h(x) - z`` (the MSCKF's residual is ``z - h``), and Jacobians are ``H_e_D_x = ∂e/∂δx``.
+The yaw is a 1-D ``Vector`` value (additive: ``yaw = ŷ + δ``), wrapped to (-π, π] on output.
+
+Only :func:`gps_yaw_factor` is a Python ``CustomFactor`` (about 100× the cost of a built-in
+factor, gtsam #875): the GPS fix with the yaw as a variable. With a constant yaw the fix is
+a built-in ``GPSFactorArm`` in V (:func:`gps_fixed_factor`). Every Jacobian here is checked
+against :func:`gpsvwo.testing.numerical_jacobian` in ``tests/test_smoother.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+__all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gps_fixed_factor",
+           "gps_yaw_error", "gps_yaw_factor", "pose_in_E", "robust_noise", "rot_pr",
+           "wrap_angle", "yaw_second_order_cov", "yaw_sigma_of_rotation_cov"]
+
+_EZ = np.array([0.0, 0.0, 1.0])
+
+
+def _skew(v: F64) -> F64:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` wrapped to (-π, π], rad."""
+    return float(math.pi - (math.pi - a) % (2.0 * math.pi))
+
+
+def rot_pr(pitch: float, roll: float) -> F64:
+    """``Ry(pitch) Rx(roll)``, (3, 3): the constant part of ``R_E_V = Rz(yaw) Ry Rx`` (eq. 7)."""
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cr, sr = math.cos(roll), math.sin(roll)
+    return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
+
+
+def _rz(yaw: float) -> F64:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def antenna_in_keyframe(R_Ok_Og: F64, p_Ok_Og: F64, p_O_G: F64) -> tuple[F64, F64]:
+    """The antenna at the fix's stamp, in the keyframe's O: ``v = Δp + ΔR p_O_G``.
+
+    The fix is placed at its own stamp by the front-end's delta from the keyframe (paper
+    footnote 1; the MSCKF does the same). With ``Δ = Δ̂ Exp(ξ)``:
+    ``∂v/∂δθ = -ΔR [p_O_G]×``, ``∂v/∂δρ = ΔR``.
+
+    Args:
+        R_Ok_Og: (3, 3) rotation of the keyframe→fix delta.
+        p_Ok_Og: (3,) its translation, m.
+        p_O_G: (3,) antenna lever arm in O, m.
+
+    Returns:
+        ``v`` (3,) m, and ``H_v_D_delta`` (3, 6).
+    """
+    v = p_Ok_Og + R_Ok_Og @ p_O_G
+    H = np.empty((3, 6))
+    H[:, :3] = -R_Ok_Og @ _skew(p_O_G)
+    H[:, 3:] = R_Ok_Og
+    return v, H
+
+
+@dataclass(frozen=True, eq=False)
+class GpsYawError:
+    """Error of a GPS fix against the pose of its keyframe and the extrinsic yaw (eq. 6).
+
+    Attributes:
+        e: (3,) ``h - z_E``, m.
+        p_V_G: (3,) predicted antenna position in V, m.
+        H_e_D_pose: (3, 6) w.r.t. the keyframe pose's ``ξ = (δθ, δρ)``.
+        H_e_D_yaw: (3, 1) w.r.t. the yaw, m/rad.
+        H_e_D_v: (3, 3) w.r.t. the antenna position ``v`` in the keyframe's O (the delta's
+            noise enters through ``H_e_D_v @ H_v_D_delta``).
+    """
+
+    e: F64
+    p_V_G: F64
+    H_e_D_pose: F64
+    H_e_D_yaw: F64
+    H_e_D_v: F64
+
+
+def gps_yaw_error(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, yaw: float,
+                  R_pr: F64, p_E_V: F64) -> GpsYawError:
+    """GPS antenna in E at the fix's stamp, with the yaw of ``R_E_V`` as a variable.
+
+    ``h = p_E_V + R_E_V(yaw) (p_V_Ok + R_V_Ok v)``, ``R_E_V = Rz(yaw) Ry(pitch) Rx(roll)``
+    (eqs. 6-7; pitch, roll and ``p_E_V`` fixed at the initialization). Jacobians of
+    ``e = h - z``:
+
+    * ``∂e/∂δθ = -R_E_Ok [v]×``, ``∂e/∂δρ = R_E_Ok`` (eq. 11, GTSAM's pose tangent);
+    * ``∂e/∂yaw = e_z × (R_E_V p_V_G)`` (eq. 13: ``Rz'(α) Ry Rx p_V_G``);
+    * ``∂e/∂v = R_E_Ok``.
+
+    Args:
+        z_E: (3,) the fix in E, m.
+        R_V_Ok: (3, 3) attitude of the keyframe in V.
+        p_V_Ok: (3,) its position in V, m.
+        v_Ok_G: (3,) antenna at the fix's stamp in the keyframe's O
+            (:func:`antenna_in_keyframe`), m.
+        yaw: extrinsic yaw, rad.
+        R_pr: (3, 3) ``Ry(pitch) Rx(roll)`` (:func:`rot_pr`).
+        p_E_V: (3,) extrinsic translation, m.
+
+    Returns:
+        the :class:`GpsYawError`.
+    """
+    e, p_V_G, H_pose, H_yaw, R_E_Ok = _gps_yaw(z_E, R_V_Ok, p_V_Ok, v_Ok_G, yaw, R_pr, p_E_V)
+    return GpsYawError(e, p_V_G, H_pose, H_yaw, R_E_Ok)
+
+
+def _gps_yaw(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v: F64, yaw: float, R_pr: F64,
+             p_E_V: F64) -> tuple[F64, F64, F64, F64, F64]:
+    """:func:`gps_yaw_error`'s arithmetic (the custom factor's hot path, no dataclass)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    R_E_V = np.array(((c * R_pr[0, 0] - s * R_pr[1, 0], c * R_pr[0, 1] - s * R_pr[1, 1],
+                       c * R_pr[0, 2] - s * R_pr[1, 2]),
+                      (s * R_pr[0, 0] + c * R_pr[1, 0], s * R_pr[0, 1] + c * R_pr[1, 1],
+                       s * R_pr[0, 2] + c * R_pr[1, 2]),
+                      (R_pr[2, 0], R_pr[2, 1], R_pr[2, 2])))
+    p_V_G = p_V_Ok + R_V_Ok @ v
+    q = R_E_V @ p_V_G
+    R_E_Ok = R_E_V @ R_V_Ok
+    H_pose = np.empty((3, 6))
+    H_pose[:, :3] = R_E_Ok @ np.array(((0.0, v[2], -v[1]), (-v[2], 0.0, v[0]),
+                                        (v[1], -v[0], 0.0)))        # -R_E_Ok [v]×
+    H_pose[:, 3:] = R_E_Ok
+    H_yaw = np.array(((-q[1],), (q[0],), (0.0,)))
+    return p_E_V + q - z_E, p_V_G, H_pose, H_yaw, R_E_Ok
+
+
+def yaw_second_order_cov(R_E_V: F64, p_V_G: F64, sigma_yaw: float) -> F64:
+    """Covariance of the GPS model's second-order term in the yaw error.
+
+    ``h(ŷ + δ) = Rz(δ) q`` with ``q = R_E_V p_V_G``: the second-order part is
+    ``½ δ² [e_z]×² q = -½ δ² (q_x, q_y, 0)``. With ``δ ~ N(0, σ²)``, ``Var(δ²) = 2σ⁴``, so
+    its covariance is ``½ σ⁴ u uᵀ``, ``u = (q_x, q_y, 0)`` (the MSCKF's Gaussian
+    second-order term for the 1-DoF yaw). Added to a fix's noise at insertion, it keeps an
+    uncertain yaw's linearization error from being taken for information.
+
+    Args:
+        R_E_V: (3, 3) current extrinsic rotation.
+        p_V_G: (3,) antenna in V, m.
+        sigma_yaw: yaw 1-sigma, rad.
+
+    Returns:
+        (3, 3) covariance, m².
+    """
+    q = R_E_V @ p_V_G
+    u = np.array([q[0], q[1], 0.0])
+    return 0.5 * sigma_yaw**4 * np.outer(u, u)
+
+
+def yaw_sigma_of_rotation_cov(R_E_V: F64, cov_theta: F64) -> float:
+    """1-sigma of the yaw of ``R_E_V = Rz Ry Rx`` from its right-perturbation covariance.
+
+    ``R(ypr + δ) = R Exp(A δ)`` with ``A = [(Ry Rx)ᵀ e_z, Rxᵀ e_y, e_x]``, so
+    ``δ = A⁻¹ δθ`` and ``σ_yaw² = (A⁻¹ C A⁻ᵀ)₀₀``.
+
+    Args:
+        R_E_V: (3, 3) rotation.
+        cov_theta: (3, 3) covariance of ``δθ`` (``R = R̂ Exp(δθ)``), rad².
+
+    Returns:
+        the yaw sigma, rad.
+    """
+    pitch = math.atan2(-R_E_V[2, 0], math.hypot(R_E_V[0, 0], R_E_V[1, 0]))
+    roll = math.atan2(R_E_V[2, 1], R_E_V[2, 2])
+    R_pr = rot_pr(pitch, roll)
+    cr, sr = math.cos(roll), math.sin(roll)
+    A = np.column_stack((R_pr.T @ _EZ, [0.0, cr, -sr], [1.0, 0.0, 0.0]))
+    row = np.linalg.solve(A.T, np.array([1.0, 0.0, 0.0]))    # first row of A⁻¹
+    return math.sqrt(max(float(row @ cov_theta @ row), 0.0))
+
+
+def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64) -> tuple[F64, F64]:
+    """Pose of O in E and its Jacobian w.r.t. the pose tangent and the yaw.
+
+    ``T_E_O = T_E_V T_V_O``. A yaw change rotates V about E's up axis through V's origin:
+    ``R_E_V(ŷ + δ) = R_E_V Exp(a δ)``, ``a = R_E_Vᵀ e_z``, so
+    ``T_E_O = T̂_E_O Exp(ξ + Ad(T_V_O⁻¹) [a; 0] δ)``:
+    ``∂ξ_E/∂ξ = I₆``, ``∂ξ_E/∂δ = [R_V_Oᵀ a; -R_V_Oᵀ [p_V_O]× a]``.
+
+    Args:
+        R_V_O: (3, 3) attitude in V.
+        p_V_O: (3,) position in V, m.
+        R_E_V: (3, 3) extrinsic rotation.
+        p_E_V: (3,) extrinsic translation, m.
+
+    Returns:
+        ``T_E_O`` (4, 4) and ``H_xi_D_x`` (6, 7) for ``x = (ξ, δyaw)``.
+    """
+    T = np.eye(4)
+    T[:3, :3] = R_E_V @ R_V_O
+    T[:3, 3] = p_E_V + R_E_V @ p_V_O
+    a = R_E_V.T @ _EZ
+    J = np.zeros((6, 7))
+    J[:, :6] = np.eye(6)
+    J[:3, 6] = R_V_O.T @ a
+    J[3:, 6] = -R_V_O.T @ np.cross(p_V_O, a)
+    return T, J
+
+
+def floor_covariance(S: F64, floor: float) -> F64:
+    """``S`` symmetrized, with its eigenvalues clipped from below at ``floor``.
+
+    Guards a zero or singular covariance (identical stamps, a still vehicle, a degenerate
+    preintegration) before it becomes a noise model.
+
+    Args:
+        S: (n, n) covariance.
+        floor: smallest eigenvalue allowed (> 0).
+
+    Returns:
+        (n, n) positive-definite covariance.
+    """
+    S = np.asarray(S, dtype=np.float64)
+    S = 0.5 * (S + S.T)
+    if not np.all(np.isfinite(S)):
+        return np.eye(S.shape[0]) * max(floor, 1.0)
+    try:                                   # all eigenvalues above the floor: keep S as it is
+        np.linalg.cholesky(S - floor * np.eye(S.shape[0]))
+        return S
+    except np.linalg.LinAlgError:
+        pass
+    w, V = np.linalg.eigh(S)
+    if w[0] >= floor:
+        return S
+    w = np.maximum(w, floor)
+    return np.asarray((V * w) @ V.T, dtype=np.float64)
+
+
+def robust_noise(base: Any, kind: str, k: float) -> Any:
+    """``base`` wrapped in a Huber or Cauchy m-estimator (``kind`` ``none`` returns it)."""
+    if kind == "none":
+        return base
+    est = (gtsam.noiseModel.mEstimator.Huber.Create(k) if kind == "huber"
+           else gtsam.noiseModel.mEstimator.Cauchy.Create(k))
+    return gtsam.noiseModel.Robust.Create(est, base)
+
+
+def gps_yaw_factor(pose_key: int, yaw_key: int, z_E: F64, v_Ok_G: F64, R_pr: F64,
+                   p_E_V: F64, noise: Any) -> Any:
+    """The GPS fix as a ``CustomFactor`` on (keyframe pose, yaw): :func:`gps_yaw_error`.
+
+    Args:
+        pose_key: key of the keyframe's ``Pose3`` (O in V).
+        yaw_key: key of the yaw (1-D ``Vector``).
+        z_E: (3,) the fix in E, m.
+        v_Ok_G: (3,) antenna at the fix's stamp in the keyframe's O, m.
+        R_pr: (3, 3) ``Ry(pitch) Rx(roll)`` of ``R_E_V``.
+        p_E_V: (3,) extrinsic translation, m.
+        noise: the noise model (3-D; robust or not).
+
+    Returns:
+        a ``gtsam.CustomFactor``.
+    """
+    z = np.array(z_E, dtype=np.float64)
+    v = np.array(v_Ok_G, dtype=np.float64)
+    R = np.array(R_pr, dtype=np.float64)
+    t = np.array(p_E_V, dtype=np.float64)
+
+    def error(this: Any, values: Any, H: Any) -> F64:
+        pose = values.atPose3(pose_key)
+        e, _, H_pose, H_yaw, _ = _gps_yaw(z, pose.rotation().matrix(), pose.translation(), v,
+                                          float(values.atVector(yaw_key)[0]), R, t)
+        if H is not None:
+            H[0] = H_pose
+            H[1] = H_yaw
+        return e
+
+    return gtsam.CustomFactor(noise, [pose_key, yaw_key], error)
+
+
+def gps_fixed_factor(pose_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64, p_E_V: F64,
+                     cov_E: F64, robust: str, k: float) -> Any:
+    """The GPS fix with a constant extrinsic: the built-in ``GPSFactorArm`` in V.
+
+    ``p_V_Ok + R_V_Ok v = R_E_Vᵀ (z_E - p_E_V)``, noise ``R_E_Vᵀ Σ_E R_E_V``: the same
+    error as :func:`gps_yaw_error` rotated into V, with no Python in the loop.
+
+    Args:
+        pose_key: key of the keyframe's ``Pose3``.
+        z_E: (3,) the fix in E, m.
+        v_Ok_G: (3,) antenna at the fix's stamp in the keyframe's O (the lever arm), m.
+        R_E_V: (3, 3) extrinsic rotation (constant).
+        p_E_V: (3,) extrinsic translation, m.
+        cov_E: (3, 3) noise of the fix in E (delta noise folded in), m².
+        robust: ``none``, ``huber`` or ``cauchy``.
+        k: the robust threshold.
+
+    Returns:
+        a ``gtsam.GPSFactorArm``.
+    """
+    z_V = R_E_V.T @ (np.asarray(z_E) - np.asarray(p_E_V))
+    cov_V = R_E_V.T @ cov_E @ R_E_V
+    noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov_V + cov_V.T)),
+                         robust, k)
+    return gtsam.GPSFactorArm(pose_key, z_V, np.asarray(v_Ok_G, dtype=np.float64), noise)

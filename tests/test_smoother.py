@@ -1,0 +1,419 @@
+"""The GTSAM fixed-lag smoother back-end: factor Jacobians, variants, convergence, failure guards.
+
+Scenario tests run on ``tests/msckf_synth.py``'s synthetic drives (independent of the
+simulator), the same data the MSCKF tests use, so the two back-ends are compared side by side.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import replace
+
+import gtsam
+import numpy as np
+import pytest
+from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
+
+from backends.base import Backend, ExtrinsicParam, Variant, get_backend
+from backends.msckf import MsckfBackend, MsckfConfig
+from backends.msckf.models import extrinsic_second_order_cov
+from backends.smoother import SmootherBackend, SmootherConfig
+from backends.smoother.backend import YAW_KEY, pose_key
+from backends.smoother.factors import (
+    antenna_in_keyframe,
+    floor_covariance,
+    gps_fixed_factor,
+    gps_yaw_error,
+    gps_yaw_factor,
+    pose_in_E,
+    rot_pr,
+    wrap_angle,
+    yaw_second_order_cov,
+    yaw_sigma_of_rotation_cov,
+)
+from frontend.events import GpsEvent, KeyframeEvent, WheelDelta
+from gpsvwo.alignment import align_se3
+from gpsvwo.config import from_dict
+from gpsvwo.errors import ConfigError
+from gpsvwo.geometry import (
+    rot_from_ypr,
+    se3_local,
+    se3_retract,
+    so3_exp,
+)
+from gpsvwo.testing import numerical_jacobian
+from gpsvwo.types import EstimateStatus
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_blas_thread() -> Iterator[None]:
+    """Small matrices: OpenBLAS threads only cost (see msckf_synth.single_threaded_blas)."""
+    with single_threaded_blas():
+        yield
+
+
+# --------------------------------------------------------------------------- helpers
+def T_of(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def run(drive: SynthDrive, cfg: SmootherConfig | MsckfConfig, truth: bool = True
+        ) -> tuple[Backend, list]:
+    cls = SmootherBackend if isinstance(cfg, SmootherConfig) else MsckfBackend
+    be = cls(drive.calibration, cfg, origin=drive.origin,  # type: ignore[arg-type]
+             initial_extrinsic=(drive.R_E_V, drive.p_E_V) if truth else None)
+    ests = []
+    for ev in drive.events:
+        e = be.process(ev)
+        if e is not None:
+            ests.append(e)
+    return be, ests
+
+
+def ate(drive: SynthDrive, ests: list) -> tuple[float, float]:
+    """(unaligned RMSE in E, SE(3)-aligned RMSE) of O over the keyframes estimated in E."""
+    P = np.array([e.T_E_O[:3, 3] for e in ests if e.frame == "E"])
+    T = np.array([drive.p_E_O[i] for i, e in enumerate(ests) if e.frame == "E"])
+    raw = float(np.sqrt(np.mean(np.sum((P - T) ** 2, axis=1))))
+    al = align_se3(P, T)
+    return raw, float(np.sqrt(np.mean(np.sum((al.apply(P) - T) ** 2, axis=1))))
+
+
+def yaw_error_deg(be: Backend, drive: SynthDrive) -> float:
+    h = be.extrinsic_history()[-1]
+    return (math.degrees(h.yaw_rad) - drive.config.yaw0_deg + 180.0) % 360.0 - 180.0
+
+
+# --------------------------------------------------------------------------- config
+def test_config_validates_and_loads_from_dict():
+    cfg = from_dict(SmootherConfig, {"variant": "gps-vwo-fixed", "lag_s": 3.0,
+                                     "smoother": "batch", "gps_robust": "cauchy"})
+    assert cfg.variant is Variant.GPS_VWO_FIXED and cfg.lag_s == 3.0 and not cfg.estimates_yaw
+    for bad in ({"extrinsic": "pitch"}, {"extrinsic": "3dof"}, {"lag_s": 0.0},
+                {"smoother": "lm"}, {"gps_robust": "tukey"}, {"gps_chi2_prob": 0.0},
+                {"init_yaw_error_deg": 200.0}, {"planar_sigma_rad": -1.0},
+                {"smart_min_observations": 1}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            from_dict(SmootherConfig, bad)
+    with pytest.raises(ConfigError, match="pitch"):
+        replace(SmootherConfig(), extrinsic=ExtrinsicParam.PITCH)
+
+
+def test_registered_lazily_and_wired_into_the_run_config():
+    be = get_backend("smoother")(make_drive(SynthConfig(duration_s=1.0)).calibration)
+    assert isinstance(be, Backend) and isinstance(be, SmootherBackend)
+    code = ("import sys, gpsvwo.run_config as r, backends.base as b; "
+            "assert r.Config().smoother.lag_s > 0; assert 'smoother' in b.available(); "
+            "assert 'gtsam' not in sys.modules, 'gtsam imported at start-up'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_cli_overrides_reach_the_smoother_section():
+    import argparse
+
+    from gpsvwo.run_command import add_arguments, build_config
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    args = p.parse_args(["DS", "--out", "X", "--backend", "smoother", "--variant", "vwo",
+                         "--init-yaw-error-deg", "30"])
+    cfg = build_config(args)
+    assert cfg.backend == "smoother" and cfg.smoother.variant is Variant.VWO
+    assert cfg.smoother.init_yaw_error_deg == 30.0
+    with pytest.raises(ConfigError, match="yaw only"):
+        build_config(p.parse_args(["DS", "--out", "X", "--backend", "smoother",
+                                   "--extrinsic", "pitch"]))
+
+
+def test_perturbed_start_without_truth_fails_clearly():
+    cal = make_drive(SynthConfig(duration_s=1.0)).calibration
+    with pytest.raises(ConfigError, match="initial_extrinsic"):
+        SmootherBackend(cal, SmootherConfig(init_yaw_error_deg=10.0))
+
+
+# --------------------------------------------------------------------------- factors
+def _check_gps_yaw_error(rng: np.random.Generator) -> None:
+    T = T_of(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 20.0)
+    v = rng.normal(size=3)
+    yaw, pitch, roll = rng.uniform(-math.pi, math.pi), *rng.normal(size=2) * 0.1
+    R_pr, p_E_V, z = rot_pr(pitch, roll), rng.normal(size=3), rng.normal(size=3) * 10
+    np.testing.assert_allclose(R_pr, rot_from_ypr(0.0, pitch, roll), atol=1e-15)
+
+    def e(X: np.ndarray, y: float, w: np.ndarray) -> np.ndarray:
+        return gps_yaw_error(z, X[:3, :3], X[:3, 3], w, y, R_pr, p_E_V).e
+
+    g = gps_yaw_error(z, T[:3, :3], T[:3, 3], v, yaw, R_pr, p_E_V)
+    h = p_E_V + rot_from_ypr(yaw, pitch, roll) @ (T[:3, 3] + T[:3, :3] @ v)
+    np.testing.assert_allclose(g.e, h - z, atol=1e-12)
+    Hp = numerical_jacobian(lambda X: e(X, yaw, v), T, retract=se3_retract)
+    Hy = numerical_jacobian(lambda y: e(T, y, v), yaw)
+    Hv = numerical_jacobian(lambda w: e(T, yaw, w), v)
+    np.testing.assert_allclose(g.H_e_D_pose, Hp, atol=1e-6)
+    np.testing.assert_allclose(g.H_e_D_yaw, Hy, atol=1e-6)
+    np.testing.assert_allclose(g.H_e_D_v, Hv, atol=1e-6)
+
+
+def test_gps_yaw_error_jacobians(seeded_rng):
+    for _ in range(5):
+        _check_gps_yaw_error(seeded_rng)
+
+
+def test_antenna_in_keyframe_jacobian(seeded_rng):
+    D = T_of(so3_exp(seeded_rng.normal(size=3) * 0.1), seeded_rng.normal(size=3))
+    p_O_G = np.array([-0.32, 0.0, 1.75])
+    v, H = antenna_in_keyframe(D[:3, :3], D[:3, 3], p_O_G)
+    np.testing.assert_allclose(v, D[:3, 3] + D[:3, :3] @ p_O_G)
+    Hn = numerical_jacobian(lambda X: antenna_in_keyframe(X[:3, :3], X[:3, 3], p_O_G)[0], D,
+                            retract=se3_retract)
+    np.testing.assert_allclose(H, Hn, atol=1e-7)
+
+
+def test_custom_factor_linearizes_to_the_analytic_jacobians(seeded_rng):
+    rng = seeded_rng
+    T = T_of(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 5.0)
+    v, z, p_E_V = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+    R_pr, yaw = rot_pr(0.02, -0.03), 0.4
+    f = gps_yaw_factor(1, 2, z, v, R_pr, p_E_V, gtsam.noiseModel.Unit.Create(3))
+    vals = gtsam.Values()
+    vals.insert(1, gtsam.Pose3(gtsam.Rot3(T[:3, :3]), T[:3, 3]))
+    vals.insert(2, np.array([yaw]))
+    A, b = f.linearize(vals).jacobian()
+    g = gps_yaw_error(z, T[:3, :3], T[:3, 3], v, yaw, R_pr, p_E_V)
+    np.testing.assert_allclose(A, np.hstack([g.H_e_D_pose, g.H_e_D_yaw]), atol=1e-12)
+    np.testing.assert_allclose(b, -g.e, atol=1e-12)
+    # the built-in constant-yaw factor is the same error, rotated into V
+    R_E_V = rot_from_ypr(yaw, 0.02, -0.03)
+    fa = gps_fixed_factor(1, z, v, R_E_V, p_E_V, np.eye(3), "none", 1.0)
+    np.testing.assert_allclose(fa.unwhitenedError(vals), R_E_V.T @ g.e, atol=1e-12)
+    Aa, _ = fa.linearize(vals).jacobian()
+    np.testing.assert_allclose(Aa, R_E_V.T @ g.H_e_D_pose, atol=1e-12)
+
+
+def test_pose_in_E_jacobian(seeded_rng):
+    rng = seeded_rng
+    R, p = so3_exp(rng.normal(size=3)), rng.normal(size=3) * 30.0
+    yaw, pitch, roll = 0.8, 0.03, -0.02
+    p_E_V = rng.normal(size=3)
+    T, J = pose_in_E(R, p, rot_from_ypr(yaw, pitch, roll), p_E_V)
+    Jp = numerical_jacobian(lambda X: pose_in_E(X[:3, :3], X[:3, 3],
+                                                rot_from_ypr(yaw, pitch, roll), p_E_V)[0],
+                            T_of(R, p), retract=se3_retract, local=se3_local)
+    Jy = numerical_jacobian(lambda y: pose_in_E(R, p, rot_from_ypr(y, pitch, roll), p_E_V)[0],
+                            yaw, local=se3_local)
+    np.testing.assert_allclose(J[:, :6], Jp, atol=1e-6)
+    np.testing.assert_allclose(J[:, 6:], Jy, atol=1e-6)
+
+
+def test_second_order_term_and_yaw_sigma(seeded_rng):
+    rng = seeded_rng
+    R_E_V, p_V_G, s = rot_from_ypr(0.3, 0.05, -0.02), rng.normal(size=3) * 20, 0.4
+    axis = (rot_from_ypr(0.0, 0.05, -0.02)).T @ np.array([0.0, 0.0, 1.0])
+    ref = extrinsic_second_order_cov(R_E_V, p_V_G, axis[:, None], np.array([[s * s]]))
+    # the MSCKF's general formula, with the yaw axis, has the same leading term
+    np.testing.assert_allclose(yaw_second_order_cov(R_E_V, p_V_G, s), ref, rtol=0.05,
+                               atol=1e-3 * np.abs(ref).max())
+    # the yaw sigma of a rotation covariance: Monte Carlo through the angles
+    C = np.diag([1e-4, 4e-4, 9e-4])
+    n = 20000
+    ys = [wrap_angle(math.atan2(M[1, 0], M[0, 0]) - 0.3) for M in
+          (R_E_V @ so3_exp(d) for d in rng.multivariate_normal(np.zeros(3), C, n))]
+    assert yaw_sigma_of_rotation_cov(R_E_V, C) == pytest.approx(np.std(ys), rel=0.03)
+
+
+def test_floor_covariance_makes_singular_covariances_usable():
+    C = floor_covariance(np.zeros((6, 6)), 1e-12)
+    assert np.all(np.linalg.eigvalsh(C) >= 1e-12 * 0.999)
+    S = np.diag([1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(floor_covariance(S, 1e-9), S)
+    assert wrap_angle(3 * math.pi) == pytest.approx(math.pi)
+    assert wrap_angle(-math.pi / 2 - 2 * math.pi) == pytest.approx(-math.pi / 2)
+
+
+# --------------------------------------------------------------------------- drives
+CITY = SynthConfig(duration_s=60.0, seed=7, landmarks_per_m=0.3, pixel_sigma_px=1.5,
+                   q_rot=(1e-4, 1e-4, 4e-5), q_pos=(4e-3, 4e-3, 4e-4))
+"""The MSCKF tests' city drive: ~500 m with turns, sparse landmarks, 1 m GPS noise."""
+
+
+@pytest.fixture(scope="module")
+def city() -> SynthDrive:
+    return make_drive(CITY)
+
+
+@pytest.fixture(scope="module")
+def city_runs(city: SynthDrive) -> dict[str, tuple[Backend, list]]:
+    s = SmootherConfig(pixel_sigma_px=CITY.pixel_sigma_px)
+    m = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px)
+    return {"smoother": run(city, s, truth=False), "msckf": run(city, m, truth=False),
+            "vwo": run(city, replace(s, variant=Variant.VWO), truth=False),
+            "fixed": run(city, replace(s, variant=Variant.GPS_VWO_FIXED), truth=False)}
+
+
+def test_ate_is_at_least_as_good_as_the_msckf(city, city_runs):
+    s_raw, s_al = ate(city, city_runs["smoother"][1])
+    m_raw, m_al = ate(city, city_runs["msckf"][1])
+    print(f"smoother ATE {s_raw:.3f} (aligned {s_al:.3f}); msckf {m_raw:.3f} ({m_al:.3f})")
+    assert s_al <= 1.1 * m_al and s_raw <= 1.1 * m_raw
+    be = city_runs["smoother"][0]
+    d = be.diagnostics()
+    assert d["smart_factors"] > 1000 and d["gps_used"] > 200 and not d["failures"]
+    assert abs(yaw_error_deg(be, city)) < 3.0 * math.degrees(be.extrinsic_history()[-1]
+                                                              .yaw_sigma_rad) + 0.2
+
+
+def test_variants_and_statuses(city, city_runs):
+    be, ests = city_runs["smoother"]
+    info = be.diagnostics()["init"]
+    assert info["method"].startswith("alignment") and info["fixes"] >= 10
+    assert ests[0].frame == "V" and ests[0].status is EstimateStatus.VWO_ONLY
+    assert ests[-1].frame == "E" and ests[-1].status is EstimateStatus.GPS_ALIGNED
+    assert np.isfinite(ests[-1].yaw_sigma_rad) and ests[-1].yaw_sigma_rad < math.radians(1)
+    for e in ests:
+        assert np.all(np.linalg.eigvalsh(e.covariance) > -1e-12)
+    vwo = city_runs["vwo"][0].diagnostics()
+    assert vwo["gps_used"] == 0 and vwo["gps_not_fused"] > 200
+    fixed = city_runs["fixed"][0].extrinsic_history()
+    assert all(np.isnan(h.yaw_sigma_rad) for h in fixed)
+    assert len({h.yaw_rad for h in fixed}) == 1                  # held constant
+    # GPS helps: fused beats VWO alone in E (unaligned; VWO's shape alone is already good)
+    assert ate(city, city_runs["smoother"][1])[0] < 0.5 * ate(city, city_runs["vwo"][1])[0]
+    # the window stays bounded and the yaw is never marginalized
+    ts = {int(k) for k in be.smoother.timestamps().keys()}
+    assert YAW_KEY in ts and len(ts) <= 13
+    assert set(be._alive.values()) <= ts                       # bookkeeping matches gtsam
+
+
+@pytest.mark.parametrize("e0", [-120.0, 120.0])
+def test_yaw_converges_from_120_deg_only_when_estimated(e0):
+    drive = make_drive(SynthConfig(duration_s=30.0, seed=11, camera=False))
+    be, _ = run(drive, SmootherConfig(init_yaw_error_deg=e0))
+    h = be.extrinsic_history()
+    assert abs(yaw_error_deg(be, drive)) < 3 * math.degrees(h[-1].yaw_sigma_rad) + 0.2
+    assert math.degrees(h[-1].yaw_sigma_rad) < 1.0 < math.degrees(h[0].yaw_sigma_rad)
+    assert be.diagnostics()["poses_held_max"] > 0            # held while converging
+    fixed, _ = run(drive, SmootherConfig(variant=Variant.GPS_VWO_FIXED, init_yaw_error_deg=e0))
+    assert abs(yaw_error_deg(fixed, drive) - e0) < 1e-9       # never estimated
+
+
+def test_without_holding_the_gps_poses_a_short_lag_locks_the_yaw():
+    """Why ``hold_gps_poses`` exists: GPS factors marginalized at a wrong yaw stick."""
+    drive = make_drive(SynthConfig(duration_s=20.0, seed=11, camera=False))
+    be, _ = run(drive, SmootherConfig(init_yaw_error_deg=120.0, hold_gps_poses=False))
+    assert abs(yaw_error_deg(be, drive)) > 5.0
+
+
+def test_gps_jump_is_rejected_and_counted():
+    jumpy = make_drive(SynthConfig(duration_s=30.0, seed=3, camera=False,
+                                   gps_jump=(20.0, (100.0, 0.0, 0.0))))
+    t_jump = int(jumpy.gps_stamps[np.argmin(np.abs(jumpy.gps_stamps - 20 * 10**9))])
+    dropped = replace(jumpy, events=[e for e in jumpy.events if not (
+        isinstance(e, GpsEvent) and e.fix.stamp_ns == t_jump)])
+    cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0)
+    be_j, est_j = run(jumpy, cfg)
+    be_d, est_d = run(dropped, cfg)
+    assert be_j.diagnostics()["gps_rejected"] == be_d.diagnostics()["gps_rejected"] + 1
+    np.testing.assert_allclose(est_j[-1].T_E_O, est_d[-1].T_E_O, atol=1e-6)
+
+
+def test_survives_a_60_s_gps_outage():
+    drive = make_drive(SynthConfig(duration_s=110.0, seed=5, outage_s=(30.0, 90.0),
+                                   landmarks_per_m=0.5))
+    be, ests = run(drive, SmootherConfig(init_yaw_error_deg=5.0, init_perturbed_sigma_deg=10.0))
+    st = {e.stamp_ns // 10**9: e.status for e in ests}
+    assert st[25] is EstimateStatus.GPS_ALIGNED
+    assert st[60] is EstimateStatus.DEGRADED and st[89] is EstimateStatus.DEGRADED
+    assert st[105] is EstimateStatus.GPS_ALIGNED
+    err = np.array([np.linalg.norm(e.T_E_O[:3, 3] - drive.p_E_O[i])
+                    for i, e in enumerate(ests)])
+    i89 = int(np.searchsorted(drive.kf_stamps, 89 * 10**9))
+    i95 = int(np.searchsorted(drive.kf_stamps, 95 * 10**9))
+    # VWO drift over 60 s (~600 m), then recovered: on this seed the MSCKF gets 2.25 m and
+    # 0.42 m RMS, the smoother 2.18 m and 0.97 m (its slower recovery: docs/smoother.md)
+    assert err[i89] < 10.0
+    assert np.sqrt(np.mean(err[i95:] ** 2)) < 0.5 * err[i89] and err[-1] < 1.5
+    sig = [math.sqrt(e.covariance[3, 3] + e.covariance[4, 4]) for e in ests]
+    assert sig[i89] > 3 * sig[int(np.searchsorted(drive.kf_stamps, 29 * 10**9))]
+    assert not be.diagnostics()["failures"]
+
+
+def _fail_once_at(be: SmootherBackend, n: int) -> None:
+    """Make the n-th next smoother update raise gtsam's IndeterminantLinearSystem message."""
+    real = be._smoother
+    calls = {"n": 0}
+
+    class Failing:
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+        def update(self, *a):
+            calls["n"] += 1
+            if calls["n"] == n:
+                raise RuntimeError("Indeterminant linear system detected while working near "
+                                   "variable 8646911284551352322 (Symbol: x2).")
+            return real.update(*a)
+
+    be._smoother = Failing()
+
+
+def test_recovers_from_failures_without_crashing():
+    drive = make_drive(SynthConfig(duration_s=40.0, seed=2, landmarks_per_m=0.5))
+    ref, ref_ests = run(drive, SmootherConfig(init_yaw_error_deg=3.0))
+    be = SmootherBackend(drive.calibration, SmootherConfig(init_yaw_error_deg=3.0),
+                         origin=drive.origin, initial_extrinsic=(drive.R_E_V, drive.p_E_V))
+    ests, n_kf = [], 0
+    for ev in drive.events:
+        if isinstance(ev, KeyframeEvent):
+            n_kf += 1
+            if n_kf == 150:                       # a mocked failure inside gtsam
+                _fail_once_at(be, 1)
+            if n_kf == 250:                       # a real one: a rank-deficient new key
+                k = pose_key(10**6)
+                be._pending_values.insert(k, gtsam.Pose3())
+                be._pending_graph.add(gtsam.GPSFactor(k, np.zeros(3),
+                                                      gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+            if n_kf == 300:                       # a key without any factor
+                be._pending_values.insert(pose_key(10**6 + 1), gtsam.Pose3())
+        e = be.process(ev)
+        if e is not None:
+            ests.append(e)
+    d = be.diagnostics()
+    print(d["failures"], d["recoveries"])
+    assert d["recoveries"] == 2 and d["orphan_keys_guarded"] == 1
+    assert any("RuntimeError" in k for k in d["failures"])
+    assert len(ests) == len(ref_ests)
+    assert sum(e.status is EstimateStatus.DEGRADED for e in ests) >= 2
+    assert ate(drive, ests)[0] < 1.5 * ate(drive, ref_ests)[0] + 0.3
+    assert abs(yaw_error_deg(be, drive)) < 2.0
+
+
+def test_batch_smoother_and_planar_prior_run():
+    drive = make_drive(SynthConfig(duration_s=20.0, seed=4, landmarks_per_m=0.4))
+    inc, ei = run(drive, SmootherConfig(init_yaw_error_deg=10.0))
+    bat, eb = run(drive, SmootherConfig(init_yaw_error_deg=10.0, smoother="batch"))
+    pla, ep = run(drive, SmootherConfig(init_yaw_error_deg=10.0, planar_sigma_rad=0.01))
+    a_i, a_b, a_p = ate(drive, ei)[0], ate(drive, eb)[0], ate(drive, ep)[0]
+    print(f"ATE incremental {a_i:.3f} batch {a_b:.3f} planar {a_p:.3f}")
+    assert a_b < 1.5 * a_i + 0.2 and a_p < 1.5 * a_i + 0.2
+    assert abs(yaw_error_deg(bat, drive)) < 3.0 and not bat.diagnostics()["failures"]
+    # the planar prior keeps the (flat) drive's height at 0
+    assert max(abs(e.T_E_O[2, 3] - drive.p_E_O[i, 2]) for i, e in enumerate(ep)) < 1.0
+
+
+def test_gps_events_before_a_keyframe_and_unplaceable_are_counted(city):
+    be = SmootherBackend(city.calibration, SmootherConfig(), origin=city.origin)
+    gps = [e for e in city.events if isinstance(e, GpsEvent)]
+    be.process(gps[0])
+    assert be.diagnostics()["gps_before_first_keyframe"] == 1
+    kf = [e for e in city.events if isinstance(e, KeyframeEvent)]
+    assert be.process(kf[0]) is not None
+    be.process(GpsEvent(gps[5].fix, 123, WheelDelta.identity(123)))
+    assert be.diagnostics()["gps_unplaceable"] == 1
+    assert be.process(kf[0]) is None                          # out of order
+    assert be.diagnostics()["warnings"]["keyframe_out_of_order"] == 1
+    with pytest.raises(TypeError):
+        be.process("not an event")  # type: ignore[arg-type]
