@@ -285,6 +285,9 @@ def test_variants_and_statuses(city, city_runs):
     # the window stays bounded and the yaw is never marginalized
     ts = {int(k) for k in be.smoother.timestamps().keys()}
     assert YAW_KEY in ts and len(ts) <= 13
+    n_slots = be.smoother.getFactors().size()       # slots reused, not grown (~9000 otherwise)
+    print("factor slots", n_slots)
+    assert n_slots < 1000
     assert set(be._alive.values()) <= ts                       # bookkeeping matches gtsam
 
 

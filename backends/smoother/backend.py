@@ -315,6 +315,7 @@ class SmootherBackend:
         p.setFactorization(cfg.factorization)
         p.setRelinearizeThreshold(cfg.relinearize_threshold)
         p.relinearizeSkip = cfg.relinearize_skip
+        p.findUnusedFactorSlots = True            # the marginalized factors' slots are reused
         return gtsam.IncrementalFixedLagSmoother(cfg.lag_s, p)
 
     def _converging(self) -> bool:

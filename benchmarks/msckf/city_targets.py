@@ -154,7 +154,8 @@ def plot(drives: dict, path: Path) -> Path:
         ax.set_title(f"city, KAIST-like GPS, {wheels} wheels")
         ax.grid(True, axis="y", lw=0.3, which="both")
         if k == 0:
-            ax.legend(fontsize=7)
+            fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=5,
+                       fontsize=8)
     return save_png(fig, path, dpi=90)
 
 
