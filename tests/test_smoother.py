@@ -392,6 +392,22 @@ def test_recovers_from_failures_without_crashing():
     assert sum(e.status is EstimateStatus.DEGRADED for e in ests) >= 2
     assert ate(drive, ests)[0] < 1.5 * ate(drive, ref_ests)[0] + 0.3
     assert abs(yaw_error_deg(be, drive)) < 2.0
+    # no recoveries allowed: the keyframe is dead-reckoned, the next starts a fresh graph
+    dr = SmootherBackend(drive.calibration, SmootherConfig(init_yaw_error_deg=3.0,
+                                                           max_recoveries=0),
+                         origin=drive.origin, initial_extrinsic=(drive.R_E_V, drive.p_E_V))
+    ests_dr = []
+    for i, ev in enumerate(drive.events):
+        if i == len(drive.events) // 2:
+            _fail_once_at(dr, 1)
+        e = dr.process(ev)
+        if e is not None:
+            ests_dr.append(e)
+    d = dr.diagnostics()
+    assert d["dead_reckoning_keyframes"] == 1 and d["recoveries"] == 0
+    assert len(ests_dr) == len(ref_ests) and abs(yaw_error_deg(dr, drive)) < 2.0
+    assert YAW_KEY in {int(k) for k in dr.smoother.timestamps().keys()}
+    assert ate(drive, ests_dr)[0] < 1.5 * ate(drive, ref_ests)[0] + 0.3
 
 
 def test_batch_smoother_and_planar_prior_run():

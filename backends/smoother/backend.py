@@ -72,24 +72,29 @@ class ExtrinsicSample:
     roll_sigma_rad: float
 
 
-@dataclass
 class _Extrinsic:
     """The V→E extrinsic after the initialization: yaw (variable or constant), the rest fixed."""
 
-    yaw: float
-    pitch: float
-    roll: float
-    p_E_V: F64
-    estimated: bool
-    yaw_sigma: float
+    def __init__(self, yaw: float, pitch: float, roll: float, p_E_V: F64, estimated: bool,
+                 yaw_sigma: float) -> None:
+        self.pitch = pitch
+        self.roll = roll
+        self.p_E_V = p_E_V
+        self.estimated = estimated
+        self.yaw_sigma = yaw_sigma
+        self.R_pr = rot_pr(pitch, roll)             # constant: Ry(pitch) Rx(roll)
+        self.yaw = yaw
 
     @property
-    def R_pr(self) -> F64:
-        return rot_pr(self.pitch, self.roll)
+    def yaw(self) -> float:
+        """The yaw, rad (not wrapped)."""
+        return self._yaw
 
-    @property
-    def R_E_V(self) -> F64:
-        return rot_from_ypr(self.yaw, self.pitch, self.roll)
+    @yaw.setter
+    def yaw(self, value: float) -> None:
+        self._yaw = float(value)
+        c, s = math.cos(value), math.sin(value)
+        self.R_E_V: F64 = np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))) @ self.R_pr
 
 
 @dataclass
@@ -214,6 +219,7 @@ class SmootherBackend:
         self._degraded_now = False
         self._dead_reckoning = False
         self._yaw_step = 0.0
+        self._yaw_in_graph = False
         self._c: Counter[str] = Counter()
         self._failures: Counter[str] = Counter()
         self._logged: set[str] = set()
@@ -292,7 +298,7 @@ class SmootherBackend:
         """The current ``(R_E_V (3, 3), p_E_V (3,))``, or None before the initialization."""
         if self._ext is None:
             return None
-        return self._ext.R_E_V, self._ext.p_E_V.copy()
+        return self._ext.R_E_V.copy(), self._ext.p_E_V.copy()
 
     def extrinsic_history(self) -> list[ExtrinsicSample]:
         """The extrinsic at every keyframe since the initialization."""
@@ -406,8 +412,7 @@ class SmootherBackend:
         """
         cfg = self.config
         if self._c["recoveries"] >= cfg.max_recoveries:
-            self._c["dead_reckoning"] += 1
-            return False
+            return self._give_up()
         self._c["recoveries"] += 1
         self._degraded_now = True
         new_keys = {int(k) for k in values.keys()}
@@ -466,8 +471,13 @@ class SmootherBackend:
             self._held.clear()
             self._tracks.clear()
             return True
+        return self._give_up()
+
+    def _give_up(self) -> bool:
+        """Dead-reckon this keyframe; the next one starts a fresh graph at its prediction."""
         self._c["dead_reckoning"] += 1
         self._smoother = self._new_smoother()
+        self._yaw_in_graph = False
         self._alive.clear()
         self._key_t.clear()
         self._held.clear()
@@ -549,6 +559,14 @@ class SmootherBackend:
         self._c["keyframes"] += 1
         if self._camera_on:
             self._add_visual(ev, key, stamp, graph)
+        ext = self._ext
+        if ext is not None and ext.estimated and not self._yaw_in_graph \
+                and not self._pending_values.exists(YAW_KEY):
+            # a fresh graph after a failure: the yaw comes back with its last sigma (×2)
+            values.insert(YAW_KEY, np.array([ext.yaw]))
+            graph.add(gtsam.PriorFactorVector(YAW_KEY, np.array([ext.yaw]),
+                                              gtsam.noiseModel.Isotropic.Sigma(
+                                                  1, max(2.0 * ext.yaw_sigma, 1e-4))))
         graph.push_back(self._pending_graph)
         values.insert(self._pending_values)
         self._pending_graph = gtsam.NonlinearFactorGraph()
@@ -564,6 +582,8 @@ class SmootherBackend:
             self._iterate(yaw0)
         self._t_update.append(1e3 * (time.perf_counter() - tu))
         self._dead_reckoning = not ok
+        if ok and self._ext is not None and self._ext.estimated:
+            self._yaw_in_graph = True
         self._latest = (stamp, key)
         if ok:
             self._alive[stamp] = key

@@ -29,6 +29,7 @@ __all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gps_fixed_
            "wrap_angle", "yaw_second_order_cov", "yaw_sigma_of_rotation_cov"]
 
 _EZ = np.array([0.0, 0.0, 1.0])
+_J0 = np.hstack([np.eye(6), np.zeros((6, 1))])
 
 
 def _skew(v: F64) -> F64:
@@ -204,14 +205,16 @@ def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64) -> tuple[F64, F64]
     Returns:
         ``T_E_O`` (4, 4) and ``H_xi_D_x`` (6, 7) for ``x = (ξ, δyaw)``.
     """
-    T = np.eye(4)
+    T = np.empty((4, 4))
     T[:3, :3] = R_E_V @ R_V_O
     T[:3, 3] = p_E_V + R_E_V @ p_V_O
-    a = R_E_V.T @ _EZ
-    J = np.zeros((6, 7))
-    J[:, :6] = np.eye(6)
-    J[:3, 6] = R_V_O.T @ a
-    J[3:, 6] = -R_V_O.T @ np.cross(p_V_O, a)
+    T[3] = (0.0, 0.0, 0.0, 1.0)
+    a = R_E_V[2]                                   # R_E_Vᵀ e_z
+    pxa = np.array((p_V_O[1] * a[2] - p_V_O[2] * a[1], p_V_O[2] * a[0] - p_V_O[0] * a[2],
+                    p_V_O[0] * a[1] - p_V_O[1] * a[0]))
+    J = _J0.copy()
+    J[:3, 6] = a @ R_V_O                           # R_V_Oᵀ a
+    J[3:, 6] = -(pxa @ R_V_O)
     return T, J
 
 
