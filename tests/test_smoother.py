@@ -419,6 +419,12 @@ def test_batch_smoother_and_planar_prior_run():
     print(f"ATE incremental {a_i:.3f} batch {a_b:.3f} planar {a_p:.3f}")
     assert a_b < 1.5 * a_i + 0.2 and a_p < 1.5 * a_i + 0.2
     assert abs(yaw_error_deg(bat, drive)) < 3.0 and not bat.diagnostics()["failures"]
+    # the batch smoother's dense-QR marginal equals gtsam.Marginals where that works
+    key = bat._latest[1]
+    ref = gtsam.Marginals(bat.smoother.getFactors(), bat.smoother.calculateEstimate())
+    np.testing.assert_allclose(bat._dense_marginal([key, YAW_KEY]),
+                               ref.jointMarginalCovariance([key, YAW_KEY]).fullMatrix(),
+                               rtol=1e-6, atol=1e-12)
     # the planar prior keeps the (flat) drive's height at 0
     assert max(abs(e.T_E_O[2, 3] - drive.p_E_O[i, 2]) for i, e in enumerate(ep)) < 1.0
 

@@ -490,10 +490,7 @@ class SmootherBackend:
         with_yaw = self._ext is not None and self._ext.estimated
         try:
             if self.config.smoother == "batch":
-                m = gtsam.Marginals(self._smoother.getFactors(),
-                                    self._smoother.calculateEstimate())
-                C = (m.jointMarginalCovariance([key, YAW_KEY]).fullMatrix() if with_yaw
-                     else m.marginalCovariance(key))
+                C = self._dense_marginal([key, YAW_KEY] if with_yaw else [key])
             elif with_yaw:
                 C = self._smoother.getISAM2().jointMarginalCovariance(
                     [key, YAW_KEY]).fullMatrix()
@@ -514,6 +511,31 @@ class SmootherBackend:
                 C[6, 6] = self._ext.yaw_sigma**2
         self._t_marg.append(1e3 * (time.perf_counter() - t0))
         return np.asarray(0.5 * (C + C.T), dtype=np.float64)
+
+    def _dense_marginal(self, keys: list[int]) -> F64:
+        """Joint marginal of ``keys`` by a dense QR of the window (the batch smoother).
+
+        ``gtsam.Marginals`` factors the information with Cholesky, which failed on 131 of
+        1 200 keyframes of the city drive. Here the window is linearized at the estimate
+        with ``keys`` ordered last; the marginal information of those is ``R_llᵀ R_ll``
+        from the R factor of the whitened Jacobian.
+        """
+        values = self._smoother.calculateEstimate()
+        gfg = self._smoother.getFactors().linearize(values)
+        order = gtsam.Ordering()
+        last = set(keys)
+        for k in values.keys():
+            if int(k) not in last:
+                order.push_back(k)
+        for k in keys:
+            order.push_back(k)
+        A, _ = gfg.jacobian(order)
+        n = 6 * len([k for k in keys if k != YAW_KEY]) + (1 if YAW_KEY in last else 0)
+        if A.shape[0] < A.shape[1]:
+            raise np.linalg.LinAlgError("the window is under-determined")
+        R_ll = np.asarray(np.linalg.qr(A, mode="r"))[-n:, -n:]
+        Ri = np.linalg.solve(R_ll, np.eye(n))          # triangular: cov = R⁻¹ R⁻ᵀ
+        return np.asarray(Ri @ Ri.T, dtype=np.float64)
 
     # ------------------------------------------------------------------ keyframes
     def _on_keyframe(self, ev: KeyframeEvent) -> Estimate | None:

@@ -240,9 +240,22 @@ def figure(width_in: float, height_in: float) -> Any:
 
 
 def save_png(fig: Any, path: Path, dpi: int = 90) -> Path:
+    """Write the figure, then re-encode it with a 256-colour palette (the plots have few
+    colours; this keeps the committed PNGs well under 200 kB)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi, format="png")
+    quantize_png(path)
     return path
+
+
+def quantize_png(path: Path) -> None:
+    try:
+        from PIL import Image
+    except ImportError:
+        return
+    with Image.open(path) as im:
+        q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    q.save(path, format="PNG", optimize=True)
 
 
 def backend_summary(res: Any) -> dict[str, Any]:

@@ -212,10 +212,11 @@ def bench(drive: str, work: Path, duration_s: float, seed: int, n: int) -> dict:
                       if kk not in ("t_s", "err_deg", "sigma_deg", "rotation_error_angle_deg")}
                      for x in v] for k, v in runs.items()},
     }
-    # a coarse 1 Hz copy of the 3-DoF curves, for the record
+    # a coarse copy of the 3-DoF curves (about 120 samples), for the record
     r3 = runs["3dof"][0]
-    idx = np.searchsorted(r3["t_s"], np.arange(0.0, r3["t_s"][-1], 1.0))
-    result["curve_3dof_1hz"] = {"t_s": r3["t_s"][idx], "err_deg": r3["err_deg"][idx],
+    step = max(1.0, float(np.floor(r3["t_s"][-1] / 120.0)))
+    idx = np.searchsorted(r3["t_s"], np.arange(0.0, r3["t_s"][-1], step))
+    result["curve_3dof"] = {"step_s": step,"t_s": r3["t_s"][idx], "err_deg": r3["err_deg"][idx],
                                 "sigma_deg": r3["sigma_deg"][idx],
                                 "rotation_angle_deg": r3["rotation_error_angle_deg"][idx]}
     write_json(RESULTS / f"msckf_fig2{suffix}.json", result)

@@ -150,10 +150,12 @@ def main(argv: list[str] | None = None) -> int:
     ax.grid(True, lw=0.3)
     ax2 = fig.add_subplot(1, 3, 2)
     sg = distance_error_series(gps, antenna_truth(gt, P_O_G), "se3", t0_ns=t0)
-    ax2.plot(sg.time_s, sg.error_m, ".", ms=1, color="0.6", label=f"GPS ({gps_ate:.2f} m)")
+    # decimated (every 5th fix, every 10th keyframe) to keep the PNG small
+    ax2.plot(sg.time_s[::5], sg.error_m[::5], ".", ms=1, color="0.6",
+             label=f"GPS ({gps_ate:.2f} m)")
     for label, c in (("VWO", "C0"), ("GPS-VWO-fixed", "C2"), ("GPS-VWO", "C3")):
         s = series["dist"][label]
-        ax2.plot(s.time_s, s.error_m, lw=1.0, color=c,
+        ax2.plot(s.time_s[::10], s.error_m[::10], lw=0.8, color=c,
                  label=f"{label} ({runs[label]['ate_rmse_m']:.2f} m)")
     ax2.set_yscale("log")
     ax2.set_xlabel("time [s]")
@@ -164,13 +166,13 @@ def main(argv: list[str] | None = None) -> int:
     ax3 = fig.add_subplot(1, 3, 3)
     for label, c in (("GPS-VWO from yaw +120°", "C3"), ("GPS-VWO from yaw -120°", "C1")):
         if label in series:
-            t, e, sg_ = series[label]
+            t, e, sg_ = (x[::5] for x in series[label])
             ax3.plot(t, e, color=c, lw=1.0, label=label)
             ax3.fill_between(t, e - sg_, e + sg_, color=c, alpha=0.2, lw=0)
     for label, c in (("from yaw +120° (after the standstill)", "C4"),
                      ("from yaw -120° (after the standstill)", "C9")):
         if label in series:
-            t, e, sg_ = series[label]
+            t, e, sg_ = (x[::5] for x in series[label])
             ax3.plot(t, e, color=c, lw=1.0, ls="--", label=label)
     ax3.set_ylim(-130, 130)
     ax3.set_xscale("symlog", linthresh=10.0)
@@ -182,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     ax3.legend(fontsize=7)
     fig.suptitle("Plaza1: real wheel odometry (no camera), GPS = RTK + N(0, diag(1,1,4))",
                  fontsize=10)
-    png = save_png(fig, RESULTS / "real_plaza1.png", dpi=90)
+    png = save_png(fig, RESULTS / "real_plaza1.png", dpi=80)
     write_json(RESULTS / "real_plaza1.json", {
         "what": "Plaza1 real wheel odometry + simulated white GPS, MSCKF without camera",
         "data": str(PLAZA1), "converted": str(folder), "converter_facts": facts,

@@ -170,7 +170,9 @@ def pair_row(name: str, m: dict[str, Any], s: dict[str, Any]) -> str:
             f"{_f(s.get('ms_per_frame_p99'), '.0f')} | {_f(m.get('realtime_factor'), '.1f')} / "
             f"{_f(s.get('realtime_factor'), '.1f')} | {_f(m.get('cpu_s'), '.0f')} / "
             f"{_f(s.get('cpu_s'), '.0f')} ({ratio('cpu_s')}) | {_f(m.get('peak_rss_mb'), '.0f')}"
-            f" / {_f(s.get('peak_rss_mb'), '.0f')} |")
+            f" / {_f(s.get('peak_rss_mb'), '.0f')} | {m.get('gps_fixes_used')}/"
+            f"{m.get('gps_fixes_rejected')} / {s.get('gps_fixes_used')}/"
+            f"{s.get('gps_fixes_rejected')} |")
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -191,8 +193,8 @@ def markdown(res: dict[str, Any]) -> str:
         "the pipeline's per-frame time (front-end included).",
         "",
         "| data | GPS ATE m | ATE m (SE3) | ATE m in E | final yaw err ° | ms/kf median | "
-        "ms/kf p99 | realtime × | CPU s | peak RSS MB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "ms/kf p99 | realtime × | CPU s | peak RSS MB | GPS used/rejected |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, pair in res["pairs"].items():
         lines.append(pair_row(name, pair["msckf"], pair["smoother"]))
