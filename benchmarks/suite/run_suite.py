@@ -1,0 +1,153 @@
+"""The issue-7 benchmark suite: Table I on simulated KAIST-format drives plus the real rows.
+
+Sequences (simulated with ``gpsvwo simulate --config benchmarks/suite/world.yaml``, KAIST
+layout, feature-level camera):
+
+======================  =====  ===========================================================
+ID                      km     what
+======================  =====  ===========================================================
+city-s1, city-s2        2.5    street grid, KAIST-like GPS (Gauss-Markov bias + multipath)
+city-slip-s3            2.5    the same, plus wheel-slip bursts (2 per km)
+outage-s1               4      GPS outages of 20, 45 and 75 s (paper Fig. 6)
+noisy-gps-s1            5      a poor receiver (GPS ATE about 20 m, like urban36)
+long-s1                 11     the length of the long KAIST sequences (urban28/31/37-39)
+======================  =====  ===========================================================
+
+Real rows (``../shared/data``, skipped when absent), converted by ``benchmarks/real/``:
+Plaza1 (real wheels, RTK truth, simulated white GPS), KITTI seq1 (real images, left wheel
+diameter +2 %), the Husky bag (real consumer GPS, no ground truth).
+
+Then ``gpsvwo bench`` runs every sequence x {msckf, smoother} x {vwo, gps-vwo-fixed,
+gps-vwo} on a Dask ``LocalCluster`` and writes the table; this script copies ``table.md``,
+``results.json`` and palette-quantized plots into ``benchmarks/results/suite/``.
+
+    python benchmarks/suite/run_suite.py [--work /tmp/gpsvwo-suite] [--jobs 2]
+        [--only city-s1 ...] [--duration-s S (smoke test)] [--no-real]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "benchmarks" / "results" / "suite"
+WORLD = Path(__file__).resolve().parent / "world.yaml"
+SHARED = ROOT.parent / "shared" / "data"
+
+# id -> (scenario, seed, extra simulate arguments)
+SIMULATED: dict[str, tuple[str, int, list[str]]] = {
+    "city-s1": ("city", 1, []),
+    "city-s2": ("city", 2, []),
+    "city-slip-s3": ("city", 3, ["slip"]),
+    "outage-s1": ("outage", 1, []),
+    "noisy-gps-s1": ("noisy-gps", 1, []),
+    "long-s1": ("long", 1, []),
+}
+
+
+def _run(cmd: list[str], **kw) -> None:
+    print("+", " ".join(str(c) for c in cmd), flush=True)
+    subprocess.run([str(c) for c in cmd], check=True, **kw)
+
+
+def _gpsvwo() -> str:
+    exe = Path(sys.executable).with_name("gpsvwo")
+    return str(exe) if exe.exists() else "gpsvwo"
+
+
+def simulate(work: Path, only: list[str] | None, duration_s: float | None) -> list[Path]:
+    out = []
+    for sid, (scenario, seed, extra) in SIMULATED.items():
+        if only and sid not in only:
+            continue
+        folder = work / "sequences" / sid
+        if not (folder / "simulation" / "truth.yaml").exists():
+            cfg = WORLD
+            if "slip" in extra:
+                cfg = work / "world_slip.yaml"
+                cfg.write_text(WORLD.read_text() + "  slip_bursts_per_km: 2.0\n")
+            cmd = [_gpsvwo(), "simulate", "--scenario", scenario, "--seed", seed,
+                   "--config", cfg, "--out", folder, "--force", "--no-progress"]
+            if duration_s:
+                cmd += ["--duration-s", duration_s]
+            _run(cmd)
+        out.append(folder)
+    return out
+
+
+def real_rows(work: Path) -> list[str]:
+    rows: list[str] = []
+    py = sys.executable
+    plaza = SHARED / "plaza1_wheel"
+    if plaza.is_dir():
+        f = work / "real" / "plaza1"
+        if not (f / "calibration").exists():
+            _run([py, ROOT / "benchmarks/real/plaza1_to_kaist.py", f, "--seed", 0])
+        rows.append(f"{f}:real")
+    kitti = SHARED / "kitti_odometry_seq1"
+    if kitti.is_dir():
+        f = work / "real" / "kitti-seq1"
+        if not (f / "calibration").exists():
+            _run([py, ROOT / "benchmarks/real/kitti_to_kaist.py", f, "--seed", 0,
+                  "--mosaic", "inverse"])
+        rows.append(f"{f}:real")
+    bag = SHARED / "husky_robot_localization" / "test1.bag"
+    if bag.is_file():
+        rows.append(f"{bag}:real")
+    return rows
+
+
+def quantize(src: Path, dst: Path) -> None:
+    try:
+        from PIL import Image
+    except ImportError:
+        shutil.copy(src, dst)
+        return
+    with Image.open(src) as im:
+        q = im.convert("RGB").quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+    q.save(dst, format="PNG", optimize=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=Path("/tmp/gpsvwo-suite"))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--executor", choices=["local", "dask"], default="dask")
+    ap.add_argument("--only", nargs="*", help="simulated sequence ids to keep")
+    ap.add_argument("--duration-s", type=float, help="shorten every simulated drive (smoke)")
+    ap.add_argument("--no-real", action="store_true")
+    ap.add_argument("--backends", default="msckf,smoother")
+    ap.add_argument("--results", type=Path, default=RESULTS)
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    args.work.mkdir(parents=True, exist_ok=True)
+    datasets = [f"{p}:sim" for p in simulate(args.work, args.only, args.duration_s)]
+    if not args.no_real:
+        datasets += real_rows(args.work)
+    bench = args.work / "bench"
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    _run([_gpsvwo(), "bench", "--datasets", *datasets, "--backends", args.backends,
+          "--executor", args.executor, "--jobs", args.jobs, "--out", bench, "--force",
+          "--no-progress"], env=env)
+    args.results.mkdir(parents=True, exist_ok=True)
+    shutil.copy(bench / "table.md", args.results / "table.md")
+    res = json.loads((bench / "results.json").read_text())
+    res["suite"] = {"command": "python benchmarks/suite/run_suite.py " + " ".join(
+        argv if argv is not None else sys.argv[1:]), "world": WORLD.read_text(),
+        "wall_s": round(time.time() - t0, 1)}
+    (args.results / "results.json").write_text(json.dumps(res, indent=1) + "\n")
+    for png in sorted((bench / "plots").glob("*.png")):
+        quantize(png, args.results / png.name)
+    print(f"wrote {args.results} ({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
