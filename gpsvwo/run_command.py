@@ -91,8 +91,20 @@ def _prepare_out(out: Path, force: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def format_summary(metrics: dict[str, Any], out: Path) -> str:
-    """The one-screen summary printed after a run."""
+def format_skips(skipped: dict[str, int]) -> str | None:
+    """The summary line of the records the reader skipped, or None when there were none."""
+    n = sum(skipped.values())
+    if not n:
+        return None
+    top = sorted(skipped.items(), key=lambda kv: (-kv[1], kv[0]))
+    shown = ", ".join(f"{k} ({v})" for k, v in top[:4]) + (", ..." if len(top) > 4 else "")
+    return (f"  skipped {n} malformed record{'s' if n != 1 else ''}: {shown} (the first of "
+            "each kind are logged with file:line; --strict stops at the first)")
+
+
+def format_summary(metrics: dict[str, Any], out: Path,
+                   skipped: dict[str, int] | None = None) -> str:
+    """The one-screen summary printed after a run (``skipped``: reason -> count)."""
 
     def f(key: str, unit: str = "", fmt: str = ".2f") -> str:
         v = metrics.get(key)
@@ -110,6 +122,9 @@ def format_summary(metrics: dict[str, Any], out: Path) -> str:
         f"  GPS fixes used {metrics.get('gps_fixes_used')}  rejected "
         f"{metrics.get('gps_fixes_rejected')}",
     ]
+    skip_line = format_skips(skipped or {})
+    if skip_line:
+        lines.append(skip_line)
     if not metrics.get("gps_aligned", True):
         lines.append(f"  GPS alignment never happened ({metrics.get('poses_left_in_V')} poses "
                      "stayed in V and were not written): too few fixes or too little travel")
@@ -152,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    print(format_summary(res.metrics, args.out))
+    print(format_summary(res.metrics, args.out, res.diagnostics.get("dataset_skipped")))
     if getattr(args, "json", False):
         print(json.dumps(res.metrics))
     return 0

@@ -173,11 +173,18 @@ def test_images_are_lazy_and_decode_bggr(root: Path) -> None:
     assert np.all(images[1].gray() == 77)
     g2 = images[2].gray()
     assert np.all(g2[2:-2, 2:28] == 122) and np.all(g2[2:-2, 36:-2] == 96)
-    # the pixels are read at gray(), not while streaming
+    # the pixels are read at gray(), not while streaming: a file gone (or undecodable) by
+    # then gives a black frame and a counted skip, or an error in strict mode
+    strict_images = list(KaistDataset(root, strict=True).stream(["camera"]))
     png0.unlink()
+    ds = KaistDataset(root)
+    assert np.all(images[0].gray() == 0)
+    ds_images = list(ds.stream(["camera"]))   # png0 is now missing at stream time
+    assert [im.stamp_ns for im in ds_images] == C[1:]
     with pytest.raises(DataFormatError) as ei:
-        images[0].gray()
-    assert ei.value.file == str(png0)
+        strict_images[0].gray()
+    assert ei.value.reason.startswith("camera: cannot decode image")
+    assert str(png0) in str(ei.value)
 
 
 def test_three_channel_png_uses_bgr2gray(root: Path) -> None:

@@ -14,6 +14,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from gpsvwo.errors import DataFormatError
 from gpsvwo.types import Calibration, Measurement, Trajectory
 
@@ -21,6 +23,40 @@ log = logging.getLogger("gpsvwo.datasets")
 
 #: Sensor names used everywhere (info output, configs, the stream filter).
 SENSOR_NAMES: tuple[str, ...] = ("wheel", "gps", "vrs_gps", "camera", "ground_truth")
+
+#: Largest GPS position variance a reader accepts, m² (σ = 10 km): a fix reporting more
+#: carries no information and is a counted skip, like one reporting 0 or less.
+GPS_MAX_VARIANCE_M2 = 1e8
+
+
+def gps_covariance_problem(cov: object) -> tuple[str, str] | None:
+    """Why a reported GPS position covariance is absurd, or None when it is usable.
+
+    Args:
+        cov: the 3x3 ENU covariance (m²) as 9 row-major values or a (3, 3) array.
+
+    Returns:
+        ``(reason suffix, detail)``: ``"non-finite covariance"``, ``"negative covariance
+        diagonal"``, ``"zero covariance diagonal"``, ``"covariance too large"`` (a variance
+        above :data:`GPS_MAX_VARIANCE_M2`) or ``"covariance not positive definite"``
+        (asymmetric, or an eigenvalue <= 0).
+    """
+    C = np.asarray(cov, dtype=np.float64).reshape(3, 3)
+    d = np.diag(C)
+    if not np.all(np.isfinite(C)):
+        return "non-finite covariance", f"covariance {C.ravel().tolist()}"
+    if np.any(d < 0):
+        return "negative covariance diagonal", f"diagonal ({d[0]}, {d[1]}, {d[2]})"
+    if np.any(d == 0):
+        return "zero covariance diagonal", f"diagonal ({d[0]}, {d[1]}, {d[2]})"
+    if np.any(d > GPS_MAX_VARIANCE_M2):
+        return ("covariance too large",
+                f"diagonal ({d[0]:.6g}, {d[1]:.6g}, {d[2]:.6g}) m² exceeds "
+                f"{GPS_MAX_VARIANCE_M2:.0e} m²")
+    scale = float(np.max(d))
+    if np.max(np.abs(C - C.T)) > 1e-6 * scale or np.linalg.eigvalsh(0.5 * (C + C.T))[0] <= 0:
+        return "covariance not positive definite", f"covariance {C.ravel().tolist()}"
+    return None
 
 
 class SkipLog:

@@ -45,7 +45,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from gpsvwo.datasets.base import SENSOR_NAMES, Dataset
+from gpsvwo.datasets.base import GPS_MAX_VARIANCE_M2, SENSOR_NAMES, Dataset, gps_covariance_problem
 from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError, DatasetError
 from gpsvwo.types import (
     Calibration,
@@ -98,6 +98,11 @@ VRS_COLUMNS_SHORT = 17  # lacks the last column, altitude_orthometric
 _INT64_MIN = -(2**63)
 _INT64_MAX = 2**63 - 1
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+
+#: A stamp more than this far after the previous one of its file is taken for a corrupted
+#: stamp and skipped, unless the next row confirms the jump (a real gap), ns.
+MAX_STAMP_JUMP_NS = 3600 * 10**9
 
 
 # --------------------------------------------------------------------------- detection
@@ -192,6 +197,45 @@ def _parse_int(s: str, name: str) -> int:
 def _check_lat_lon(lat: float, lon: float) -> None:
     if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
         raise _FieldError("latitude/longitude out of range", f"lat {lat}, lon {lon}")
+
+
+class _StampGuard:
+    """Order check of one file's stamps: strictly increasing, no absurd forward jump.
+
+    A stamp at or before the last accepted one is ``stamp not increasing`` (duplicates and
+    time going backwards). A stamp more than :data:`MAX_STAMP_JUMP_NS` after it is ``stamp
+    jumps forward`` -- one corrupted stamp far in the future would otherwise make every
+    later row look out of order -- unless the row after it continues from the jumped value
+    (then the gap is real and reading goes on from there).
+    """
+
+    __slots__ = ("last", "pending")
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.pending: int | None = None
+
+    def problem(self, stamp: int) -> tuple[str, str] | None:
+        """``(reason suffix, detail)`` when ``stamp`` cannot follow, else None."""
+        last = self.last
+        if last is None:
+            return None
+        if stamp <= last:
+            return "stamp not increasing", f"{stamp} after {last}"
+        if stamp - last > MAX_STAMP_JUMP_NS:
+            pend = self.pending
+            if pend is not None and pend < stamp <= pend + MAX_STAMP_JUMP_NS:
+                return None
+            self.pending = stamp
+            return ("stamp jumps forward",
+                    f"{stamp} is {(stamp - last) * 1e-9:.0f} s after {last} (more than "
+                    f"{MAX_STAMP_JUMP_NS // 10**9} s)")
+        return None
+
+    def accept(self, stamp: int) -> None:
+        """Record ``stamp`` as the last accepted one."""
+        self.last = stamp
+        self.pending = None
 
 
 _NUM_SPLIT = re.compile(r"[\s,;\[\]]+")
@@ -443,6 +487,21 @@ def read_png_header(path: str | os.PathLike[str]) -> tuple[int, int, int, int]:
         raise DataFormatError("not a PNG file", file=str(path))
     width, height, depth, colour = struct.unpack(">IIBB", head[16:26])
     return int(width), int(height), int(depth), int(colour)
+
+
+def png_is_complete(path: str | os.PathLike[str]) -> bool:
+    """Whether a PNG file ends with its IEND chunk (a cut-off file does not; reads 12 bytes).
+
+    Raises:
+        OSError: unreadable file.
+    """
+    with open(path, "rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        size = fh.tell()
+        if size < 8 + 25 + 12:
+            return False
+        fh.seek(size - 12)
+        return fh.read(12) == _PNG_IEND
 
 
 def decode_kaist_png(path: str, width: int, height: int) -> NDArray[np.uint8]:
@@ -826,7 +885,7 @@ class KaistDataset(Dataset):
     def _iter_encoder(self) -> Iterator[_Rec]:
         path = self.files["wheel"]
         f = str(path)
-        last_stamp: int | None = None
+        order = _StampGuard()
         last: tuple[int, int] | None = None      # last accepted (re-based) counts
         pending: tuple[int, int] | None = None   # re-based counts of the last dropped row
         off_l = off_r = 0
@@ -840,10 +899,11 @@ class KaistDataset(Dataset):
             except _FieldError as e:
                 self._skip("encoder: bad stamp", e.detail, f, line)
                 continue
-            if last_stamp is not None and stamp <= last_stamp:
-                self._skip("encoder: stamp not increasing",
-                           f"{stamp} after {last_stamp}", f, line)
-                yield _Rec(stamp, None, f, line)
+            bad = order.problem(stamp)
+            if bad is not None:
+                self._skip(f"encoder: {bad[0]}", bad[1], f, line)
+                if bad[0] == "stamp not increasing":
+                    yield _Rec(stamp, None, f, line)
                 continue
             try:
                 left = _parse_int(cols[1], "left_count")
@@ -868,13 +928,13 @@ class KaistDataset(Dataset):
                     continue
             pending = None
             last = (vl, vr)
-            last_stamp = stamp
+            order.accept(stamp)
             yield _Rec(stamp, WheelTicks(stamp, vl, vr), f, line)
 
     def _iter_gps(self) -> Iterator[_Rec]:
         path = self.files["gps"]
         f = str(path)
-        last_stamp: int | None = None
+        order = _StampGuard()
         for line, cols in _rows(path):
             if len(cols) != 13:
                 self._skip("gps: wrong column count", f"expected 13 columns, got {len(cols)}",
@@ -885,9 +945,11 @@ class KaistDataset(Dataset):
             except _FieldError as e:
                 self._skip("gps: bad stamp", e.detail, f, line)
                 continue
-            if last_stamp is not None and stamp <= last_stamp:
-                self._skip("gps: stamp not increasing", f"{stamp} after {last_stamp}", f, line)
-                yield _Rec(stamp, None, f, line)
+            bad = order.problem(stamp)
+            if bad is not None:
+                self._skip(f"gps: {bad[0]}", bad[1], f, line)
+                if bad[0] == "stamp not increasing":
+                    yield _Rec(stamp, None, f, line)
                 continue
             try:
                 lat = _parse_float(cols[1], "latitude")
@@ -895,14 +957,17 @@ class KaistDataset(Dataset):
                 alt = _parse_float(cols[3], "altitude")
                 cov = [_parse_float(c, f"covariance[{i}]") for i, c in enumerate(cols[4:])]
                 _check_lat_lon(lat, lon)
-                if cov[0] < 0 or cov[4] < 0 or cov[8] < 0:
-                    raise _FieldError("negative covariance diagonal",
-                               f"diagonal ({cov[0]}, {cov[4]}, {cov[8]})")
+                if lat == 0.0 and lon == 0.0:
+                    raise _FieldError("no fix (latitude = longitude = 0)",
+                                      "a receiver without a fix reports 0, 0")
+                cov_bad = gps_covariance_problem(cov)
+                if cov_bad is not None:
+                    raise _FieldError(*cov_bad)
             except _FieldError as e:
                 self._skip(f"gps: {e.kind}", e.detail, f, line)
                 yield _Rec(stamp, None, f, line)
                 continue
-            last_stamp = stamp
+            order.accept(stamp)
             fix = GpsFix(stamp, lat, lon, alt, np.array(cov, dtype=np.float64).reshape(3, 3),
                          status=0, source=GpsSource.GPS)
             yield _Rec(stamp, fix, f, line)
@@ -910,7 +975,7 @@ class KaistDataset(Dataset):
     def _iter_vrs(self) -> Iterator[_Rec]:
         path = self.files["vrs_gps"]
         f = str(path)
-        last_stamp: int | None = None
+        order = _StampGuard()
         for line, cols in _rows(path):
             if len(cols) not in (VRS_COLUMNS_FULL, VRS_COLUMNS_SHORT):
                 self._skip("vrs_gps: wrong column count",
@@ -922,10 +987,11 @@ class KaistDataset(Dataset):
             except _FieldError as e:
                 self._skip("vrs_gps: bad stamp", e.detail, f, line)
                 continue
-            if last_stamp is not None and stamp <= last_stamp:
-                self._skip("vrs_gps: stamp not increasing", f"{stamp} after {last_stamp}",
-                           f, line)
-                yield _Rec(stamp, None, f, line)
+            bad = order.problem(stamp)
+            if bad is not None:
+                self._skip(f"vrs_gps: {bad[0]}", bad[1], f, line)
+                if bad[0] == "stamp not increasing":
+                    yield _Rec(stamp, None, f, line)
                 continue
             try:
                 lat = _parse_float(cols[1], "lat")
@@ -936,14 +1002,20 @@ class KaistDataset(Dataset):
                 lon_std = _parse_float(cols[10], "lon_std")
                 alt_std = _parse_float(cols[11], "alt_std")
                 _check_lat_lon(lat, lon)
+                stds = f"lat_std {lat_std}, lon_std {lon_std}, alt_std {alt_std}"
                 if lat_std < 0 or lon_std < 0 or alt_std < 0:
-                    raise _FieldError("negative standard deviation",
-                               f"lat_std {lat_std}, lon_std {lon_std}, alt_std {alt_std}")
+                    raise _FieldError("negative standard deviation", stds)
+                if lat_std == 0 or lon_std == 0 or alt_std == 0:
+                    raise _FieldError("zero standard deviation", stds)
+                if max(lat_std, lon_std, alt_std) ** 2 > GPS_MAX_VARIANCE_M2:
+                    raise _FieldError("standard deviation too large", stds)
+                if fix_state == 0:
+                    raise _FieldError("no fix (fix_state 0)", "fix_state 0 means no fix")
             except _FieldError as e:
                 self._skip(f"vrs_gps: {e.kind}", e.detail, f, line)
                 yield _Rec(stamp, None, f, line)
                 continue
-            last_stamp = stamp
+            order.accept(stamp)
             cov = np.diag([lon_std**2, lat_std**2, alt_std**2])  # ENU: east=lon, north=lat
             fix = GpsFix(stamp, lat, lon, alt, cov, status=fix_state, source=GpsSource.VRS)
             yield _Rec(stamp, fix, f, line)
@@ -982,15 +1054,17 @@ class KaistDataset(Dataset):
     def _iter_camera(self) -> Iterator[_Rec]:
         cam = self._calibration.camera
         assert cam is not None
-        last_stamp: int | None = None
+        order = _StampGuard()
         for stamp, png, f, line in self._camera_stamps():
-            if last_stamp is not None and stamp <= last_stamp:
-                self._skip("camera: stamp not increasing", f"{stamp} after {last_stamp}",
-                           f, line)
-                yield _Rec(stamp, None, f, line)
+            bad = order.problem(stamp)
+            if bad is not None:
+                self._skip(f"camera: {bad[0]}", bad[1], f, line)
+                if bad[0] == "stamp not increasing":
+                    yield _Rec(stamp, None, f, line)
                 continue
             try:
                 width, height, depth, colour = read_png_header(png)
+                complete = png_is_complete(png)
             except FileNotFoundError:
                 self._skip("camera: image file missing", f"{png} does not exist", f, line)
                 yield _Rec(stamp, None, f, line)
@@ -1003,6 +1077,11 @@ class KaistDataset(Dataset):
                 self._skip("camera: unreadable image file", f"{png}: {e.strerror}", f, line)
                 yield _Rec(stamp, None, f, line)
                 continue
+            if not complete:
+                self._skip("camera: truncated PNG file", f"{png} does not end with IEND",
+                           f, line)
+                yield _Rec(stamp, None, f, line)
+                continue
             if depth != 8:
                 self._skip("camera: not an 8-bit PNG", f"{png} has bit depth {depth}", f, line)
                 yield _Rec(stamp, None, f, line)
@@ -1013,11 +1092,27 @@ class KaistDataset(Dataset):
                            f"{cam.width}x{cam.height}", f, line)
                 yield _Rec(stamp, None, f, line)
                 continue
-            last_stamp = stamp
+            order.accept(stamp)
             encoding = ImageEncoding.BAYER_BGGR8 if colour == 0 else ImageEncoding.BGR8
             img = Image(stamp_ns=stamp, source=str(png), encoding=encoding,
-                        load=partial(decode_kaist_png, str(png), width, height), camera="left")
+                        load=partial(self._load_image, str(png), width, height, f, line),
+                        camera="left")
             yield _Rec(stamp, img, f, line)
+
+    def _load_image(self, png: str, width: int, height: int, file: str,
+                    line: int | None) -> NDArray[np.uint8]:
+        """Decode one image; an undecodable one is a counted skip and becomes a black frame.
+
+        The frame was already handed to the front-end when its pixels turn out to be corrupt
+        (the PNG is decoded lazily), so it cannot vanish from the stream any more: it comes
+        out black, which the tracker treats like a camera blackout (no features). Strict
+        mode raises instead.
+        """
+        try:
+            return decode_kaist_png(png, width, height)
+        except DataFormatError as e:
+            self._skip("camera: cannot decode image", f"{png}: {e.reason}", file, line)
+            return np.zeros((height, width), dtype=np.uint8)
 
     def _read_ground_truth(self) -> Trajectory | None:
         path = self.files.get("ground_truth")
@@ -1027,7 +1122,7 @@ class KaistDataset(Dataset):
         stamps: list[int] = []
         mats: list[list[float]] = []
         lines: list[int] = []
-        last_stamp: int | None = None
+        order = _StampGuard()
         for line, cols in _rows(path):
             if len(cols) != 13:
                 self._skip("global_pose: wrong column count",
@@ -1035,13 +1130,14 @@ class KaistDataset(Dataset):
                 continue
             try:
                 stamp = _parse_stamp(cols[0])
-                if last_stamp is not None and stamp <= last_stamp:
-                    raise _FieldError("stamp not increasing", f"{stamp} after {last_stamp}")
+                bad = order.problem(stamp)
+                if bad is not None:
+                    raise _FieldError(*bad)
                 vals = [_parse_float(c, f"T[{i // 4},{i % 4}]") for i, c in enumerate(cols[1:])]
             except _FieldError as e:
                 self._skip(f"global_pose: {e.kind}", e.detail, f, line)
                 continue
-            last_stamp = stamp
+            order.accept(stamp)
             stamps.append(stamp)
             mats.append(vals)
             lines.append(line)

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.config import RosbagConfig
-from gpsvwo.datasets.base import SENSOR_NAMES, Dataset
+from gpsvwo.datasets.base import SENSOR_NAMES, Dataset, gps_covariance_problem
 from gpsvwo.errors import DataFormatError, DatasetError
 from gpsvwo.types import (
     Calibration,
@@ -548,10 +548,17 @@ class RosbagDataset(Dataset):
             self.skips.skip("gps: invalid latitude/longitude", f"lat={lat}, lon={lon}",
                             file=file, line=i)
             return None
+        if not math.isfinite(alt):
+            self.skips.skip("gps: non-finite altitude", f"alt={alt}", file=file, line=i)
+            return None
         if int(msg.position_covariance_type) == 0:
             cov = np.full((3, 3), np.nan)
         else:
             cov = np.asarray(msg.position_covariance, dtype=np.float64).reshape(3, 3)
+            bad = gps_covariance_problem(cov)
+            if bad is not None:
+                self.skips.skip(f"gps: {bad[0]}", bad[1], file=file, line=i)
+                return None
         return GpsFix(_stamp_ns(msg, bag_ns), lat, lon, alt, cov, status=status)
 
     def _image(self, msg: Any, bag_ns: int, topic: str, i: int) -> Measurement | None:
