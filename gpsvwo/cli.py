@@ -113,6 +113,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.set_defaults(func=bench_command.run)
 
+    from gpsvwo import config_command
+
+    p = sub.add_parser("config", help="print the full configuration (commented YAML) or "
+                       "its reference; validate a config file",
+                       description="Print every configuration key with its default and its "
+                       "documentation (--dump, YAML that loads back as is), the Markdown "
+                       "reference (--markdown), or check a config file (--config FILE).")
+    config_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=config_command.run)
+
     from gpsvwo import demo_command
 
     p = sub.add_parser("demo", help="simulate a short drive and compare every method "

@@ -12,6 +12,7 @@ calibration stays in the data set's files.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import enum
 import types
 import typing
@@ -170,8 +171,10 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
     for k, v in data.items():
         full = f"{prefix}.{k}" if prefix else str(k)
         if k not in fields:
+            close = difflib.get_close_matches(str(k), list(fields), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise ConfigError(
-                f"unknown config key '{full}'; valid keys"
+                f"unknown config key '{full}'{hint}; valid keys"
                 f"{' of ' + prefix if prefix else ''}: {', '.join(sorted(fields))}")
         kwargs[k] = _convert(v, hints[k], full)
     try:

@@ -12,10 +12,10 @@ import json
 import logging
 import math
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
@@ -31,7 +31,15 @@ from gpsvwo.types import (
     ImageEncoding,
     Measurement,
     Trajectory,
+    WheelAngles,
+    WheelTicks,
+    WheelTwist,
 )
+
+if TYPE_CHECKING:
+    from gpsvwo.datasets.base import Dataset
+
+__all__ = ["Estimator", "ExtrinsicHistory", "ReorderBuffer", "Result", "read_result"]
 
 log = logging.getLogger("gpsvwo.pipeline")
 
@@ -55,15 +63,20 @@ class ExtrinsicHistory:
 
 @dataclass
 class Result:
-    """What a batch run produced.
+    """What a batch run produced (:meth:`Estimator.run`, or :func:`read_result` from disk).
 
     Attributes:
         trajectory: poses of O in E at every keyframe (parent ``"E"``), including the
             poses before the GPS alignment, expressed in E through the initial alignment.
         extrinsic: the extrinsic history.
-        metrics: the ``metrics.json`` content.
-        diagnostics: the front-end's and back-end's counters.
+        metrics: the ``metrics.json`` content (accuracy when the data set has ground truth,
+            counts, timings).
+        diagnostics: the front-end's and back-end's counters (``frontend``, ``backend``,
+            ``dataset_skipped``, ``status_counts``, ``tracker``, ``poses_left_in_V``).
         estimates: the number of estimates produced.
+        timings: ``runtime_s`` (wall time), ``duration_s`` (data time),
+            ``realtime_factor``, ``frames`` and the processing time per frame
+            ``ms_per_frame_mean``, ``ms_per_frame_median``, ``ms_per_frame_p99`` (ms).
     """
 
     trajectory: Trajectory
@@ -71,6 +84,81 @@ class Result:
     metrics: dict[str, Any]
     diagnostics: dict[str, Any] = field(default_factory=dict)
     estimates: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+#: Release order of measurements with equal stamps: wheel, then image, then GPS.
+_PRIORITY: dict[type, int] = {WheelTicks: 0, WheelTwist: 0, WheelAngles: 0, Image: 1,
+                              GpsFix: 2}
+
+
+class ReorderBuffer:
+    """A bounded buffer that puts a slightly out-of-order measurement stream in stamp order.
+
+    A measurement is held until the newest stamp pushed is ``window_s`` past it, then
+    released; equal stamps come out wheel first, then image, then GPS, then in arrival
+    order. A measurement older than the last one released cannot be placed any more: it is
+    dropped and counted (``late_dropped``). The buffer never holds more than ``max_items``:
+    beyond that the oldest is released early (``forced``).
+
+    Args:
+        window_s: how long (data time) a measurement waits for older ones, s; 0 passes the
+            stream through (still dropping what goes backwards).
+        max_items: capacity.
+    """
+
+    def __init__(self, window_s: float, max_items: int) -> None:
+        if not (math.isfinite(window_s) and window_s >= 0):
+            raise ConfigError(f"reorder window must be >= 0 s, got {window_s}")
+        if max_items < 1:
+            raise ConfigError(f"reorder buffer capacity must be >= 1, got {max_items}")
+        self.window_ns = int(round(window_s * 1e9))
+        self.max_items = int(max_items)
+        self._heap: list[tuple[int, int, int, Measurement]] = []
+        self._seq = 0
+        self._newest: int | None = None
+        self._released: int | None = None
+        self.late_dropped = 0
+        self.forced = 0
+        self.max_depth = 0
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+    def push(self, m: Measurement) -> list[Measurement]:
+        """Add one measurement; return those now released, in stamp order."""
+        s = int(m.stamp_ns)
+        if self._released is not None and s < self._released:
+            self.late_dropped += 1
+            return []
+        heapq.heappush(self._heap, (s, _PRIORITY.get(type(m), 3), self._seq, m))
+        self._seq += 1
+        if self._newest is None or s > self._newest:
+            self._newest = s
+        self.max_depth = max(self.max_depth, len(self._heap))
+        limit = self._newest - self.window_ns
+        out: list[Measurement] = []
+        while self._heap and (self._heap[0][0] <= limit or len(self._heap) > self.max_items):
+            if self._heap[0][0] > limit:
+                self.forced += 1
+            item = heapq.heappop(self._heap)
+            self._released = item[0]
+            out.append(item[3])
+        return out
+
+    def drain(self) -> list[Measurement]:
+        """Release everything still held (end of stream), in stamp order."""
+        out: list[Measurement] = []
+        while self._heap:
+            item = heapq.heappop(self._heap)
+            self._released = item[0]
+            out.append(item[3])
+        return out
+
+    def stats(self) -> dict[str, int]:
+        """``held``, ``late_dropped``, ``forced`` and ``max_depth`` (the most ever held)."""
+        return {"held": len(self._heap), "late_dropped": self.late_dropped,
+                "forced": self.forced, "max_depth": self.max_depth}
 
 
 def _T(R: F64, p: F64) -> F64:
@@ -117,13 +205,21 @@ def _merge(stream: Iterable[Measurement], extra: Iterable[Image]) -> Iterator[Me
 class Estimator:
     """Runs one back-end on a data set, in batch (:meth:`run`) or streaming (:meth:`feed`).
 
+    Streaming: call :meth:`start` with the data set (or its calibration), then
+    :meth:`feed` every measurement as it arrives (several sensors, slightly out of order
+    within ``run.reorder_window_s``), then :meth:`finish`. Each new estimate is returned by
+    the call that produced it, passed to ``on_estimate`` and kept as :meth:`latest`.
+
     Args:
         config: the root configuration (a :class:`Config`, a mapping, a YAML path or None
             for the defaults). The back-end is chosen by ``config.backend`` alone.
-        on_estimate: called with every new :class:`Estimate`.
+        on_estimate: called with every new :class:`Estimate`, in stamp order.
+
+    Raises:
+        ConfigError: the configuration is invalid (unknown key, bad value).
     """
 
-    def __init__(self, config: Config | str | Path | dict[str, Any] | None = None, *,
+    def __init__(self, config: Config | str | Path | Mapping[str, Any] | None = None, *,
                  on_estimate: Callable[[Estimate], None] | None = None) -> None:
         self.config = load_config(config)
         self.on_estimate = on_estimate
@@ -131,10 +227,11 @@ class Estimator:
         self._backend: Any = None
         self._latest: Estimate | None = None
         self._calibration: Calibration | None = None
+        self._reorder: ReorderBuffer | None = None
+        self._vrs_ignored = 0
 
     # ------------------------------------------------------------------ building blocks
-    def _make_tracker(self, calibration: Calibration, dataset_path: Path | None,
-                      has_images: bool) -> Any:
+    def _tracker_kind(self, dataset_path: Path | None, has_images: bool) -> TrackerKind:
         kind = self.config.tracker
         sim_csv = None if dataset_path is None else dataset_path / "simulation" / "features.csv"
         if kind is TrackerKind.AUTO:
@@ -144,7 +241,15 @@ class Estimator:
                 kind = TrackerKind.SIM
             else:
                 kind = TrackerKind.NONE
-        if kind is TrackerKind.NONE or not self.config.frontend.use_camera:
+        if not self.config.frontend.use_camera:
+            kind = TrackerKind.NONE
+        return kind
+
+    def _make_tracker(self, calibration: Calibration, dataset_path: Path | None,
+                      has_images: bool) -> Any:
+        kind = self._tracker_kind(dataset_path, has_images)
+        sim_csv = None if dataset_path is None else dataset_path / "simulation" / "features.csv"
+        if kind is TrackerKind.NONE:
             return None, TrackerKind.NONE
         if calibration.camera is None or calibration.R_O_C is None:
             raise DatasetError("a camera tracker was requested but the data set has no camera "
@@ -172,6 +277,12 @@ class Estimator:
         section = getattr(self.config, self.config.backend, None)
         return factory(calibration, section, origin=origin, initial_extrinsic=initial_extrinsic)
 
+    def _config_origin(self) -> Any:
+        from gpsvwo.geodesy import GeodeticPoint
+
+        o = self.config.dataset.origin_lat_lon_alt
+        return None if o is None else GeodeticPoint(*o)
+
     def _origin(self, dataset: Any) -> Any:
         from gpsvwo.geodesy import GeodeticPoint
 
@@ -184,45 +295,121 @@ class Estimator:
         return None
 
     # ------------------------------------------------------------------ streaming
-    def start(self, calibration: Calibration, *, origin: Any = None,
-              initial_extrinsic: tuple[F64, F64] | None = None, tracker: Any = None,
+    def start(self, source: Calibration | Dataset, *, origin: Any = None,
+              initial_extrinsic: tuple[F64, F64] | None = None, tracker: Any = "auto",
               _defer_backend: bool = False) -> None:
-        """Prepare for :meth:`feed`: build the front-end and the back-end.
+        """Prepare for :meth:`feed`: build the tracker, the front-end and the back-end.
 
         Args:
-            calibration: the sensors' calibration.
-            origin: origin of E (:class:`gpsvwo.geodesy.GeodeticPoint`); None = the first fix.
+            source: an opened data set (its calibration, its origin of E and, with
+                ``tracker: auto``, the tracker :meth:`run` would use: KLT on images, the
+                simulator's feature file, or none), or just a :class:`Calibration` (live
+                sensors; ``auto`` then means KLT when it has a camera, none otherwise).
+            origin: origin of E (:class:`gpsvwo.geodesy.GeodeticPoint`); None =
+                ``dataset.origin_lat_lon_alt``, else the data set's first fix (a data set
+                ``source``), else the first fix fed.
             initial_extrinsic: the true ``(R_E_V, p_E_V)`` for perturbed-start experiments.
-            tracker: a tracker (``process(stamp_ns, image)``), or None for no camera.
+            tracker: ``"auto"`` (from ``config.tracker`` as above), a tracker object
+                (``process(stamp_ns, image) -> FeatureObservations``) or None (no camera).
+
+        Raises:
+            DatasetError: the configured tracker cannot run on this source.
         """
         from frontend.frontend import Frontend
 
+        if isinstance(source, Calibration):
+            calibration = source
+            if isinstance(tracker, str):
+                tracker = self._live_tracker(calibration)
+            if origin is None:
+                origin = self._config_origin()
+        else:
+            calibration = source.calibration
+            if isinstance(tracker, str):
+                path = Path(source.path) if Path(source.path).is_dir() else None
+                tracker, _ = self._make_tracker(calibration, path, "camera" in source.sensors())
+            if origin is None:
+                origin = self._origin(source)
         self._calibration = calibration
         self._frontend = Frontend(calibration, self.config.frontend, tracker)
         self._backend = (None if _defer_backend
                          else self._make_backend(calibration, origin, initial_extrinsic))
         self._latest = None
+        self._reorder = ReorderBuffer(self.config.run.reorder_window_s,
+                                      self.config.run.reorder_max_items)
+        self._vrs_ignored = 0
+
+    def _live_tracker(self, calibration: Calibration) -> Any:
+        kind = self.config.tracker
+        if kind is TrackerKind.SIM:
+            raise DatasetError("tracker 'sim' reads the simulator's feature file: pass the "
+                               "data set itself to start(), not its calibration")
+        if kind is TrackerKind.NONE or not self.config.frontend.use_camera:
+            return None
+        if calibration.camera is None or calibration.R_O_C is None:
+            if kind is TrackerKind.KLT:
+                raise DatasetError("tracker 'klt' needs a camera calibration (intrinsics and "
+                                   "R_O_C), and this calibration has none")
+            return None
+        return self._make_tracker(calibration, None, True)[0]
+
+    def measurements(self, dataset: Dataset) -> Iterator[Measurement]:
+        """The time-ordered stream :meth:`run` processes: every sensor but the VRS/RTK
+        reference receiver, plus stand-in frames at the camera stamps of a feature-level
+        simulation (its tracker needs to know when frames were taken). Feed it to
+        :meth:`feed` to replay a data set as a stream."""
+        sensors = set(dataset.sensors())
+        has_images = "camera" in sensors
+        path = Path(dataset.path) if Path(dataset.path).is_dir() else None
+        stream: Iterable[Measurement] = dataset.stream(
+            sensors=[s for s in sensors if s != "vrs_gps"])
+        if (self._tracker_kind(path, has_images) is TrackerKind.SIM and not has_images
+                and path is not None):
+            side = path / "simulation"
+            stamps = side / "camera_stamps.csv"
+            stream = _merge(stream, _virtual_images(stamps if stamps.exists()
+                                                    else side / "features.csv"))
+        return iter(stream)
 
     def feed(self, measurement: Measurement) -> Estimate | None:
-        """Process one measurement; returns the newest estimate it produced, if any.
+        """Process one measurement as it arrives; return the newest estimate it produced.
+
+        Measurements of every sensor go through one reorder buffer
+        (``run.reorder_window_s``, at most ``run.reorder_max_items``): they are processed in
+        stamp order once the stream is that far past them, so an estimate comes out about
+        one window after its data. A measurement older than one already processed is
+        dropped and counted (``diagnostics()["reorder"]["late_dropped"]``). Fixes of the
+        VRS/RTK reference receiver are ignored (counted as ``vrs_ignored``).
 
         Raises:
             GpsvwoError: :meth:`start` was not called.
         """
-        if self._frontend is None:
-            raise GpsvwoError("Estimator.feed: call start(calibration) first")
+        if self._frontend is None or self._reorder is None:
+            raise GpsvwoError("Estimator.feed: call start(dataset or calibration) first")
+        if isinstance(measurement, GpsFix) and measurement.source is GpsSource.VRS:
+            self._vrs_ignored += 1
+            return None
         newest = None
-        for ev in self._frontend.process(measurement):
+        for m in self._reorder.push(measurement):
+            newest = self._process_one(m) or newest
+        return newest
+
+    def _process_one(self, m: Measurement) -> Estimate | None:
+        newest = None
+        for ev in self._frontend.process(m):
             est = self._backend.process(ev)
             if est is not None:
                 newest = self._publish(est)
         return newest
 
     def finish(self) -> Estimate | None:
-        """Flush the front-end's buffered events at the end of a stream."""
+        """End of stream: process what the reorder buffer and the front-end still hold."""
         newest = None
         if self._frontend is None:
             return None
+        if self._reorder is not None:
+            for m in self._reorder.drain():
+                newest = self._process_one(m) or newest
         for ev in self._frontend.flush():
             est = self._backend.process(ev)
             if est is not None:
@@ -233,6 +420,18 @@ class Estimator:
         """The newest estimate, or None."""
         return self._latest
 
+    def status(self) -> EstimateStatus:
+        """``INITIALIZING`` before the first estimate, then the newest estimate's status."""
+        return EstimateStatus.INITIALIZING if self._latest is None else self._latest.status
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters of the running estimator: ``frontend``, ``backend``, ``reorder`` (see
+        :meth:`ReorderBuffer.stats`) and ``vrs_ignored``. JSON-serializable."""
+        return {"frontend": dict(self._frontend.stats) if self._frontend else {},
+                "backend": self._backend.diagnostics() if self._backend else {},
+                "reorder": self._reorder.stats() if self._reorder is not None else {},
+                "vrs_ignored": self._vrs_ignored}
+
     def _publish(self, est: Estimate) -> Estimate:
         self._latest = est
         if self.on_estimate is not None:
@@ -240,16 +439,18 @@ class Estimator:
         return est
 
     # ------------------------------------------------------------------ batch
-    def run(self, dataset: Any, *, out_dir: Path | None = None,
+    def run(self, dataset: Dataset | str | Path, *, out_dir: str | Path | None = None,
             initial_extrinsic: tuple[F64, F64] | None = None,
             ground_truth_extrinsic: bool = False,
             progress: Callable[[float], None] | None = None) -> Result:
         """Process a whole data set.
 
         Args:
-            dataset: an opened :class:`gpsvwo.datasets.Dataset` or a path.
-            out_dir: where to write ``trajectory.tum``, ``extrinsic.csv`` and
-                ``metrics.json`` (the trajectory is flushed regularly while running).
+            dataset: an opened :class:`gpsvwo.datasets.Dataset` or a path
+                (:func:`gpsvwo.datasets.open_dataset` opens it with ``config.dataset``).
+            out_dir: where to write ``trajectory.tum``, ``extrinsic.csv``,
+                ``metrics.json`` and ``diagnostics.json`` (the trajectory is flushed
+                regularly while running); :func:`read_result` reads them back.
             initial_extrinsic: the true ``(R_E_V, p_E_V)`` for perturbed-start runs.
             ground_truth_extrinsic: derive ``initial_extrinsic`` from the data set's ground
                 truth (V = O at the first keyframe); needed by ``init_*_error_deg``.
@@ -261,7 +462,8 @@ class Estimator:
         from gpsvwo.blas import single_threaded_blas
 
         with single_threaded_blas():
-            return self._run(dataset, out_dir=out_dir, initial_extrinsic=initial_extrinsic,
+            return self._run(dataset, out_dir=None if out_dir is None else Path(out_dir),
+                             initial_extrinsic=initial_extrinsic,
                              ground_truth_extrinsic=ground_truth_extrinsic, progress=progress)
 
     def _run(self, dataset: Any, *, out_dir: Path | None,
@@ -295,13 +497,7 @@ class Estimator:
 
         # Only the consumer GPS is fused. The VRS/RTK receiver (KAIST's vrs_gps.csv) is a
         # reference of cm accuracy that the ground truth is built from, never an input.
-        stream: Iterable[Measurement] = dataset.stream(
-            sensors=[s for s in sensors if s != "vrs_gps"])
-        if tracker_kind is TrackerKind.SIM and not has_images and path is not None:
-            side = path / "simulation"
-            stamps = side / "camera_stamps.csv"
-            stream = _merge(stream, _virtual_images(stamps if stamps.exists()
-                                                    else side / "features.csv"))
+        stream = self.measurements(dataset)
 
         writer = _OutputWriter(out_dir, self.config.run.flush_every_s) if out_dir else None
         poses: list[tuple[int, F64]] = []          # (stamp, T_E_O) once in E
@@ -396,7 +592,15 @@ class Estimator:
             _write_extrinsic_csv(out_dir / "extrinsic.csv", ext)
             (out_dir / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2)
                                                   + "\n", encoding="utf-8")
-        return Result(traj, ext, metrics, diag, n_est)
+            (out_dir / "diagnostics.json").write_text(json.dumps(_jsonable(diag), indent=2)
+                                                      + "\n", encoding="utf-8")
+        fm = np.asarray(frame_ms, dtype=np.float64)
+        timings = {"runtime_s": runtime_s, "duration_s": duration_s,
+                   "realtime_factor": metrics["realtime_factor"], "frames": float(len(fm)),
+                   "ms_per_frame_mean": float(fm.mean()) if len(fm) else float("nan"),
+                   "ms_per_frame_median": metrics["ms_per_frame_median"],
+                   "ms_per_frame_p99": metrics["ms_per_frame_p99"]}
+        return Result(traj, ext, metrics, diag, n_est, timings)
 
     # ------------------------------------------------------------------ helpers
     def _truth_extrinsic(self, gt_E: Trajectory | None, stamp_ns: int | None
@@ -546,6 +750,66 @@ def _write_extrinsic_csv(path: Path, ext: ExtrinsicHistory) -> None:
             vals = [math.degrees(v) for v in ypr] + [math.degrees(v) for v in sig]
             fh.write(f"{int(s) // 10**9}.{int(s) % 10**9:09d}," +
                      ",".join("nan" if not math.isfinite(v) else f"{v:.6f}" for v in vals) + "\n")
+
+
+_TIMING_KEYS = ("runtime_s", "duration_s", "realtime_factor", "frames", "ms_per_frame_median",
+                "ms_per_frame_p99")
+
+
+def read_result(out_dir: str | Path) -> Result:
+    """Read back the outputs :meth:`Estimator.run` (or ``gpsvwo run``) wrote to a folder.
+
+    ``trajectory.tum``, ``extrinsic.csv`` and ``metrics.json`` are required;
+    ``diagnostics.json`` is read when present (older run folders lack it).
+
+    Raises:
+        DatasetError: the folder is not a run folder, or a file is unreadable.
+    """
+    from gpsvwo.evaluation.trajectory_io import read_tum
+
+    d = Path(out_dir)
+    missing = [n for n in ("trajectory.tum", "extrinsic.csv", "metrics.json")
+               if not (d / n).is_file()]
+    if missing:
+        raise DatasetError(f"{d}: not a gpsvwo run folder (missing {', '.join(missing)})")
+    traj = read_tum(d / "trajectory.tum", strict=True, parent="E", child="O")
+    ext = _read_extrinsic_csv(d / "extrinsic.csv")
+
+    def load_json(name: str) -> dict[str, Any]:
+        try:
+            data = json.loads((d / name).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise DatasetError(f"{d / name}: unreadable ({e})") from None
+        if not isinstance(data, dict):
+            raise DatasetError(f"{d / name}: expected a JSON object")
+        return data
+
+    metrics = load_json("metrics.json")
+    diag = load_json("diagnostics.json") if (d / "diagnostics.json").is_file() else {}
+    timings = {k: (float("nan") if metrics.get(k) is None else float(metrics[k]))
+               for k in _TIMING_KEYS if k in metrics}
+    return Result(traj, ext, metrics, diag, int(metrics.get("poses", len(traj))), timings)
+
+
+def _read_extrinsic_csv(path: Path) -> ExtrinsicHistory:
+    stamps: list[int] = []
+    rows: list[list[float]] = []
+    with open(path, encoding="utf-8") as fh:
+        for i, line in enumerate(fh, 1):
+            line = line.strip()
+            if not line or line.startswith("t_s"):
+                continue
+            parts = line.split(",")
+            try:
+                if len(parts) != 7:
+                    raise ValueError(f"expected 7 columns, got {len(parts)}")
+                sec, _, frac = parts[0].partition(".")
+                stamps.append(int(sec) * 10**9 + int((frac + "000000000")[:9]))
+                rows.append([math.radians(float(v)) for v in parts[1:]])
+            except ValueError as e:
+                raise DatasetError(f"{path}:{i}: bad extrinsic row ({e})") from None
+    a = np.asarray(rows, dtype=np.float64).reshape(-1, 6)
+    return ExtrinsicHistory(np.asarray(stamps, dtype=np.int64), a[:, :3], a[:, 3:])
 
 
 def _jsonable(x: Any) -> Any:

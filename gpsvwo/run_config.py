@@ -8,6 +8,7 @@ modules may not import. The back-end is chosen by ``backend:`` alone.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,16 +45,33 @@ class RunConfig:
     Attributes:
         max_seconds: stop after this many seconds of data (None: the whole data set).
         flush_every_s: write the trajectory to disk at least this often (wall time), s.
+        reorder_window_s: streaming (``Estimator.feed``) only: measurements are held this
+            long (in data time, behind the newest stamp fed) and released in stamp order, so
+            sensors that arrive slightly out of order are merged correctly; a measurement
+            older than the last one released is counted (``reorder_late_dropped``) and
+            dropped. 0 disables the buffer (the feed must then be in stamp order), s.
+        reorder_max_items: streaming only: the reorder buffer never holds more than this
+            many measurements; beyond it the oldest is released early (counted as
+            ``reorder_forced``).
     """
 
     max_seconds: float | None = None
     flush_every_s: float = 2.0
+    reorder_window_s: float = 0.1
+    reorder_max_items: int = 2000
 
     def __post_init__(self) -> None:
         if self.max_seconds is not None and not self.max_seconds > 0:
             raise ConfigError(f"run.max_seconds: must be > 0, got {self.max_seconds}")
         if not self.flush_every_s > 0:
             raise ConfigError(f"run.flush_every_s: must be > 0, got {self.flush_every_s}")
+        if not (math.isfinite(self.reorder_window_s) and 0 <= self.reorder_window_s <= 60):
+            raise ConfigError("run.reorder_window_s: must be in [0, 60] s, got "
+                              f"{self.reorder_window_s}")
+        if isinstance(self.reorder_max_items, bool) or not (
+                isinstance(self.reorder_max_items, int) and self.reorder_max_items >= 1):
+            raise ConfigError("run.reorder_max_items: must be an integer >= 1, got "
+                              f"{self.reorder_max_items!r}")
 
 
 BACKENDS = ("msckf", "smoother")
@@ -68,7 +86,9 @@ class Config:
         frontend: wheel model and keyframe driver.
         tracker: which tracker (:class:`TrackerKind`).
         klt: KLT tracker options.
-        backend: ``msckf`` or ``smoother``.
+        backend: which estimator runs: ``msckf`` (the paper's filter) or ``smoother`` (the
+            GTSAM fixed-lag smoother). Each has its own section below, with its own
+            ``variant``; only the selected one is used.
         msckf: options of the MSCKF back-end.
         smoother: options of the GTSAM fixed-lag smoother back-end.
         run: run control.
@@ -87,6 +107,16 @@ class Config:
         if self.backend not in BACKENDS:
             raise ConfigError(
                 f"backend: unknown backend '{self.backend}'; valid: {', '.join(BACKENDS)}")
+
+    @property
+    def backend_options(self) -> MsckfConfig | SmootherConfig:
+        """The section of the selected back-end (``self.msckf`` or ``self.smoother``)."""
+        return self.msckf if self.backend == "msckf" else self.smoother
+
+    @property
+    def active_variant(self) -> str:
+        """The variant of the selected back-end: ``vwo``, ``gps-vwo-fixed`` or ``gps-vwo``."""
+        return self.backend_options.variant.value
 
 
 def load_config(source: str | Path | Mapping[str, Any] | Config | None = None) -> Config:

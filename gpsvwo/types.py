@@ -325,8 +325,9 @@ class Estimate:
         covariance: (6, 6) covariance of the right-perturbation error ``(δθ, δp)`` of the
             pose (rotation first, rad² and m²), with δp expressed in the parent frame's
             axes rotated into O (``T = T̂·Exp(ξ)``, as GTSAM's ``Pose3``).
-        yaw_E_V_rad: current extrinsic yaw of ``R_E_V`` (NaN before alignment).
-        yaw_sigma_rad: its 1-sigma (NaN when not estimated).
+        yaw_E_V_rad: current extrinsic yaw of ``R_E_V = Rz(yaw) Ry(pitch) Rx(roll)``, rad
+            (NaN before alignment).
+        yaw_sigma_rad: its 1-sigma, rad (NaN when the back-end does not estimate it).
         status: estimator status.
         frame: ``"E"`` or ``"V"``: the parent frame of ``T_E_O``.
     """
@@ -342,3 +343,18 @@ class Estimate:
     def __post_init__(self) -> None:
         object.__setattr__(self, "T_E_O", _as_f64(self.T_E_O, (4, 4), "T_E_O"))
         object.__setattr__(self, "covariance", _as_f64(self.covariance, (6, 6), "covariance"))
+
+    @property
+    def R_E_O(self) -> FloatArray:
+        """(3, 3) rotation of O into the parent frame (``T_E_O[:3, :3]``)."""
+        return self.T_E_O[:3, :3]
+
+    @property
+    def p_E_O(self) -> FloatArray:
+        """(3,) position of O in the parent frame, m (``T_E_O[:3, 3]``)."""
+        return self.T_E_O[:3, 3]
+
+    @property
+    def gps_aligned(self) -> bool:
+        """Whether ``T_E_O`` is in E (the GPS alignment happened), i.e. ``frame == "E"``."""
+        return self.frame == "E"
