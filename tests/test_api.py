@@ -173,10 +173,10 @@ def test_shuffled_within_the_window_gives_the_sorted_trajectory(sample_stream):
     rng = np.random.default_rng(9)
     arrival = np.array([m.stamp_ns for m in ms]) + rng.uniform(0, 0.09e9, len(ms))
     shuffled = [ms[i] for i in np.argsort(arrival, kind="stable")]
-    inversions = sum(b.stamp_ns < a.stamp_ns for a, b in zip(shuffled, shuffled[1:], strict=False))
+    pairs = list(zip(shuffled, shuffled[1:], strict=False))
+    inversions = sum(b.stamp_ns < a.stamp_ns for a, b in pairs)
     assert inversions > 1000                       # the stream really is out of order
-    kinds = {type(a).__name__ + type(b).__name__ for a, b in zip(shuffled, shuffled[1:], strict=False)
-             if b.stamp_ns < a.stamp_ns}
+    kinds = {type(a).__name__ + type(b).__name__ for a, b in pairs if b.stamp_ns < a.stamp_ns}
     assert "WheelTicksGpsFix" in kinds or "GpsFixWheelTicks" in kinds   # across sensors
     shuffled_est, est = _stream_estimates(ds, shuffled)
     assert est.diagnostics()["reorder"]["late_dropped"] == 0
