@@ -245,10 +245,17 @@ def city() -> SynthDrive:
     return make_drive(CITY)
 
 
+def white_gps(cfg):
+    """``cfg`` without the GPS bias model, where the config has one (the drives' GPS here is
+    white: the matched model; tests/test_smoother_bias.py covers the biased case)."""
+    fields = getattr(type(cfg), "__dataclass_fields__", {})
+    return replace(cfg, gps_bias_tau_s=0.0) if "gps_bias_tau_s" in fields else cfg
+
+
 @pytest.fixture(scope="module")
 def city_runs(city: SynthDrive) -> dict[str, tuple[Backend, list]]:
-    s = SmootherConfig(pixel_sigma_px=CITY.pixel_sigma_px)
-    m = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px)
+    s = white_gps(SmootherConfig(pixel_sigma_px=CITY.pixel_sigma_px))
+    m = white_gps(MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px))
     return {"smoother": run(city, s, truth=False), "msckf": run(city, m, truth=False),
             "vwo": run(city, replace(s, variant=Variant.VWO), truth=False),
             "fixed": run(city, replace(s, variant=Variant.GPS_VWO_FIXED), truth=False)}
@@ -326,7 +333,11 @@ def test_gps_jump_is_rejected_and_counted():
 def test_survives_a_60_s_gps_outage():
     drive = make_drive(SynthConfig(duration_s=110.0, seed=5, outage_s=(30.0, 90.0),
                                    landmarks_per_m=0.5))
-    be, ests = run(drive, SmootherConfig(init_yaw_error_deg=5.0, init_perturbed_sigma_deg=10.0))
+    # white GPS: the matched model has no bias. With the bias on, the drift of the outage is
+    # taken for bias after it (sigma 2.8 m after 60 s) and is worked off over tau instead:
+    # tests/test_smoother_bias.py::test_bias_model_after_an_outage
+    be, ests = run(drive, white_gps(SmootherConfig(init_yaw_error_deg=5.0,
+                                                   init_perturbed_sigma_deg=10.0)))
     st = {e.stamp_ns // 10**9: e.status for e in ests}
     assert st[25] is EstimateStatus.GPS_ALIGNED
     assert st[60] is EstimateStatus.DEGRADED and st[89] is EstimateStatus.DEGRADED

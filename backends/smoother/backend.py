@@ -18,7 +18,11 @@ from backends.smoother.config import SmootherConfig
 from backends.smoother.factors import (
     antenna_in_keyframe,
     floor_covariance,
+    gm_bias_factor,
+    gm_discretization,
+    gps_fixed_bias_factor,
     gps_fixed_factor,
+    gps_yaw_bias_factor,
     gps_yaw_error,
     gps_yaw_factor,
     pose_in_E,
@@ -47,6 +51,19 @@ YAW_KEY = gtsam.symbol("e", 0)
 def pose_key(i: int) -> int:
     """Key of the i-th keyframe's ``Pose3`` (O in V)."""
     return int(gtsam.symbol("x", i))
+
+
+def bias_key(j: int) -> int:
+    """Key of the GPS bias ``b_E_G`` (``Point3``, in E) at the j-th fused fix."""
+    return int(gtsam.symbol("b", j))
+
+
+_B = ord("b")
+
+
+def is_bias_key(k: int) -> bool:
+    """Whether ``k`` is a GPS bias key."""
+    return bool(gtsam.Symbol(int(k)).chr() == _B)
 
 
 @dataclass(frozen=True)
@@ -228,6 +245,28 @@ class SmootherBackend:
         self._t_update: list[float] = []
         self._t_marg: list[float] = []
         self._t_gps: list[float] = []
+        # GPS bias (gps_bias_tau_s > 0): a Point3 per fused fix, chained by GM factors
+        self._bias_on = cfg.models_gps_bias
+        self._bias_sigma = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
+        self._bias_next = 0
+        self._bias_key: int | None = None          # newest bias (pending or in the smoother)
+        self._bias_stamp: int | None = None        # its fix's stamp, ns
+        self._bias_value = np.zeros(3)             # its mean (a prediction while pending)
+        self._bias_cov_pred = np.diag(self._bias_sigma**2)   # its marginal (approx.)
+        self._bias_sm_mean = np.zeros(3)
+        self._bias_sm_stamp: int | None = None
+        self._bias_sm_key: int | None = None       # newest bias inside the smoother
+        self._bias_phi_acc = 1.0                   # b_newest ≈ φ_acc b_sm + w, Var(w) = Q_acc
+        self._bias_Q_acc = np.zeros(3)
+        self._bias_pending: list[int] = []
+        self._bias_held: dict[int, int] = {}       # bias key -> its held pose key
+        self._bias_norms: list[float] = []
+        self._cov_full = self._cov                 # (pose, yaw, smoother's bias) marginal
+        # divergence guards
+        self._streak_n = 0
+        self._streak_t0: int | None = None
+        self._reanchor: str | None = None
+        self._div: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ protocol
     def process(self, event: FrontendEvent) -> Estimate | None:
@@ -272,6 +311,8 @@ class SmootherBackend:
             "orphan_keys_guarded": c["orphan_keys_guarded"],
             "failures": dict(self._failures),
             "recoveries": c["recoveries"],
+            "divergence_recoveries": dict(self._div),
+            "gps_bias": self._bias_diagnostics(),
             "dead_reckoning_keyframes": c["dead_reckoning"],
             "marginal_failures": c["marginal_failures"],
             "init": self._init_info,
@@ -282,6 +323,28 @@ class SmootherBackend:
                           "marginal_covariance": _ms_stats(self._t_marg),
                           "gps_event": _ms_stats(self._t_gps)},
         }
+
+    def _bias_diagnostics(self) -> dict[str, Any]:
+        cfg = self.config
+        out: dict[str, Any] = {"enabled": self._bias_on,
+                               "sigma_h_m": cfg.gps_bias_sigma_h_m,
+                               "sigma_v_m": cfg.gps_bias_sigma_v_m,
+                               "tau_s": cfg.gps_bias_tau_s}
+        if self._bias_on:
+            n = np.asarray(self._bias_norms)
+            out.update({"variables": self._bias_next,
+                        "final_m": [float(x) for x in self._bias_value],
+                        "final_sigma_m": np.sqrt(np.maximum(np.diag(self._bias_cov_pred),
+                                                            0.0)).tolist(),
+                        "norm_mean_m": float(n.mean()) if n.size else float("nan"),
+                        "norm_max_m": float(n.max()) if n.size else float("nan")})
+        return out
+
+    def gps_bias(self) -> tuple[F64, F64] | None:
+        """The newest GPS bias ``b_E_G`` (3,) m and its (3, 3) covariance, or None."""
+        if not self._bias_on or self._bias_key is None:
+            return None
+        return self._bias_value.copy(), self._bias_cov_pred.copy()
 
     # ------------------------------------------------------------------ accessors
     @property
@@ -353,9 +416,12 @@ class SmootherBackend:
             return
         if not self._converging():
             self._held.clear()                    # marginalized one lag later
+            self._bias_held.clear()
             return
         for k in self._held:
             stamps[k] = t_s
+        for b in self._bias_held:
+            stamps[b] = t_s
 
     def _t(self, stamp_ns: int) -> float:
         assert self._t0_ns is not None
@@ -384,6 +450,9 @@ class SmootherBackend:
             if int(k) == YAW_KEY:
                 graph.add(gtsam.PriorFactorVector(
                     k, values.atVector(k), gtsam.noiseModel.Isotropic.Sigma(1, math.pi)))
+            elif is_bias_key(k):
+                graph.add(gtsam.PriorFactorPoint3(
+                    k, values.atPoint3(k), gtsam.noiseModel.Isotropic.Sigma(3, 1e3)))
             else:
                 graph.add(gtsam.PriorFactorPose3(
                     k, values.atPose3(k), gtsam.noiseModel.Isotropic.Sigma(6, 1e3)))
@@ -403,18 +472,46 @@ class SmootherBackend:
             self._failure("update", exc)
         return self._recover(graph, values, stamps)
 
-    def _recover(self, graph: Any, values: Any, stamps: dict[int, float]) -> bool:
+    def _recover(self, graph: Any, values: Any, stamps: dict[int, float], *,
+                 loosen: bool = False, drop_gps: bool = False) -> bool:
         """Reset the smoother around the newest estimate and re-add what still fits.
 
-        The previous keyframe's pose and the yaw get priors from their last marginals
-        (inflated 4× in variance); the new factors whose keys are among them and the new
-        keys are re-added; the visual factors reaching further back are dropped.
+        The previous keyframe's pose, the yaw and the GPS bias get priors from their last
+        marginals (inflated 4× in variance); the new factors whose keys are among them and
+        the new keys are re-added; the visual factors reaching further back are dropped.
+
+        Args:
+            loosen: a divergence re-anchor: the pose's position sigma is raised to at least
+                ``recovery_pose_sigma_m``, the yaw's to ``recovery_yaw_sigma_deg`` and the
+                bias goes back to its stationary sigma.
+            drop_gps: leave out this update's GPS factors and new bias variables (a blow-up:
+                they are the likely cause).
         """
         cfg = self.config
-        if self._c["recoveries"] >= cfg.max_recoveries:
+        if not loosen and self._c["recoveries"] >= cfg.max_recoveries:
             return self._give_up()
         self._c["recoveries"] += 1
         self._degraded_now = True
+        if drop_gps:
+            g0 = gtsam.NonlinearFactorGraph()
+            for i in range(graph.size()):
+                f = graph.at(i)
+                if f is None or isinstance(f, gtsam.CustomFactor | gtsam.GPSFactorArm) \
+                        or any(is_bias_key(k) for k in _factor_keys(f)):
+                    continue
+                g0.add(f)
+            v0 = gtsam.Values()
+            for k in values.keys():
+                if not is_bias_key(k):
+                    self._copy_value(values, v0, int(k))
+            graph, values = g0, v0
+            self._bias_pending = []
+            if self._bias_key != self._bias_sm_key:
+                self._bias_key = self._bias_sm_key
+                self._bias_stamp = self._bias_sm_stamp if self._bias_sm_key is not None else None
+                self._bias_value = self._bias_sm_mean.copy()
+                self._bias_cov_pred = self._bias_sm_cov()
+            self._bias_phi_acc, self._bias_Q_acc = 1.0, np.zeros(3)
         new_keys = {int(k) for k in values.keys()}
         for attempt in (0, 1):
             self._smoother = self._new_smoother()
@@ -428,7 +525,10 @@ class SmootherBackend:
                 anchor = self._latest
                 keep.add(anchor[1])
                 v.insert(anchor[1], self._pose)
-                C = floor_covariance(4.0 * self._cov[:6, :6], 1e-10)
+                C = 4.0 * self._cov[:6, :6]
+                if loosen:
+                    C = self._loosened_pose_cov(C)
+                C = floor_covariance(C, 1e-10)
                 g.add(gtsam.PriorFactorPose3(anchor[1], self._pose,
                                              gtsam.noiseModel.Gaussian.Covariance(C)))
                 ts[anchor[1]] = self._t(anchor[0])
@@ -438,23 +538,35 @@ class SmootherBackend:
                 if YAW_KEY not in new_keys:
                     v.insert(YAW_KEY, np.array([ext.yaw]))
                     s = max(2.0 * ext.yaw_sigma, 1e-4)
+                    if loosen:
+                        s = max(s, math.radians(cfg.recovery_yaw_sigma_deg))
+                        ext.yaw_sigma = s
                     g.add(gtsam.PriorFactorVector(YAW_KEY, np.array([ext.yaw]),
                                                   gtsam.noiseModel.Isotropic.Sigma(1, s)))
+            b = self._bias_sm_key
+            if self._bias_on and b is not None and b not in new_keys:
+                keep.add(b)
+                v.insertPoint3(b, self._bias_sm_value())
+                Cb = (np.diag(self._bias_sigma**2) if loosen
+                      else floor_covariance(4.0 * self._bias_sm_cov(), 1e-8))
+                g.add(gtsam.PriorFactorPoint3(b, self._bias_sm_value(),
+                                              gtsam.noiseModel.Gaussian.Covariance(Cb)))
+                ts[b] = stamps.get(b, max(stamps.values()) if stamps else 0.0)
             for i in range(graph.size()):
                 f = graph.at(i)
                 if f is not None and set(_factor_keys(f)) <= keep:
                     g.add(f)
             for k in new_keys:
                 if values.exists(k):
-                    if int(k) == YAW_KEY:
-                        v.insert(k, values.atVector(k))
-                    else:
-                        v.insert(k, values.atPose3(k))
+                    self._copy_value(values, v, k)
             if attempt == 1 or anchor is None:
                 # no anchor: the new poses get a prior at their prediction
                 for k in new_keys:
-                    if int(k) != YAW_KEY:
-                        C = floor_covariance(4.0 * self._cov[:6, :6], 1e-8)
+                    if int(k) != YAW_KEY and not is_bias_key(k):
+                        C = 4.0 * self._cov[:6, :6]
+                        if loosen:
+                            C = self._loosened_pose_cov(C)
+                        C = floor_covariance(C, 1e-8)
                         g.add(gtsam.PriorFactorPose3(k, values.atPose3(k),
                                                      gtsam.noiseModel.Gaussian.Covariance(C)))
             for k, t in stamps.items():
@@ -469,15 +581,51 @@ class SmootherBackend:
             self._alive = {s: k for s, k in self._alive.items() if k in ts}
             self._key_t = {k: t for k, t in self._key_t.items() if k in ts}
             self._held.clear()
+            self._bias_held.clear()
             self._tracks.clear()
+            if self._bias_sm_key is not None and self._bias_sm_key not in ts:
+                self._bias_sm_key = None
             return True
         return self._give_up()
+
+    def _loosened_pose_cov(self, C: F64) -> F64:
+        """``C`` with its position block raised to at least ``recovery_pose_sigma_m``²."""
+        C = np.array(C, dtype=np.float64)
+        s2 = self.config.recovery_pose_sigma_m ** 2
+        w, V = np.linalg.eigh(0.5 * (C[3:, 3:] + C[3:, 3:].T))
+        C[3:, 3:] = (V * np.maximum(w, s2)) @ V.T
+        return C
+
+    @staticmethod
+    def _copy_value(src: Any, dst: Any, k: int) -> None:
+        if k == YAW_KEY:
+            dst.insert(k, src.atVector(k))
+        elif is_bias_key(k):
+            dst.insertPoint3(k, src.atPoint3(k))
+        else:
+            dst.insert(k, src.atPose3(k))
+
+    def _bias_sm_value(self) -> F64:
+        """Mean of the smoother's newest bias."""
+        return self._bias_sm_mean.copy()
+
+    def _bias_sm_cov(self) -> F64:
+        """Marginal covariance of the smoother's newest bias."""
+        C = self._cov_full
+        return (np.asarray(C[-3:, -3:]) if C.shape[0] in (9, 10)
+                else np.diag(self._bias_sigma**2))
 
     def _give_up(self) -> bool:
         """Dead-reckon this keyframe; the next one starts a fresh graph at its prediction."""
         self._c["dead_reckoning"] += 1
         self._smoother = self._new_smoother()
         self._yaw_in_graph = False
+        # the bias chain is gone: the next fused fix starts a new one from the last value
+        self._bias_key = self._bias_sm_key = self._bias_stamp = None
+        self._bias_cov_pred = np.diag(self._bias_sigma**2)
+        self._bias_pending = []
+        self._bias_held.clear()
+        self._bias_phi_acc, self._bias_Q_acc = 1.0, np.zeros(3)
         self._alive.clear()
         self._key_t.clear()
         self._held.clear()
@@ -485,15 +633,18 @@ class SmootherBackend:
         return False
 
     def _marginal(self, key: int) -> F64:
-        """Joint marginal covariance of ``key``'s pose and the yaw (when estimated)."""
+        """Joint marginal covariance of ``key``'s pose, the yaw (when estimated) and the
+        smoother's newest GPS bias (when modelled), in that order: 6, 7, 9 or 10 square."""
         t0 = time.perf_counter()
         with_yaw = self._ext is not None and self._ext.estimated
+        keys = [key] + ([YAW_KEY] if with_yaw else [])
+        if self._bias_on and self._bias_sm_key is not None:
+            keys.append(self._bias_sm_key)
         try:
             if self.config.smoother == "batch":
-                C = self._dense_marginal([key, YAW_KEY] if with_yaw else [key])
-            elif with_yaw:
-                C = self._smoother.getISAM2().jointMarginalCovariance(
-                    [key, YAW_KEY]).fullMatrix()
+                C = self._dense_marginal(keys)
+            elif len(keys) > 1:
+                C = self._smoother.getISAM2().jointMarginalCovariance(keys).fullMatrix()
             else:
                 C = self._smoother.marginalCovariance(key)
             C = np.asarray(C, dtype=np.float64)
@@ -509,6 +660,11 @@ class SmootherBackend:
             if with_yaw and self._cov.shape[0] < 7:
                 assert self._ext is not None
                 C[6, 6] = self._ext.yaw_sigma**2
+            if len(keys) > 1 + int(with_yaw):
+                Cb = np.zeros((n + 3, n + 3))
+                Cb[:n, :n] = C
+                Cb[n:, n:] = self._bias_cov_pred
+                C = Cb
         self._t_marg.append(1e3 * (time.perf_counter() - t0))
         return np.asarray(0.5 * (C + C.T), dtype=np.float64)
 
@@ -530,7 +686,7 @@ class SmootherBackend:
         for k in keys:
             order.push_back(k)
         A, _ = gfg.jacobian(order)
-        n = 6 * len([k for k in keys if k != YAW_KEY]) + (1 if YAW_KEY in last else 0)
+        n = sum(1 if k == YAW_KEY else 3 if is_bias_key(k) else 6 for k in keys)
         if A.shape[0] < A.shape[1]:
             raise np.linalg.LinAlgError("the window is under-determined")
         R_ll = np.asarray(np.linalg.qr(A, mode="r"))[-n:, -n:]
@@ -595,13 +751,27 @@ class SmootherBackend:
         self._pending_values = gtsam.Values()
         if self._ext is not None and self._ext.estimated:
             stamps[YAW_KEY] = t_s                 # refreshed: never marginalized
+        for b in self._bias_pending:
+            stamps[b] = t_s
+        if self._bias_key is not None:
+            stamps[self._bias_key] = t_s          # the newest bias: refreshed
         self._hold(t_s, stamps)
         self._degraded_now = False
         tu = time.perf_counter()
         yaw0 = self._ext.yaw if self._ext is not None else 0.0
-        ok = self._update(graph, values, stamps)
+        if self._reanchor is not None:
+            ok = self._divergence_recovery(self._reanchor, graph, values, stamps)
+            self._reanchor = None
+        else:
+            ok = self._update(graph, values, stamps)
         if ok and cfg.extra_iterations and self._converging():
             self._iterate(yaw0)
+        if ok and self._blown_up(key, pose):
+            ok = self._divergence_recovery("blow_up", graph, values, stamps)
+        if ok:
+            self._bias_sm_key, self._bias_sm_stamp = self._bias_key, self._bias_stamp
+            self._bias_pending = []
+            self._bias_phi_acc, self._bias_Q_acc = 1.0, np.zeros(3)
         self._t_update.append(1e3 * (time.perf_counter() - tu))
         self._dead_reckoning = not ok
         if ok and self._ext is not None and self._ext.estimated:
@@ -610,7 +780,7 @@ class SmootherBackend:
         if ok:
             self._alive[stamp] = key
             for k, t in stamps.items():
-                if k != YAW_KEY:
+                if k != YAW_KEY and not is_bias_key(k):
                     self._key_t[k] = t
             horizon = t_s - cfg.lag_s
             self._alive = {s: k for s, k in self._alive.items()
@@ -627,10 +797,44 @@ class SmootherBackend:
             self._cov = self._cov.copy()
             self._cov[:6, :6] = self._cov[:6, :6] + floor_covariance(
                 np.asarray(ev.wheel.covariance), cfg.wheel_cov_floor)
+            self._cov_full = self._cov
         self._record_extrinsic(stamp)
         self._estimate = self._make_estimate(stamp)
         self._t_kf.append(1e3 * (time.perf_counter() - t0))
         return self._estimate
+
+    def _blown_up(self, key: int, prediction: Any) -> bool:
+        """Whether the update diverged: a non-finite estimate, or (once the yaw has
+        converged) one farther than ``divergence_jump_m`` from the wheel prediction."""
+        if self._ext is None:
+            return False
+        try:
+            p = self._smoother.calculateEstimatePose3(key)
+            R, t = p.rotation().matrix(), np.asarray(p.translation())
+        except Exception:  # noqa: BLE001 - a failing estimate is handled by _read_estimate
+            return False
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+            return True
+        if self._converging():
+            return False
+        return bool(np.linalg.norm(t - np.asarray(prediction.translation()))
+                    > self.config.divergence_jump_m)
+
+    def _divergence_recovery(self, reason: str, graph: Any, values: Any,
+                             stamps: dict[int, float]) -> bool:
+        """Re-anchor the smoother at the newest pose with loosened priors (one log line)."""
+        cfg = self.config
+        self._div[reason] += 1
+        ys = math.degrees(self._ext.yaw_sigma) if self._ext is not None and \
+            self._ext.estimated else float("nan")
+        log.warning("smoother: divergence (%s) at t=%.1f s; re-anchoring at the last pose "
+                    "with position sigma >= %.1f m, yaw sigma >= %.1f deg (was %.2f), bias "
+                    "back to its stationary sigma [%d so far]", reason,
+                    max(stamps.values()) if stamps else float("nan"),
+                    cfg.recovery_pose_sigma_m, cfg.recovery_yaw_sigma_deg, ys,
+                    sum(self._div.values()))
+        self._streak_n, self._streak_t0 = 0, None
+        return self._recover(graph, values, stamps, loosen=True, drop_gps=reason == "blow_up")
 
     def _read_estimate(self, key: int, fallback: Any) -> None:
         try:
@@ -640,9 +844,21 @@ class SmootherBackend:
         except Exception as exc:  # noqa: BLE001
             self._failure("estimate", exc)
             self._pose = fallback
-        if self.config.marginal_covariance or self._cov.shape[0] != (
-                7 if self._ext is not None and self._ext.estimated else 6):
-            self._cov = self._marginal(key)
+        if self._bias_on and self._bias_sm_key is not None:
+            try:
+                self._bias_sm_mean = np.asarray(
+                    self._smoother.calculateEstimatePoint3(self._bias_sm_key), dtype=np.float64)
+            except Exception as exc:  # noqa: BLE001
+                self._failure("estimate", exc)
+            self._bias_value = self._bias_sm_mean.copy()
+            self._bias_norms.append(float(np.linalg.norm(self._bias_value)))
+        nx = 7 if self._ext is not None and self._ext.estimated else 6
+        nb = nx + 3 if self._bias_on and self._bias_sm_key is not None else nx
+        if self.config.marginal_covariance or self._cov_full.shape[0] != nb:
+            self._cov_full = self._marginal(key)
+            self._cov = self._cov_full[:nx, :nx].copy()
+        if self._cov_full.shape[0] == nx + 3:
+            self._bias_cov_pred = self._cov_full[nx:, nx:].copy()
         if self._ext is not None and self._ext.estimated and self._cov.shape[0] == 7:
             self._ext.yaw_sigma = math.sqrt(max(float(self._cov[6, 6]), 0.0))
 
@@ -747,7 +963,7 @@ class SmootherBackend:
                                        self._p_O_G)
         latest = key == self._latest[1]
         if latest:
-            pose, C = self._pose, self._cov
+            pose, C = self._pose, self._cov_full
         else:
             try:
                 pose = self._smoother.calculateEstimatePose3(key)
@@ -793,15 +1009,59 @@ class SmootherBackend:
         H = np.hstack([g.H_e_D_pose, g.H_e_D_yaw]) if ext.estimated else g.H_e_D_pose
         n = H.shape[1]
         Cx = C[:n, :n] if C.shape[0] >= n else np.pad(C, ((0, n - C.shape[0]),) * 2)
-        S = H @ Cx @ H.T + noise
+        e_pred = g.e
+        S_extra = np.zeros((3, 3))
+        if self._bias_on:
+            # the bias at this fix: b = φ b_prev + w (GM), b_prev the newest bias variable
+            if self._bias_key is None:
+                phi = 1.0
+                b_pred = self._bias_value.copy()
+                q = np.zeros(3)
+                S_extra = self._bias_cov_pred
+            else:
+                assert self._bias_stamp is not None
+                phi, q = gm_discretization((fix.stamp_ns - self._bias_stamp) * 1e-9,
+                                           self._bias_sigma, cfg.gps_bias_tau_s)
+                b_pred = phi * self._bias_value
+                phi_t = phi * self._bias_phi_acc
+                q_t = phi * phi * self._bias_Q_acc + q
+                if (self._bias_sm_key is not None and C.shape[0] == n + 3):
+                    # jointly with the pose (and yaw): the smoother's bias, propagated
+                    H = np.hstack([H, phi_t * np.eye(3)])
+                    Cx = C[:n + 3, :n + 3]
+                    S_extra = np.diag(q_t)
+                else:
+                    S_extra = phi * phi * self._bias_cov_pred + np.diag(q)
+            e_pred = g.e + b_pred
+        S = H @ Cx @ H.T + noise + S_extra
         try:
-            nis = float(g.e @ np.linalg.solve(S, g.e))
+            nis = float(e_pred @ np.linalg.solve(S, e_pred))
         except np.linalg.LinAlgError:
             nis = math.inf
         if not nis <= gate:
             self._c["gps_rejected"] += 1
+            self._gps_streak(fix.stamp_ns, bad=True)
             return
+        self._gps_streak(fix.stamp_ns,
+                         bad=math.isfinite(gate) and nis > cfg.gps_robust_k ** 2)
         noise = floor_covariance(noise, 1e-6)
+        bk: int | None = None
+        if self._bias_on:
+            bk = bias_key(self._bias_next)
+            self._bias_next += 1
+            self._pending_values.insertPoint3(bk, b_pred)
+            if self._bias_key is None:
+                self._pending_graph.add(gtsam.PriorFactorPoint3(
+                    bk, self._bias_value, gtsam.noiseModel.Gaussian.Covariance(
+                        floor_covariance(self._bias_cov_pred, 1e-8))))
+                self._bias_phi_acc, self._bias_Q_acc = 1.0, np.zeros(3)
+            else:
+                self._pending_graph.add(gm_bias_factor(self._bias_key, bk, phi, q))
+                self._bias_phi_acc = phi * self._bias_phi_acc
+                self._bias_Q_acc = phi * phi * self._bias_Q_acc + q
+            self._bias_cov_pred = phi * phi * self._bias_cov_pred + np.diag(q)
+            self._bias_key, self._bias_stamp, self._bias_value = bk, fix.stamp_ns, b_pred
+            self._bias_pending.append(bk)
         if ext.estimated:
             # an ungated fix (nonlinear regime) is fused without the robust loss: its large
             # residual is the yaw's linearization error, not an outlier (Huber would stall
@@ -809,20 +1069,47 @@ class SmootherBackend:
             nm = robust_noise(gtsam.noiseModel.Gaussian.Covariance(noise),
                               cfg.gps_robust if math.isfinite(gate) else "none",
                               cfg.gps_robust_k)
-            f = gps_yaw_factor(key, YAW_KEY, z_E, v, ext.R_pr, ext.p_E_V, nm)
-        else:
+            if bk is None:
+                f = gps_yaw_factor(key, YAW_KEY, z_E, v, ext.R_pr, ext.p_E_V, nm)
+            else:
+                f = gps_yaw_bias_factor(key, YAW_KEY, bk, z_E, v, ext.R_pr, ext.p_E_V, nm)
+        elif bk is None:
             f = gps_fixed_factor(key, z_E, v, ext.R_E_V, ext.p_E_V, noise, cfg.gps_robust,
                                  cfg.gps_robust_k)
+        else:
+            nm = robust_noise(gtsam.noiseModel.Gaussian.Covariance(noise), cfg.gps_robust,
+                              cfg.gps_robust_k)
+            f = gps_fixed_bias_factor(key, bk, z_E, v, ext.R_E_V, ext.p_E_V, nm)
         self._pending_graph.add(f)
         if ext.estimated and cfg.hold_gps_poses and self._converging():
             self._held[key] = kstamp
+            if bk is not None:
+                self._bias_held[bk] = key
             while len(self._held) > cfg.hold_max_poses:
                 del self._held[next(iter(self._held))]
+            if len(self._bias_held) > len(self._held):
+                self._bias_held = {b: k for b, k in self._bias_held.items() if k in self._held}
             self._c["held_max"] = max(self._c["held_max"], len(self._held))
         self._c["gps_used"] += 1
         if math.isfinite(nis):
             self._gps_nis.append(nis)
         self._last_gps_ok = fix.stamp_ns
+
+    def _gps_streak(self, stamp_ns: int, bad: bool) -> None:
+        """Track a streak of rejected / down-weighted fixes; flag a re-anchor when too long."""
+        cfg = self.config
+        if not bad:
+            self._streak_n, self._streak_t0 = 0, None
+            return
+        if cfg.gps_reject_streak_s <= 0:
+            return
+        if self._streak_t0 is None:
+            self._streak_t0 = stamp_ns
+        self._streak_n += 1
+        if (self._streak_n >= cfg.gps_reject_streak_min
+                and (stamp_ns - self._streak_t0) * 1e-9 >= cfg.gps_reject_streak_s):
+            self._reanchor = "gps_reject_streak"
+            self._streak_n, self._streak_t0 = 0, None
 
     # ------------------------------------------------------------------ initialization
     def _set_extrinsic(self, R_E_V: F64, p_E_V: F64, yaw_sigma: float) -> None:
@@ -841,6 +1128,7 @@ class SmootherBackend:
             C[:6, :6] = self._cov[:6, :6]
             C[6, 6] = s**2
             self._cov = C
+            self._cov_full = C
 
     def _init_from_truth(self, stamp_ns: int) -> None:
         """Start from the true extrinsic perturbed by ``init_*_error_deg`` (Sec. V-A)."""

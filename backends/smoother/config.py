@@ -82,6 +82,27 @@ class SmootherConfig:
         gps_second_order: add the covariance of the yaw's second-order term at insertion to
             the GPS noise (``factors.yaw_second_order_cov``) while the yaw is uncertain.
         gps_degraded_after_s: status DEGRADED after this long without an accepted fix, s.
+        gps_bias_sigma_h_m: stationary 1-sigma of the GPS bias ``b_E_G`` (in E), east and
+            north, m: a first-order Gauss-Markov process per axis (the same fields and
+            meaning as the MSCKF's). Generic consumer-GPS defaults: a few metres, about a
+            minute.
+        gps_bias_sigma_v_m: the same for up, m.
+        gps_bias_tau_s: its time constant, s; 0 disables the bias (the fix is then
+            ``z = h(x, yaw) + white noise``). With it, every fused fix gets a ``Point3``
+            bias variable chained by the exact discretization ``b_k+1 = e^{-dt/τ} b_k + w``,
+            ``Var(w) = σ² (1 - e^{-2 dt/τ})``, and the first one a prior ``N(0, σ²)``.
+        gps_reject_streak_s: divergence guard: when the fixes of this long a span (s) were
+            all rejected by the gate or down-weighted by the robust loss (whitened residual
+            above ``gps_robust_k``), with at least ``gps_reject_streak_min`` of them, the
+            smoother is re-anchored at the newest pose with loosened priors (position
+            ``recovery_pose_sigma_m``, yaw ``recovery_yaw_sigma_deg``, the bias back to its
+            stationary sigma). 0 disables it.
+        gps_reject_streak_min: fewest fixes in such a streak.
+        divergence_jump_m: divergence guard: a converged keyframe estimate farther than this
+            from its wheel prediction (or not finite) is a blow-up: the update is undone by
+            a re-anchor at the previous pose without that update's GPS factors, m.
+        recovery_pose_sigma_m: position 1-sigma (at least) of the re-anchored pose, m.
+        recovery_yaw_sigma_deg: yaw 1-sigma (at least) after a re-anchor, deg.
         pixel_sigma_px: 1-sigma of a feature observation on the undistorted image, px.
         smart_min_observations: fewest keyframes a track must be seen in to become a factor.
         smart_rank_tolerance: ``SmartProjectionParams.setRankTolerance`` (triangulation).
@@ -133,6 +154,14 @@ class SmootherConfig:
     gps_gate_nonlinearity: float = 1.0
     gps_second_order: bool = True
     gps_degraded_after_s: float = 10.0
+    gps_bias_sigma_h_m: float = 5.0
+    gps_bias_sigma_v_m: float = 8.0
+    gps_bias_tau_s: float = 60.0
+    gps_reject_streak_s: float = 20.0
+    gps_reject_streak_min: int = 10
+    divergence_jump_m: float = 30.0
+    recovery_pose_sigma_m: float = 5.0
+    recovery_yaw_sigma_deg: float = 10.0
     pixel_sigma_px: float = 1.0
     smart_min_observations: int = 3
     smart_rank_tolerance: float = 1.0
@@ -167,10 +196,20 @@ class SmootherConfig:
                   "init_pose_sigma_rad", "init_pose_sigma_m", "wheel_cov_floor",
                   "wheel_cov_scale", "planar_sigma_m", "gps_robust_k",
                   "gps_gate_nonlinearity", "gps_degraded_after_s", "pixel_sigma_px",
-                  "smart_rank_tolerance", "smart_outlier_px", "smart_max_distance_m"):
+                  "smart_rank_tolerance", "smart_outlier_px", "smart_max_distance_m",
+                  "divergence_jump_m", "recovery_pose_sigma_m", "recovery_yaw_sigma_deg"):
             v = getattr(self, k)
             _check(isinstance(v, int | float) and math.isfinite(v) and v > 0, k,
                    f"must be finite and > 0, got {v!r}")
+        for k in ("gps_bias_tau_s", "gps_reject_streak_s", "gps_bias_sigma_h_m",
+                  "gps_bias_sigma_v_m"):
+            v = getattr(self, k)
+            _check(isinstance(v, int | float) and math.isfinite(v) and v >= 0, k,
+                   f"must be finite and >= 0, got {v!r}")
+        if self.gps_bias_tau_s > 0:
+            for k in ("gps_bias_sigma_h_m", "gps_bias_sigma_v_m"):
+                _check(getattr(self, k) > 0, k,
+                       "must be > 0 while the GPS bias is on (gps_bias_tau_s > 0)")
         _check(self.planar_sigma_rad is None or (math.isfinite(self.planar_sigma_rad)
                                                  and self.planar_sigma_rad > 0),
                "planar_sigma_rad", f"must be None or > 0, got {self.planar_sigma_rad}")
@@ -190,7 +229,7 @@ class SmootherConfig:
         for k, lo in (("relinearize_skip", 1), ("extra_iterations", 0),
                       ("batch_max_iterations", 1), ("smart_min_observations", 2),
                       ("max_features_per_keyframe", 1), ("max_recoveries", 0),
-                      ("hold_max_poses", 1)):
+                      ("hold_max_poses", 1), ("gps_reject_streak_min", 1)):
             v = getattr(self, k)
             _check(isinstance(v, int) and v >= lo, k, f"must be an integer >= {lo}, got {v!r}")
 
@@ -204,6 +243,16 @@ class SmootherConfig:
     def fuses_gps(self) -> bool:
         """Whether GPS fixes become factors after the initialization."""
         return self.variant is not Variant.VWO
+
+    @property
+    def models_gps_bias(self) -> bool:
+        """Whether the fused fixes carry a Gauss-Markov bias variable."""
+        return self.fuses_gps and self.gps_bias_tau_s > 0
+
+    @property
+    def gps_bias_sigma(self) -> tuple[float, float, float]:
+        """Stationary 1-sigma of the bias (east, north, up), m."""
+        return (self.gps_bias_sigma_h_m, self.gps_bias_sigma_h_m, self.gps_bias_sigma_v_m)
 
     @property
     def estimates_yaw(self) -> bool:

@@ -24,9 +24,11 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 
-__all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gps_fixed_factor",
-           "gps_yaw_error", "gps_yaw_factor", "pose_in_E", "robust_noise", "rot_pr",
-           "wrap_angle", "yaw_second_order_cov", "yaw_sigma_of_rotation_cov"]
+__all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gm_bias_factor",
+           "gm_discretization", "gps_fixed_bias_error", "gps_fixed_bias_factor",
+           "gps_fixed_factor", "gps_yaw_bias_factor", "gps_yaw_error", "gps_yaw_factor",
+           "pose_in_E", "robust_noise", "rot_pr", "wrap_angle", "yaw_second_order_cov",
+           "yaw_sigma_of_rotation_cov"]
 
 _EZ = np.array([0.0, 0.0, 1.0])
 _J0 = np.hstack([np.eye(6), np.zeros((6, 1))])
@@ -314,3 +316,125 @@ def gps_fixed_factor(pose_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64, p_E_V: F6
     noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov_V + cov_V.T)),
                          robust, k)
     return gtsam.GPSFactorArm(pose_key, z_V, np.asarray(v_Ok_G, dtype=np.float64), noise)
+
+
+# --------------------------------------------------------------------------- GPS bias
+def gm_discretization(dt_s: float, sigma: F64, tau_s: float) -> tuple[float, F64]:
+    """Exact discretization of a first-order Gauss-Markov process over ``dt_s``.
+
+    ``ḃ = -b/τ + w`` with stationary 1-sigma ``σ`` (per axis):
+    ``b(t + dt) = φ b(t) + w_d``, ``φ = e^{-dt/τ}``, ``Var(w_d) = σ² (1 - φ²)``.
+
+    Args:
+        dt_s: time step (>= 0), s.
+        sigma: (3,) stationary 1-sigma per axis (E, N, U), m.
+        tau_s: time constant (> 0), s.
+
+    Returns:
+        ``φ`` and the (3,) variances of ``w_d``, m².
+    """
+    phi = math.exp(-max(float(dt_s), 0.0) / tau_s)
+    return phi, np.square(np.asarray(sigma, dtype=np.float64)) * (1.0 - phi * phi)
+
+
+def gm_bias_factor(key0: int, key1: int, phi: float, var: F64, floor: float = 1e-8) -> Any:
+    """The Gauss-Markov step ``b1 = φ b0 + w``, ``w ~ N(0, diag(var))``, as a C++ factor.
+
+    The error ``e = b1 - φ b0`` is linear, so a ``JacobianFactor`` ``[-φ I, I]`` linearized at
+    ``b0 = b1 = 0`` inside a ``LinearContainerFactor`` is exact at every value (its error is
+    evaluated at ``x ⊖ 0 = x``): no Python in the loop. A plain ``BetweenFactorPoint3`` is
+    the special case ``φ = 1`` (a random walk). ``var`` is floored at ``floor`` (``dt = 0``).
+
+    Args:
+        key0: key of the earlier bias (``Point3``).
+        key1: key of the later bias.
+        phi: ``e^{-dt/τ}`` (:func:`gm_discretization`).
+        var: (3,) variances of the step's noise, m².
+        floor: smallest variance, m².
+
+    Returns:
+        a ``gtsam.LinearContainerFactor``.
+    """
+    v = np.maximum(np.asarray(var, dtype=np.float64), floor)
+    jf = gtsam.JacobianFactor(key0, -float(phi) * np.eye(3), key1, np.eye(3), np.zeros(3),
+                              gtsam.noiseModel.Diagonal.Variances(v))
+    lp = gtsam.Values()
+    lp.insertPoint3(key0, np.zeros(3))
+    lp.insertPoint3(key1, np.zeros(3))
+    return gtsam.LinearContainerFactor(jf, lp)
+
+
+def gps_yaw_bias_factor(pose_key: int, yaw_key: int, bias_key: int, z_E: F64, v_Ok_G: F64,
+                        R_pr: F64, p_E_V: F64, noise: Any) -> Any:
+    """The GPS fix with the yaw and a GPS bias: ``z_E = h(x, yaw) + b`` (``CustomFactor``).
+
+    The error is :func:`gps_yaw_error`'s plus ``b`` (``∂e/∂b = I``).
+
+    Args:
+        pose_key: key of the keyframe's ``Pose3``.
+        yaw_key: key of the yaw (1-D ``Vector``).
+        bias_key: key of the GPS bias ``b_E_G`` (``Point3``, in E) at the fix.
+        z_E, v_Ok_G, R_pr, p_E_V, noise: as :func:`gps_yaw_factor`.
+
+    Returns:
+        a ``gtsam.CustomFactor`` on (pose, yaw, bias).
+    """
+    z = np.array(z_E, dtype=np.float64)
+    v = np.array(v_Ok_G, dtype=np.float64)
+    R = np.array(R_pr, dtype=np.float64)
+    t = np.array(p_E_V, dtype=np.float64)
+    eye = np.eye(3)
+
+    def error(this: Any, values: Any, H: Any) -> F64:
+        pose = values.atPose3(pose_key)
+        e, _, H_pose, H_yaw, _ = _gps_yaw(z, pose.rotation().matrix(), pose.translation(), v,
+                                          float(values.atVector(yaw_key)[0]), R, t)
+        if H is not None:
+            H[0] = H_pose
+            H[1] = H_yaw
+            H[2] = eye
+        return e + values.atPoint3(bias_key)
+
+    return gtsam.CustomFactor(noise, [pose_key, yaw_key, bias_key], error)
+
+
+def gps_fixed_bias_error(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, R_E_V: F64,
+                         p_E_V: F64, b_E: F64) -> tuple[F64, F64]:
+    """Error of a fix with a constant extrinsic and a GPS bias, and its pose Jacobian.
+
+    ``e = p_E_V + R_E_V (p_V_Ok + R_V_Ok v) + b - z_E``; ``∂e/∂δθ = -R_E_Ok [v]×``,
+    ``∂e/∂δρ = R_E_Ok``, ``∂e/∂b = I``.
+
+    Returns:
+        ``e`` (3,) m and ``H_e_D_pose`` (3, 6).
+    """
+    R_E_Ok = R_E_V @ R_V_Ok
+    e = p_E_V + R_E_V @ (p_V_Ok + R_V_Ok @ v_Ok_G) + b_E - z_E
+    H = np.empty((3, 6))
+    H[:, :3] = -R_E_Ok @ _skew(v_Ok_G)
+    H[:, 3:] = R_E_Ok
+    return e, H
+
+
+def gps_fixed_bias_factor(pose_key: int, bias_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64,
+                          p_E_V: F64, noise: Any) -> Any:
+    """The fix with a constant extrinsic and a GPS bias (``gps-vwo-fixed``): ``CustomFactor``.
+
+    :func:`gps_fixed_bias_error` on (pose, bias); the built-in ``GPSFactorArm`` has no bias.
+    """
+    z = np.array(z_E, dtype=np.float64)
+    v = np.array(v_Ok_G, dtype=np.float64)
+    R = np.array(R_E_V, dtype=np.float64)
+    t = np.array(p_E_V, dtype=np.float64)
+    eye = np.eye(3)
+
+    def error(this: Any, values: Any, H: Any) -> F64:
+        pose = values.atPose3(pose_key)
+        e, H_pose = gps_fixed_bias_error(z, pose.rotation().matrix(), pose.translation(), v,
+                                         R, t, values.atPoint3(bias_key))
+        if H is not None:
+            H[0] = H_pose
+            H[1] = eye
+        return e
+
+    return gtsam.CustomFactor(noise, [pose_key, bias_key], error)
