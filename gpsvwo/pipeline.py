@@ -829,15 +829,22 @@ def _jsonable(x: Any) -> Any:
 
 
 class _OutputWriter:
-    """Writes ``trajectory.tum`` as the run goes, flushed to disk regularly."""
+    """Writes ``trajectory.tum`` as the run goes, flushed to disk regularly.
+
+    Poses are kept as whole lines and written together at each flush (at least every
+    ``flush_every_s`` of wall time), so a killed process leaves a file of complete lines
+    holding every pose up to the last flush.
+    """
 
     def __init__(self, out_dir: Path, flush_every_s: float) -> None:
         out_dir.mkdir(parents=True, exist_ok=True)
         self._fh: TextIO = open(out_dir / "trajectory.tum", "w", encoding="utf-8")  # noqa: SIM115
         self._fh.write("# stamp_s x y z qx qy qz qw  (pose of O in E; gpsvwo)\n")
+        self._fh.flush()
         self._every = flush_every_s
         self._last = time.monotonic()
         self._last_stamp: int | None = None
+        self._lines: list[str] = []
 
     def pose(self, stamp_ns: int, T: F64) -> None:
         if self._last_stamp is not None and stamp_ns <= self._last_stamp:
@@ -845,15 +852,21 @@ class _OutputWriter:
         self._last_stamp = stamp_ns
         q = _quat_wxyz(T[:3, :3])
         p = T[:3, 3]
-        self._fh.write(f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d} {p[0]:.6f} {p[1]:.6f} "
-                       f"{p[2]:.6f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n")
+        self._lines.append(f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d} {p[0]:.6f} {p[1]:.6f} "
+                           f"{p[2]:.6f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n")
+
+    def _write(self) -> None:
+        if self._lines:
+            self._fh.write("".join(self._lines))
+            self._lines.clear()
+        self._fh.flush()
 
     def maybe_flush(self) -> None:
         now = time.monotonic()
         if now - self._last >= self._every:
-            self._fh.flush()
+            self._write()
             self._last = now
 
     def close(self) -> None:
-        self._fh.flush()
+        self._write()
         self._fh.close()

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -83,12 +86,40 @@ def build_config(args: argparse.Namespace) -> Any:
     return dataclasses.replace(cfg, **changes)
 
 
+#: The files ``gpsvwo run`` writes in ``--out`` (``--force`` removes them first, so that an
+#: interrupted new run never leaves an earlier run's metrics next to its own trajectory).
+RUN_OUTPUTS = ("trajectory.tum", "extrinsic.csv", "metrics.json")
+
+
 def _prepare_out(out: Path, force: bool) -> None:
+    """Refuse a non-empty ``out`` unless ``force``; with it, remove the earlier outputs."""
     if out.exists() and not out.is_dir():
         raise GpsvwoError(f"--out {out} exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise GpsvwoError(f"--out {out} is not empty; use --force to overwrite it")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise GpsvwoError(f"--out {out} is not empty (an earlier run?); use --force to "
+                              "overwrite it")
+        for name in RUN_OUTPUTS:
+            (out / name).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Treat SIGTERM like Ctrl-C while running: the trajectory is flushed and closed."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def format_skips(skipped: dict[str, int]) -> str | None:
@@ -162,8 +193,13 @@ def run(args: argparse.Namespace) -> int:
             bar.refresh()
 
     try:
-        res = Estimator(cfg).run(ds, out_dir=args.out, ground_truth_extrinsic=perturbed,
-                                 progress=progress)
+        with _sigterm_as_interrupt():
+            res = Estimator(cfg).run(ds, out_dir=args.out, ground_truth_extrinsic=perturbed,
+                                     progress=progress)
+    except KeyboardInterrupt:
+        print(f"gpsvwo run: stopped; {args.out / 'trajectory.tum'} holds the poses up to here "
+              "(no metrics.json)", file=sys.stderr)
+        raise
     finally:
         if bar is not None:
             bar.close()
