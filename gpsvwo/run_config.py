@@ -48,11 +48,13 @@ class RunConfig:
         reorder_window_s: streaming (``Estimator.feed``) only: measurements are held this
             long (in data time, behind the newest stamp fed) and released in stamp order, so
             sensors that arrive slightly out of order are merged correctly; a measurement
-            older than the last one released is counted (``reorder_late_dropped``) and
-            dropped. 0 disables the buffer (the feed must then be in stamp order), s.
+            older than the last one released is dropped and counted
+            (``Estimator.diagnostics()["reorder"]["late_dropped"]``). The estimates come
+            out this much later. 0 disables the buffer (the feed must then be in stamp
+            order), s.
         reorder_max_items: streaming only: the reorder buffer never holds more than this
             many measurements; beyond it the oldest is released early (counted as
-            ``reorder_forced``).
+            ``forced``).
     """
 
     max_seconds: float | None = None

@@ -322,9 +322,10 @@ class Estimate:
         stamp_ns: stamp, ns.
         T_E_O: (4, 4) pose of O in E (in V, i.e. ``T_V_O``, until GPS alignment: see
             ``frame``).
-        covariance: (6, 6) covariance of the right-perturbation error ``(δθ, δp)`` of the
-            pose (rotation first, rad² and m²), with δp expressed in the parent frame's
-            axes rotated into O (``T = T̂·Exp(ξ)``, as GTSAM's ``Pose3``).
+        covariance: (6, 6) covariance of the pose error ``ξ = (δθ, δp)``: rotation first,
+            then translation (rad², m²), both in O's axes, i.e. the right perturbation
+            ``T = T̂·Exp(ξ)`` of GTSAM's ``Pose3``. In E it includes the uncertainty of the
+            extrinsic ``R_E_V``.
         yaw_E_V_rad: current extrinsic yaw of ``R_E_V = Rz(yaw) Ry(pitch) Rx(roll)``, rad
             (NaN before alignment).
         yaw_sigma_rad: its 1-sigma, rad (NaN when the back-end does not estimate it).
