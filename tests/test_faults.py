@@ -1,0 +1,122 @@
+"""Estimation under injected faults (issue 10.2): the behaviour that matters most, fast.
+
+A 200 s simulated city drive without camera (wheel + white GPS; simulating it takes ~2 s, a
+run ~7 s) gets faults injected into copies of its data files by
+``benchmarks/faults/inject.py`` -- the same injector as the benchmark. The full benchmark,
+with the camera and every fault, is ``benchmarks/faults/run_faults.py``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from gpsvwo.datasets.kaist import KaistDataset
+from gpsvwo.errors import DataFormatError
+from gpsvwo.pipeline import Estimator
+from gpsvwo.run_config import load_config
+from gpsvwo.simulation.scenarios import scenario_config
+from gpsvwo.simulation.simulate import simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
+import inject  # noqa: E402
+
+BACKENDS = ["msckf", "smoother"]
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory) -> Path:
+    cfg = scenario_config("city", {"trajectory": {"duration_s": 200.0},
+                                   "gps": {"model": "white"}, "camera": {"enabled": False}},
+                          seed=3)
+    out = tmp_path_factory.mktemp("faults") / "base"
+    simulate(cfg, out, images=False)
+    return out
+
+
+def _run(folder: Path, backend: str, max_seconds: float | None = None) -> dict:
+    truth = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())
+    o = truth["origin"]
+    cfg = load_config({"backend": backend, "tracker": "none",
+                       "frontend": {"use_camera": False}, "run": {"max_seconds": max_seconds},
+                       "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
+                                                          o["alt_m"]]}})
+    rows: list[tuple[int, str, np.ndarray]] = []
+
+    def on_estimate(e) -> None:
+        if e.frame == "E":
+            rows.append((e.stamp_ns, e.status.value, e.T_E_O[:3, 3].copy()))
+
+    res = Estimator(cfg, on_estimate=on_estimate).run(folder)
+    t0 = inject.t0_ns(folder)
+    g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",",
+                   usecols=(0, 1, 2, 3))
+    t_ns = np.array([r[0] for r in rows], dtype=np.int64)
+    p = np.array([r[2] for r in rows])
+    truth_p = np.column_stack([np.interp(t_ns.astype(float), g[:, 0], g[:, k])
+                               for k in (1, 2, 3)])
+    return {"t": (t_ns - t0) * 1e-9, "t_ns": t_ns, "status": np.array([r[1] for r in rows]),
+            "p": p, "err": np.linalg.norm(p - truth_p, axis=1), "metrics": res.metrics,
+            "skipped": res.diagnostics["dataset_skipped"], "end_s": (g[-1, 0] - t0) * 1e-9}
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
+    """A 200 m jump held for 10 s changes the estimate no more than losing those fixes."""
+    folder = inject.copy_sequence(drive, tmp_path / "jump")
+    rec = inject.gps_jump(folder, start_s=100.0, duration_s=10.0, offset_m=200.0)
+    assert rec.edited["sensor_data/gps.csv"] == 50
+    ref_folder = inject.copy_sequence(drive, tmp_path / "gap")
+    inject.gps_outage(ref_folder, start_s=100.0, duration_s=10.0)
+    f, ref = _run(folder, backend, 125.0), _run(ref_folder, backend, 125.0)
+    # the 50 jumped fixes are rejected by the chi-square gate ...
+    rejected = f["metrics"]["gps_fixes_rejected"] - ref["metrics"]["gps_fixes_rejected"]
+    assert rejected >= 45, (f["metrics"], ref["metrics"])
+    # ... and move the estimate by no more than a few metres from where it is without them
+    common, i, j = np.intersect1d(f["t_ns"], ref["t_ns"], return_indices=True)
+    assert len(common) > 0.95 * len(ref["t_ns"])
+    shift = np.linalg.norm(f["p"][i] - ref["p"][j], axis=1)
+    assert shift.max() < 3.0, f"moved by {shift.max():.1f} m at t = {f['t'][i][shift.argmax()]:.1f}"
+    assert f["err"].max() < 15.0
+    assert f["t"][-1] >= 123.0
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_120s_gps_outage_finishes_degraded(drive, tmp_path, backend) -> None:
+    folder = inject.copy_sequence(drive, tmp_path / "outage")
+    inject.gps_outage(folder, start_s=50.0, duration_s=120.0)
+    f = _run(folder, backend)
+    t, st = f["t"], f["status"]
+    assert t[-1] >= f["end_s"] - 2.0                      # finished
+    before = (t > 30.0) & (t < 50.0)
+    during = (t > 60.0) & (t < 170.0)                     # 10 s in: degraded_after_s passed
+    after = t > 185.0
+    assert np.mean(st[before] == "degraded") < 0.05
+    assert np.mean(st[during] == "degraded") > 0.95       # DEGRADED while the fault lasts
+    assert np.mean(st[after] == "degraded") < 0.05        # and not once GPS is back
+    # wheel-only dead reckoning for 120 s drifts, but the GPS brings it back
+    assert f["err"][after].max() < 5.0, f["err"][after].max()
+
+
+def test_time_going_backwards_is_skipped_and_counted(drive, tmp_path) -> None:
+    folder = inject.copy_sequence(drive, tmp_path / "backwards")
+    inject.time_backwards(folder, start_s=100.0, duration_s=20.0, back_s=3.0)
+    ds = KaistDataset(folder)
+    gps = [m.stamp_ns for m in ds.stream(["gps"])]
+    assert np.all(np.diff(gps) > 0)
+    # 3 s of 5 Hz fixes stamped at or before the last good one: 15 skipped records (their
+    # rows in the re-sorted data_stamp.csv then find no record: counted too)
+    assert ds.skips.counts["gps: stamp not increasing"] == 15
+    assert set(ds.skips.counts) <= {"gps: stamp not increasing",
+                                    "data_stamp: no matching record"}
+    ex = ds.skips.examples["gps: stamp not increasing"][0]
+    assert ex.startswith(f"{folder / 'sensor_data' / 'gps.csv'}:")
+    with pytest.raises(DataFormatError):
+        list(KaistDataset(folder, strict=True).stream(["gps"]))
+    f = _run(folder, "msckf")
+    assert f["t"][-1] >= f["end_s"] - 2.0
+    assert f["skipped"].get("gps: stamp not increasing") == 15
