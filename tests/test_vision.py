@@ -114,6 +114,87 @@ def test_homography_is_tracked_over_several_frames(seeded_rng):
     assert np.percentile(e, 90) < 0.3
 
 
+def corner_image(rng: np.random.Generator, S: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Anti-aliased bright quadrilaterals with known sub-pixel vertices on a flat grey: the
+    image (H, W) uint8 and the vertices (K, 2), px (pixel centres at integers)."""
+    big = np.full((H * S, W * S), 90, np.uint8)
+    verts = []
+    for cy in range(40, H - 40, 70):
+        for cx in range(40, W - 40, 70):
+            c = np.array([cx, cy]) + rng.uniform(-5, 5, 2)
+            ang = (rng.uniform(0, 2 * np.pi) + np.arange(4) * np.pi / 2
+                   + rng.uniform(-0.25, 0.25, 4))
+            q = c + rng.uniform(25, 35) * np.column_stack([np.cos(ang), np.sin(ang)])
+            cv2.fillConvexPoly(big, np.rint(((q + 0.5) * S - 0.5) * 256).astype(np.int32),
+                               int(rng.integers(160, 230)), lineType=cv2.LINE_8, shift=8)
+            verts.append(q)
+    img = cv2.resize(big, (W, H), interpolation=cv2.INTER_AREA)
+    img = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+    return img, np.concatenate(verts)
+
+
+def test_new_corners_are_refined_to_the_vertex(seeded_rng):
+    # FAST fires 1-2 px inside a corner: the refinement (9x9 cornerSubPix, accepted up to 2 px
+    # away) must bring it to the vertex; the former 5x5 window accepted only within 1 px, so it
+    # kept the FAST pixel almost everywhere
+    img, V = corner_image(seeded_rng)
+    errs = {}
+    for name, cfg in (("default", KltConfig()), ("off", KltConfig(subpixel_refine=False))):
+        o = KltTracker(CameraModel(PINHOLE), cfg).process(0, img)
+        d = np.linalg.norm(o.uv_px[:, None] - V[None], axis=2).min(axis=1)
+        assert (d < 2.0).sum() >= 0.6 * len(V)
+        errs[name] = d[d < 2.0]
+    assert np.median(errs["default"]) < 0.25
+    assert np.percentile(errs["default"], 90) < 0.4
+    assert np.median(errs["off"]) > 1.0
+
+
+def test_lk_retry_rescues_established_tracks_only():
+    # a jump far beyond the prediction defeats a 5x5 window without pyramid; the second
+    # attempt (21x21, 3 levels) recovers the tracks matched before, not the corners born in the
+    # previous frame (behind the new texture of frame 1)
+    img0 = texture(np.random.default_rng(5))
+    img1 = warp(img0, np.array([[1, 0, 0.5], [0, 1, 0.3], [0, 0, 1.0]]))
+    img1[60:300, 100:380] = texture(np.random.default_rng(9), 240, 280)
+    jump = np.array([5.5, 3.7])
+    img2 = warp(img1, np.array([[1, 0, jump[0]], [0, 1, jump[1]], [0, 0, 1.0]]))
+    surv = {}
+    for retry in (True, False):
+        tr = KltTracker(CameraModel(PINHOLE), KltConfig(
+            ransac=RansacModel.NONE, window_px=5, pyramid_levels=0, lk_retry=retry,
+            lk_retry_window_px=21, lk_retry_pyramid_levels=3))
+        o0, o1 = tr.process(0, img0), tr.process(1, img1)
+        o2 = tr.process(2, img2)
+        old = np.isin(o1.track_ids, o0.track_ids)
+        assert old.sum() >= 80 and (~old).sum() >= 40
+        surv[retry] = (np.isin(o1.track_ids[old], o2.track_ids).mean(),
+                       np.isin(o1.track_ids[~old], o2.track_ids).mean())
+        assert tr.last_stats is not None
+        assert (tr.last_stats.n_rescued > 50) == retry
+        _, i1, i2 = np.intersect1d(o1.track_ids, o2.track_ids, return_indices=True)
+        err = np.linalg.norm(o2.uv_px[i2] - o1.uv_px[i1] - jump, axis=1)
+        assert np.median(err) < 0.15
+    assert surv[True][0] > 0.9 and surv[False][0] < 0.5
+    assert surv[True][1] == pytest.approx(surv[False][1])
+
+
+def test_last_lost_gives_the_reason_of_every_dropped_track(seeded_rng):
+    img0 = texture(seeded_rng, w=W + 40)
+    tr = KltTracker(CameraModel(PINHOLE))
+    o0 = tr.process(0, np.ascontiguousarray(img0[:, 20:20 + W]))
+    assert all(len(v) == 0 for v in tr.last_lost.values())
+    o1 = tr.process(1, np.ascontiguousarray(img0[:, 30:30 + W]))   # 10 px to the left
+    o2 = tr.process(2, np.ascontiguousarray(img0[:, 40:40 + W]))
+    lost = set(o1.track_ids.tolist()) - set(o2.track_ids.tolist())
+    got = [i for v in tr.last_lost.values() for i in v.tolist()]
+    assert sorted(got) == sorted(lost)
+    left = np.isin(o1.track_ids, tr.last_lost["left_image"])
+    assert left.sum() >= 3 and np.all(o1.uv_px[left, 0] < 10 + 8 + 1)
+    assert np.isin(o0.track_ids, o2.track_ids).sum() >= 100
+    tr.process(3, None)
+    assert all(len(v) == 0 for v in tr.last_lost.values())
+
+
 def test_forward_backward_check_drops_occluded_points(seeded_rng):
     img0 = texture(seeded_rng)
     d = np.array([1.2, 0.4])
@@ -292,6 +373,12 @@ def test_klt_config_validation():
         KltConfig(window_px=10)
     with pytest.raises(ConfigError, match="max_features"):
         KltConfig(max_features=0)
+    with pytest.raises(ConfigError, match="lk_retry_window_px"):
+        KltConfig(lk_retry_window_px=20)
+    with pytest.raises(ConfigError, match="subpixel_max_move_px"):
+        KltConfig(subpixel_max_move_px=0.0)
+    with pytest.raises(ConfigError, match="lk_retry_min_age"):
+        KltConfig(lk_retry_min_age=-1)
     with pytest.raises(ConfigError, match="valid keys"):
         from_dict(KltConfig, {"max_feature": 3})
     with pytest.raises(ConfigError, match="detector"):

@@ -7,13 +7,16 @@ returns the :class:`FeatureObservations` of that frame. Per frame:
 2. pyramidal Lucas-Kanade from the previous frame, then back again: a track survives when both
    passes converge, ``|p_back - p_prev| < fb_threshold_px``, its window still looks alike
    (mean absolute difference <= ``max_patch_error``) and it stays ``border_px`` inside the
-   image;
+   image; optionally (``lk_retry``) a failed established track gets a second attempt with a
+   larger window and more pyramid levels;
 3. RANSAC on the survivors: the fundamental matrix of undistorted pixels ``K·x_n``
    (``ransac = fundamental``) or the essential matrix of undistorted normalized coordinates
    ``x_n`` (``ransac = essential``, threshold ``ransac_threshold_px / f``);
 4. when fewer than ``redetect_below · max_features`` tracks remain, new corners are detected
    only in grid cells below ``max_per_cell``, at least ``min_distance_px`` from every live
-   track and from each other, strongest first and spread round-robin over the cells.
+   track and from each other, strongest first and spread round-robin over the cells, and
+   refined to sub-pixel precision with ``cv2.cornerSubPix`` (FAST fires about a pixel inside
+   a corner; the refinement brings it to ~0.3 px of the true vertex on the rendered drives).
 
 Bayer decoding is the reader's job (:meth:`gpsvwo.types.Image.gray`). OpenCV's Python binding
 cannot pass a pyramid from ``cv2.buildOpticalFlowPyramid`` to ``cv2.calcOpticalFlowPyrLK``
@@ -27,6 +30,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,13 +82,25 @@ class KltConfig:
         gftt_quality: GFTT quality level, relative to the best corner of the cell.
         gftt_block_size: GFTT block size, px.
         subpixel_refine: refine new corners with ``cv2.cornerSubPix``.
-        subpixel_half_window_px: half side of its window, px (2: a 5x5 window).
+        subpixel_half_window_px: half side of its window, px (4: a 9x9 window).
+        subpixel_max_move_px: a refined corner farther than this from the detected pixel is
+            not a corner (an edge lets the refinement slide) and keeps the detected pixel, px.
+            FAST fires about one pixel inside a corner, so this must exceed ~1.5 px.
         pyramid_levels: LK pyramid levels above the full image (``maxLevel``).
         window_px: LK window side, px (odd).
         lk_max_iterations: LK iterations per level.
         lk_epsilon_px: LK convergence threshold, px.
         lk_min_eigen: LK minimum eigenvalue threshold (``minEigThreshold``).
         fb_threshold_px: maximum forward-backward error, px.
+        lk_retry: a track that fails LK, the forward-backward or the patch check gets a second
+            attempt with a larger window and more pyramid levels (``lk_retry_window_px``,
+            ``lk_retry_pyramid_levels``) from the same prediction and must pass the same checks;
+            the small window stays the first choice because it is the more precise one.
+        lk_retry_window_px: LK window side of the second attempt, px (odd).
+        lk_retry_pyramid_levels: pyramid levels of the second attempt.
+        lk_retry_min_age: only tracks already matched this many times get the second attempt
+            (1: not a corner detected in the previous frame, most of which are untrackable;
+            a rescued corner would add a short track, an established track gets longer).
         max_patch_error: maximum mean absolute grey difference between a track's LK window in
             the two frames (OpenCV's ``err``), grey levels; catches the occlusions the
             forward-backward check misses on small motions.
@@ -113,13 +129,18 @@ class KltConfig:
     gftt_quality: float = 0.01
     gftt_block_size: int = 3
     subpixel_refine: bool = True
-    subpixel_half_window_px: int = 2
+    subpixel_half_window_px: int = 4
+    subpixel_max_move_px: float = 2.0
     pyramid_levels: int = 3
     window_px: int = 11
     lk_max_iterations: int = 20
     lk_epsilon_px: float = 0.03
     lk_min_eigen: float = 1e-4
     fb_threshold_px: float = 0.3
+    lk_retry: bool = False
+    lk_retry_window_px: int = 21
+    lk_retry_pyramid_levels: int = 5
+    lk_retry_min_age: int = 1
     max_patch_error: float = 40.0
     border_px: int = 8
     ransac: RansacModel = RansacModel.FUNDAMENTAL
@@ -138,7 +159,8 @@ class KltConfig:
             v = getattr(self, k)
             _check(isinstance(v, int) and v >= 1, k, f"must be an integer >= 1, got {v!r}")
         for k in ("min_distance_px", "fb_threshold_px", "max_patch_error",
-                  "ransac_threshold_px", "lk_epsilon_px", "clahe_clip_limit", "lk_min_eigen"):
+                  "ransac_threshold_px", "lk_epsilon_px", "clahe_clip_limit", "lk_min_eigen",
+                  "subpixel_max_move_px"):
             v = getattr(self, k)
             _check(math.isfinite(v) and v > 0, k, f"must be > 0, got {v!r}")
         _check(0 < self.redetect_below <= 1, "redetect_below",
@@ -147,6 +169,12 @@ class KltConfig:
                f"must be >= 0, got {self.pyramid_levels}")
         _check(self.window_px >= 3 and self.window_px % 2 == 1, "window_px",
                f"must be odd and >= 3, got {self.window_px}")
+        _check(self.lk_retry_window_px >= 3 and self.lk_retry_window_px % 2 == 1,
+               "lk_retry_window_px", f"must be odd and >= 3, got {self.lk_retry_window_px}")
+        _check(self.lk_retry_pyramid_levels >= 0, "lk_retry_pyramid_levels",
+               f"must be >= 0, got {self.lk_retry_pyramid_levels}")
+        _check(self.lk_retry_min_age >= 0, "lk_retry_min_age",
+               f"must be >= 0, got {self.lk_retry_min_age}")
         _check(1 <= self.subpixel_half_window_px <= 10, "subpixel_half_window_px",
                f"must be in 1..10, got {self.subpixel_half_window_px}")
         _check(self.border_px >= 0, "border_px", f"must be >= 0, got {self.border_px}")
@@ -178,6 +206,8 @@ class KltStats:
         inlier_ratio: RANSAC inliers / candidates (NaN when RANSAC did not run).
         ms: tracking time of the call, ms (CLAHE, LK, RANSAC, detection, undistortion).
         decode_ms: time spent obtaining the grey image (``Image.gray()``), ms.
+        n_rescued: tracks kept by the second LK attempt (``lk_retry``), included in
+            ``n_tracked``.
     """
 
     stamp_ns: int
@@ -189,6 +219,7 @@ class KltStats:
     inlier_ratio: float
     ms: float
     decode_ms: float = 0.0
+    n_rescued: int = 0
 
     @property
     def n_features(self) -> int:
@@ -261,6 +292,10 @@ class KltTracker:
 
     Attributes:
         last_stats: :class:`KltStats` of the latest call (None before the first).
+        last_lost: the ids of the tracks the latest call dropped, by reason: ``left_image``
+            (LK converged, or the predicted position lies, outside the ``border_px`` margin),
+            ``lk`` (LK, forward-backward or patch check failed inside the image), ``ransac``.
+            Empty after ``image=None`` (every track ends there) and before the first call.
     """
 
     def __init__(self, camera: CameraModel, config: KltConfig | None = None) -> None:
@@ -275,6 +310,8 @@ class KltTracker:
             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, c.lk_max_iterations,
                       c.lk_epsilon_px),
             minEigThreshold=c.lk_min_eigen)
+        self._lk_retry_kwargs = dict(self._lk_kwargs, winSize=(c.lk_retry_window_px,) * 2,
+                                     maxLevel=c.lk_retry_pyramid_levels)
         self._fast = cv2.FastFeatureDetector.create(threshold=c.fast_threshold,
                                                     nonmaxSuppression=True)
         self._clahe = (cv2.createCLAHE(clipLimit=c.clahe_clip_limit,
@@ -285,8 +322,12 @@ class KltTracker:
         self._prev_uv: F32 = np.zeros((0, 2), np.float32)
         self._prev_ids: I64 = np.zeros(0, np.int64)
         self._prev_flow: F32 = np.zeros((0, 2), np.float32)
+        self._prev_age: I64 = np.zeros(0, np.int64)
+        self._n_rescued = 0
         self._prev_xn: F64 = np.zeros((0, 2))
         self.last_stats: KltStats | None = None
+        self.last_lost: dict[str, I64] = {k: np.zeros(0, np.int64)
+                                          for k in ("left_image", "lk", "ransac")}
 
     # ------------------------------------------------------------------ public
     @property
@@ -300,6 +341,7 @@ class KltTracker:
         self._prev_uv = np.zeros((0, 2), np.float32)
         self._prev_ids = np.zeros(0, np.int64)
         self._prev_flow = np.zeros((0, 2), np.float32)
+        self._prev_age = np.zeros(0, np.int64)
         self._prev_xn = np.zeros((0, 2))
 
     def process(self, stamp_ns: int, image: Image | NDArray[np.uint8] | None
@@ -323,6 +365,7 @@ class KltTracker:
         n_prev = len(self._prev_ids)
         if image is None:
             self.reset()
+            self.last_lost = {k: np.zeros(0, np.int64) for k in ("left_image", "lk", "ransac")}
             self._set_stats(stamp_ns, 0, 0, n_prev, n_prev, 0, float("nan"), t_decode, t_decode)
             return FeatureObservations.empty(int(stamp_ns))
         gray = self._gray(image)
@@ -330,7 +373,7 @@ class KltTracker:
         if self._clahe is not None:
             gray = np.asarray(self._clahe.apply(gray), dtype=np.uint8)
 
-        uv, ids, xn, flow, n_fb, n_rs, ratio = self._track(gray)
+        uv, ids, xn, flow, age, n_fb, n_rs, ratio = self._track(gray)
         n_tracked = len(ids)
         new_uv = self._detect(gray, uv)
         new_ids = np.arange(self._next_id, self._next_id + len(new_uv), dtype=np.int64)
@@ -344,17 +387,20 @@ class KltTracker:
         self._prev_uv = uv
         self._prev_ids = ids
         self._prev_flow = flow.astype(np.float32)
+        self._prev_age = np.concatenate([age, np.zeros(len(new_ids), np.int64)])
         self._prev_xn = xn
         obs = FeatureObservations(int(stamp_ns), ids.copy(), uv.astype(np.float64), xn.copy())
         self._set_stats(stamp_ns, n_tracked, len(new_ids), n_prev - n_tracked, n_fb, n_rs,
-                        ratio, t_decode, t0)
+                        ratio, t_decode, t0, self._n_rescued)
         return obs
 
     # ------------------------------------------------------------------ steps
     def _set_stats(self, stamp_ns: int, n_tracked: int, n_new: int, n_lost: int, n_fb: int,
-                   n_rs: int, ratio: float, t_decode: float, t0: float) -> None:
+                   n_rs: int, ratio: float, t_decode: float, t0: float, n_rescued: int = 0
+                   ) -> None:
         self.last_stats = KltStats(int(stamp_ns), n_tracked, n_new, n_lost, n_fb, n_rs, ratio,
-                                   (time.perf_counter() - t0) * 1e3, (t0 - t_decode) * 1e3)
+                                   (time.perf_counter() - t0) * 1e3, (t0 - t_decode) * 1e3,
+                                   n_rescued)
 
     def _gray(self, image: Image | NDArray[np.uint8]) -> NDArray[np.uint8]:
         source = "array"
@@ -381,33 +427,43 @@ class KltTracker:
                               & (uv[:, 0] >= b) & (uv[:, 0] <= w - 1 - b)
                               & (uv[:, 1] >= b) & (uv[:, 1] <= h - 1 - b))
 
-    def _track(self, gray: NDArray[np.uint8]) -> tuple[F32, I64, F64, F32, int, int, float]:
-        """LK forward and back, FB check, RANSAC.
+    def _track(self, gray: NDArray[np.uint8]
+               ) -> tuple[F32, I64, F64, F32, I64, int, int, float]:
+        """LK forward and back (and the second attempt), FB check, RANSAC.
 
         Returns:
             uv: (M, 2) surviving positions; ids: (M,); xn: (M, 2) their undistorted
-            normalized coordinates; flow: (M, 2) their image motion, px; the FB and RANSAC
-            drop counts; the RANSAC inlier ratio.
+            normalized coordinates; flow: (M, 2) their image motion, px; age: (M,) times each
+            was matched; the FB and RANSAC drop counts; the RANSAC inlier ratio.
         """
-        cv2 = self._cv2
         p0 = self._prev_uv
+        self._n_rescued = 0
+        self.last_lost = {k: np.zeros(0, np.int64) for k in ("left_image", "lk", "ransac")}
         if self._prev_img is None or len(p0) == 0:
             z = np.zeros((0, 2), np.float32)
-            return z, np.zeros(0, np.int64), np.zeros((0, 2)), z, 0, 0, float("nan")
+            return (z, np.zeros(0, np.int64), np.zeros((0, 2)), z, np.zeros(0, np.int64), 0, 0,
+                    float("nan"))
         p0c = np.ascontiguousarray(p0.reshape(-1, 1, 2))
         pred = (self._prev_flow if self.config.predict_flow
                 else np.zeros_like(p0)).reshape(-1, 1, 2)
-        flags = cv2.OPTFLOW_USE_INITIAL_FLOW
-        p1, st1, err = cv2.calcOpticalFlowPyrLK(self._prev_img, gray, p0c, p0c + pred,
-                                                flags=flags, **self._lk_kwargs)
-        # the backward pass starts as far from p0 as the forward pass started from p1
-        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._prev_img, p1, p1 - pred,
-                                               flags=flags, **self._lk_kwargs)
-        p1 = p1.reshape(-1, 2)
-        fb = np.linalg.norm(p0b.reshape(-1, 2) - p0, axis=1)
-        ok = ((st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.config.fb_threshold_px)
-              & (err.ravel() <= self.config.max_patch_error) & self._inside(p1))
+        p1, ok, lk_ok = self._lk_fb(gray, p0c, pred, self._lk_kwargs)
+        bad = (np.flatnonzero(~ok & (self._prev_age >= self.config.lk_retry_min_age))
+               if self.config.lk_retry else np.zeros(0, np.intp))
+        if len(bad):
+            p1b, okb, _ = self._lk_fb(gray, np.ascontiguousarray(p0c[bad]),
+                                   np.ascontiguousarray(pred[bad]), self._lk_retry_kwargs)
+            p1[bad[okb]] = p1b[okb]
+            ok[bad[okb]] = True
+            self._n_rescued = int(okb.sum())
         n_fb = int((~ok).sum())
+        failed = np.flatnonzero(~ok)
+        # a failed track left the image when LK converged outside it or its prediction lies
+        # outside it
+        out = ((lk_ok[failed] & ~self._inside(p1[failed]))
+               | ~self._inside(p0[failed] + pred[failed, 0]))
+        self.last_lost = {"left_image": self._prev_ids[failed[out]].copy(),
+                          "lk": self._prev_ids[failed[~out]].copy(),
+                          "ransac": np.zeros(0, np.int64)}
         idx = np.flatnonzero(ok)
         xn1 = self.camera.undistort(p1[idx].astype(np.float64))
         n_rs = 0
@@ -416,12 +472,35 @@ class KltTracker:
                                xn0=self._prev_xn[idx], xn1=xn1)
         if inl is not None:
             n_rs = int((~inl).sum())
+            self.last_lost["ransac"] = self._prev_ids[idx[~inl]].copy()
             ratio = float(inl.mean()) if len(inl) else float("nan")
             idx = idx[inl]
             xn1 = xn1[inl]
         uv = np.ascontiguousarray(p1[idx], dtype=np.float32)
         flow = np.ascontiguousarray(p1[idx] - p0[idx], dtype=np.float32)
-        return uv, self._prev_ids[idx].copy(), xn1, flow, n_fb, n_rs, ratio
+        return (uv, self._prev_ids[idx].copy(), xn1, flow, self._prev_age[idx] + 1, n_fb, n_rs,
+                ratio)
+
+    def _lk_fb(self, gray: NDArray[np.uint8], p0c: F32, pred: F32, lk: dict[str, Any]
+               ) -> tuple[F32, NDArray[np.bool_], NDArray[np.bool_]]:
+        """LK of ``p0c`` (K, 1, 2) from the previous image, then back.
+
+        Returns:
+            (K, 2) positions; (K,) passed every check; (K,) passed all but the border check.
+        """
+        cv2 = self._cv2
+        c = self.config
+        flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+        p1, st1, err = cv2.calcOpticalFlowPyrLK(self._prev_img, gray, p0c, p0c + pred,
+                                                flags=flags, **lk)
+        # the backward pass starts as far from p0 as the forward pass started from p1
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._prev_img, p1, p1 - pred,
+                                               flags=flags, **lk)
+        p1 = p1.reshape(-1, 2)
+        fb = np.linalg.norm(p0b.reshape(-1, 2) - p0c.reshape(-1, 2), axis=1)
+        lk_ok = np.asarray((st1.ravel() == 1) & (st2.ravel() == 1) & (fb < c.fb_threshold_px)
+                           & (err.ravel() <= c.max_patch_error))
+        return p1, lk_ok & self._inside(p1), lk_ok
 
     def _predict_new_flow(self, uv: F32, flow: F32, new_uv: F32) -> F32:
         """(K, 2) image motion of new corners: the affine fit of the tracked flow at them."""
@@ -487,10 +566,10 @@ class KltTracker:
         if c.subpixel_refine and len(new):
             hw = c.subpixel_half_window_px
             ref = cv2.cornerSubPix(gray, new.reshape(-1, 1, 2).copy(), (hw, hw), (-1, -1),
-                                   (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01))
+                                   (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 10, 0.03))
             ref = ref.reshape(-1, 2)
-            # keep the refinement only where it stays put (a corner, not an edge)
-            moved = np.linalg.norm(ref - new, axis=1) <= 1.0
+            # keep the refinement only where it stays near (a corner, not an edge)
+            moved = np.linalg.norm(ref - new, axis=1) <= c.subpixel_max_move_px
             new[moved] = ref[moved]
         return new[self._inside(new)]
 
