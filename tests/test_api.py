@@ -254,3 +254,27 @@ def test_run_result_and_reading_it_back(tmp_path):
     (bad / "extrinsic.csv").write_text("t_s,yaw_deg\n1.0,2.0\n")
     with pytest.raises(DatasetError, match="extrinsic.csv:2"):
         gpsvwo.read_result(bad)
+
+
+def test_stream_of_a_simulated_drive_with_its_tracker_matches_the_batch_run(tmp_path):
+    """start(dataset) builds the simulated tracker and measurements() adds its frames."""
+    from gpsvwo.simulation.scenarios import scenario_config
+    from gpsvwo.simulation.simulate import simulate
+
+    seq = tmp_path / "seq"
+    simulate(scenario_config("city", {"trajectory": {"duration_s": 20.0}}, seed=5), seq,
+             images=False)
+    batch: list[Estimate] = []
+    res = gpsvwo.Estimator(None, on_estimate=batch.append).run(seq)
+    assert res.metrics["tracker"] == "sim" and res.diagnostics["backend"]["visual_updates"] > 20
+    streamed: list[Estimate] = []
+    est = gpsvwo.Estimator(None, on_estimate=streamed.append)
+    ds = gpsvwo.open_dataset(seq)
+    est.start(ds)
+    for m in est.measurements(ds):
+        est.feed(m)
+    est.finish()
+    assert est.diagnostics()["backend"]["visual_updates"] == res.diagnostics["backend"][
+        "visual_updates"]
+    assert [e.stamp_ns for e in streamed] == [e.stamp_ns for e in batch]
+    np.testing.assert_allclose(streamed[-1].T_E_O, batch[-1].T_E_O, atol=1e-9)
