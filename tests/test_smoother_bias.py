@@ -61,6 +61,7 @@ def test_bias_config_fields_validate():
     c = SmootherConfig()
     assert c.models_gps_bias and c.gps_bias_tau_s > 0
     assert 1.0 <= c.gps_bias_sigma_h_m <= 10.0 and 20.0 <= c.gps_bias_tau_s <= 120.0
+    assert not replace(c, gps_bias=False).models_gps_bias
     off = from_dict(SmootherConfig, {"gps_bias_tau_s": 0.0})
     assert not off.models_gps_bias
     assert not replace(c, variant=from_dict(SmootherConfig, {"variant": "vwo"}).variant
@@ -91,66 +92,72 @@ def test_gm_discretization_is_exact_and_stationary():
 
 
 def test_gm_bias_factor_is_the_exact_linear_error(seeded_rng):
-    rng = seeded_rng
-    phi, var = 0.93, np.array([0.4, 0.5, 1.3])
-    f = gm_bias_factor(bias_key(0), bias_key(1), phi, var)
     for _ in range(3):
-        b0, b1 = rng.normal(size=3) * 4, rng.normal(size=3) * 4
-        vals = gtsam.Values()
-        vals.insertPoint3(bias_key(0), b0)
-        vals.insertPoint3(bias_key(1), b1)
-        r = b1 - phi * b0
-        assert f.error(vals) == pytest.approx(0.5 * float(r @ (r / var)), rel=1e-12)
-        A, b = f.linearize(vals).jacobian()
-        W = np.diag(1.0 / np.sqrt(var))
-        Hn = numerical_jacobian(lambda x: W @ (x[3:] - phi * x[:3]), np.hstack([b0, b1]))
-        np.testing.assert_allclose(A, Hn, atol=1e-8)
-        np.testing.assert_allclose(b, -W @ r, atol=1e-12)
-        # linear: the linearization is exact far from the point
-        d = rng.normal(size=6) * 10
-        v2 = gtsam.Values()
-        v2.insertPoint3(bias_key(0), b0 + d[:3])
-        v2.insertPoint3(bias_key(1), b1 + d[3:])
-        assert f.error(v2) == pytest.approx(0.5 * float(np.sum((A @ d - b) ** 2)), rel=1e-10)
+        _check_gm_factor(seeded_rng)
     assert is_bias_key(bias_key(5)) and not is_bias_key(pose_key(5))
 
 
+def _check_gm_factor(rng: np.random.Generator) -> None:
+    phi, var = 0.93, np.array([0.4, 0.5, 1.3])
+    f = gm_bias_factor(bias_key(0), bias_key(1), phi, var)
+    b0, b1 = rng.normal(size=3) * 4, rng.normal(size=3) * 4
+    vals = gtsam.Values()
+    vals.insertPoint3(bias_key(0), b0)
+    vals.insertPoint3(bias_key(1), b1)
+    r = b1 - phi * b0
+    assert f.error(vals) == pytest.approx(0.5 * float(r @ (r / var)), rel=1e-12)
+    A, b = f.linearize(vals).jacobian()
+    W = np.diag(1.0 / np.sqrt(var))
+    Hn = numerical_jacobian(lambda x: W @ (x[3:] - phi * x[:3]), np.hstack([b0, b1]))
+    np.testing.assert_allclose(A, Hn, atol=1e-8)
+    np.testing.assert_allclose(b, -W @ r, atol=1e-12)
+    # linear: the linearization is exact far from the point
+    d = rng.normal(size=6) * 10
+    v2 = gtsam.Values()
+    v2.insertPoint3(bias_key(0), b0 + d[:3])
+    v2.insertPoint3(bias_key(1), b1 + d[3:])
+    assert f.error(v2) == pytest.approx(0.5 * float(np.sum((A @ d - b) ** 2)), rel=1e-10)
+
+
 def test_gps_bias_factors_jacobians(seeded_rng):
-    rng = seeded_rng
     for _ in range(3):
-        T = T_of(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 20.0)
-        v, z, p_E_V, b = (rng.normal(size=3), rng.normal(size=3) * 10, rng.normal(size=3),
-                          rng.normal(size=3) * 3)
-        yaw, pitch, roll = rng.uniform(-math.pi, math.pi), *rng.normal(size=2) * 0.1
-        R_pr = rot_pr(pitch, roll)
-        vals = gtsam.Values()
-        vals.insert(1, pose3(T))
-        vals.insert(2, np.array([yaw]))
-        vals.insertPoint3(3, b)
-        # yaw variable: e = h(x, yaw) + b - z
-        f = gps_yaw_bias_factor(1, 2, 3, z, v, R_pr, p_E_V, gtsam.noiseModel.Unit.Create(3))
-        g = gps_yaw_error(z, T[:3, :3], T[:3, 3], v, yaw, R_pr, p_E_V)
-        np.testing.assert_allclose(f.unwhitenedError(vals), g.e + b, atol=1e-12)
+        _check_bias_factors(seeded_rng)
 
-        def e(X, y, bb):
-            return gps_yaw_error(z, X[:3, :3], X[:3, 3], v, y, R_pr, p_E_V).e + bb
 
-        Hp = numerical_jacobian(lambda X: e(X, yaw, b), T, retract=se3_retract)
-        Hy = numerical_jacobian(lambda y: e(T, y, b), yaw)
-        Hb = numerical_jacobian(lambda bb: e(T, yaw, bb), b)
-        A, rhs = f.linearize(vals).jacobian()
-        np.testing.assert_allclose(A, np.hstack([Hp, Hy, Hb]), atol=1e-6)
-        np.testing.assert_allclose(rhs, -(g.e + b), atol=1e-12)
-        # constant extrinsic: e = p_E_V + R_E_V (p + R v) + b - z
-        R_E_V = rot_from_ypr(yaw, pitch, roll)
-        ef, Hf = gps_fixed_bias_error(z, T[:3, :3], T[:3, 3], v, R_E_V, p_E_V, b)
-        np.testing.assert_allclose(ef, g.e + b, atol=1e-12)
-        Hpn = numerical_jacobian(lambda X: gps_fixed_bias_error(
-            z, X[:3, :3], X[:3, 3], v, R_E_V, p_E_V, b)[0], T, retract=se3_retract)
-        np.testing.assert_allclose(Hf, Hpn, atol=1e-6)
-        ff = gps_fixed_bias_factor(1, 3, z, v, R_E_V, p_E_V, gtsam.noiseModel.Unit.Create(3))
-        Af, _ = ff.linearize(vals).jacobian()
-        np.testing.assert_allclose(Af, np.hstack([Hpn, Hb]), atol=1e-6)
+def _check_bias_factors(rng: np.random.Generator) -> None:
+    T = T_of(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 20.0)
+    v, z, p_E_V, b = (rng.normal(size=3), rng.normal(size=3) * 10, rng.normal(size=3),
+                      rng.normal(size=3) * 3)
+    yaw, pitch, roll = rng.uniform(-math.pi, math.pi), *rng.normal(size=2) * 0.1
+    R_pr = rot_pr(pitch, roll)
+    vals = gtsam.Values()
+    vals.insert(1, pose3(T))
+    vals.insert(2, np.array([yaw]))
+    vals.insertPoint3(3, b)
+    # yaw variable: e = h(x, yaw) + b - z
+    f = gps_yaw_bias_factor(1, 2, 3, z, v, R_pr, p_E_V, gtsam.noiseModel.Unit.Create(3))
+    g = gps_yaw_error(z, T[:3, :3], T[:3, 3], v, yaw, R_pr, p_E_V)
+    np.testing.assert_allclose(f.unwhitenedError(vals), g.e + b, atol=1e-12)
+
+    def e(X, y, bb):
+        return gps_yaw_error(z, X[:3, :3], X[:3, 3], v, y, R_pr, p_E_V).e + bb
+
+    Hp = numerical_jacobian(lambda X: e(X, yaw, b), T, retract=se3_retract)
+    Hy = numerical_jacobian(lambda y: e(T, y, b), yaw)
+    Hb = numerical_jacobian(lambda bb: e(T, yaw, bb), b)
+    A, rhs = f.linearize(vals).jacobian()
+    np.testing.assert_allclose(A, np.hstack([Hp, Hy, Hb]), atol=1e-6)
+    np.testing.assert_allclose(rhs, -(g.e + b), atol=1e-12)
+    # constant extrinsic: e = p_E_V + R_E_V (p + R v) + b - z
+    R_E_V = rot_from_ypr(yaw, pitch, roll)
+    ef, Hf = gps_fixed_bias_error(z, T[:3, :3], T[:3, 3], v, R_E_V, p_E_V, b)
+    np.testing.assert_allclose(ef, g.e + b, atol=1e-12)
+    Hpn = numerical_jacobian(lambda X: gps_fixed_bias_error(
+        z, X[:3, :3], X[:3, 3], v, R_E_V, p_E_V, b)[0], T, retract=se3_retract)
+    np.testing.assert_allclose(Hf, Hpn, atol=1e-6)
+    ff = gps_fixed_bias_factor(1, 3, z, v, R_E_V, p_E_V, gtsam.noiseModel.Unit.Create(3))
+    Af, _ = ff.linearize(vals).jacobian()
+    np.testing.assert_allclose(Af, np.hstack([Hpn, Hb]), atol=1e-6)
 
 
 # --------------------------------------------------------------------------- biased drives

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
 import time
@@ -205,9 +206,13 @@ class SmootherBackend:
             self._pixel_noise = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma_px)
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._frame = LocalFrame(origin) if origin is not None else None
+        kw: dict[str, Any] = {}
+        if cfg.models_gps_bias and "bias_sigma_m" in inspect.signature(GpsAligner).parameters:
+            # the shared initializer's covariance with the same GM bias (as the MSCKF)
+            kw = {"bias_sigma_m": cfg.gps_bias_sigma, "bias_tau_s": cfg.gps_bias_tau_s}
         self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
                                    cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
-                                   cfg.init_tilt_sigma_deg)
+                                   cfg.init_tilt_sigma_deg, **kw)
         if cfg.gps_chi2_prob < 1.0:
             from scipy.stats import chi2
 
@@ -317,7 +322,7 @@ class SmootherBackend:
             "marginal_failures": c["marginal_failures"],
             "init": self._init_info,
             "warnings": {k: c[k] for k in ("wheel_gap", "keyframe_out_of_order",
-                                           "alignment_failed") if c[k]},
+                                           "alignment_failed", "alignment_deferred") if c[k]},
             "timing_ms": {"keyframe": _ms_stats(self._t_kf),
                           "smoother_update": _ms_stats(self._t_update),
                           "marginal_covariance": _ms_stats(self._t_marg),
@@ -983,8 +988,9 @@ class SmootherBackend:
                 if self._aligner.ready():
                     try:
                         sol = self._aligner.solve()
-                    except AlignmentError:
-                        self._c["alignment_failed"] += 1
+                    except AlignmentError as exc:
+                        self._c["alignment_deferred" if type(exc).__name__ ==
+                                "AlignmentDeferred" else "alignment_failed"] += 1
                         return
                     self._init_from_alignment(sol)
                 return

@@ -82,6 +82,8 @@ class SmootherConfig:
         gps_second_order: add the covariance of the yaw's second-order term at insertion to
             the GPS noise (``factors.yaw_second_order_cov``) while the yaw is uncertain.
         gps_degraded_after_s: status DEGRADED after this long without an accepted fix, s.
+        gps_bias: model the GPS bias (with ``gps_bias_tau_s > 0``); False turns it off
+            (the MSCKF's switch of the same name).
         gps_bias_sigma_h_m: stationary 1-sigma of the GPS bias ``b_E_G`` (in E), east and
             north, m: a first-order Gauss-Markov process per axis (the same fields and
             meaning as the MSCKF's). Generic consumer-GPS defaults: a few metres, about a
@@ -154,6 +156,7 @@ class SmootherConfig:
     gps_gate_nonlinearity: float = 1.0
     gps_second_order: bool = True
     gps_degraded_after_s: float = 10.0
+    gps_bias: bool = True
     gps_bias_sigma_h_m: float = 5.0
     gps_bias_sigma_v_m: float = 8.0
     gps_bias_tau_s: float = 60.0
@@ -206,10 +209,12 @@ class SmootherConfig:
             v = getattr(self, k)
             _check(isinstance(v, int | float) and math.isfinite(v) and v >= 0, k,
                    f"must be finite and >= 0, got {v!r}")
-        if self.gps_bias_tau_s > 0:
+        _check(isinstance(self.gps_bias, bool), "gps_bias",
+               f"must be true or false, got {self.gps_bias!r}")
+        if self.gps_bias and self.gps_bias_tau_s > 0:
             for k in ("gps_bias_sigma_h_m", "gps_bias_sigma_v_m"):
                 _check(getattr(self, k) > 0, k,
-                       "must be > 0 while the GPS bias is on (gps_bias_tau_s > 0)")
+                       "must be > 0 while the GPS bias is on (gps_bias and gps_bias_tau_s > 0)")
         _check(self.planar_sigma_rad is None or (math.isfinite(self.planar_sigma_rad)
                                                  and self.planar_sigma_rad > 0),
                "planar_sigma_rad", f"must be None or > 0, got {self.planar_sigma_rad}")
@@ -247,7 +252,7 @@ class SmootherConfig:
     @property
     def models_gps_bias(self) -> bool:
         """Whether the fused fixes carry a Gauss-Markov bias variable."""
-        return self.fuses_gps and self.gps_bias_tau_s > 0
+        return self.fuses_gps and self.gps_bias and self.gps_bias_tau_s > 0
 
     @property
     def gps_bias_sigma(self) -> tuple[float, float, float]:

@@ -7,20 +7,22 @@ shared machine falls on both alike. Reported per run: ATE (SE(3)-aligned and in 
 final yaw error and sigma, ms per keyframe (the pipeline's per-frame time, front-end included,
 median and p99, and the back-end's own), realtime factor, CPU seconds, peak RSS.
 
-Data sets:
+Data sets (simulated with ``gpsvwo simulate --scenario city --seed S --duration-s D``,
+feature level, into ``--work``):
 
-* simulated ``city`` drives (``gpsvwo simulate --scenario city --seed S --duration-s D``,
-  feature level, KAIST-like consumer GPS with a Gauss-Markov bias and multipath);
-* ``--real``: Plaza1 (real wheel odometry, converted by ``benchmarks/real/plaza1_to_kaist.py``,
-  ``--no-camera``), the KITTI excerpt (``benchmarks/real/kitti_to_kaist.py``) and the Husky
-  bag, when ``../shared/data`` holds them (skipped otherwise).
+* ``--seeds`` (default 1 2 3) with the simulator's default KAIST-like consumer GPS
+  (Gauss-Markov bias, white noise, multipath);
+* ``--white-seeds`` (default 1) with ``--gps-model white``.
 
-Then a sweep of the smoother's lag on the first city drive, and a few smoother options (batch
-smoother, no GPS gate). Writes ``benchmarks/results/smoother_vs_msckf.json`` and, with
-``--readme``, appends a section to ``benchmarks/README.md``.
+Both back-ends run with their defaults (the smoother: iSAM2 + QR, 1.1 s lag, GPS bias
+modelled; the MSCKF: whatever its config holds). Then a sweep of the smoother's lag on the
+first drive (``--lags``, default 1.1 2 4 8 s) and a few options (bias off for either
+back-end, batch smoother, no gate). ``--real`` adds Plaza1 / KITTI / Husky when
+``../shared/data`` holds them (benchmarks/smoother/real_side_by_side.py does that in full).
+Writes ``benchmarks/results/smoother_vs_msckf.json`` and ``.png``.
 
-    python benchmarks/smoother/compare.py [--seeds 1 2 3] [--duration-s 120]
-        [--lags 0.5 1.1 2 3 5] [--real] [--work DIR] [--readme]
+    python benchmarks/smoother/compare.py [--seeds 1 2 3] [--white-seeds 1]
+        [--duration-s 180] [--lags 1.1 2 4 8] [--no-options] [--real] [--work DIR]
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results"
@@ -55,17 +59,27 @@ def worker(dataset: str, backend: str, overrides: dict[str, Any], no_camera: boo
 
     sys.path.insert(0, str(REPO))
     logging.getLogger("gpsvwo.datasets").setLevel(logging.ERROR)
+    import dataclasses
+
+    from backends.msckf.config import MsckfConfig
+    from backends.smoother.config import SmootherConfig
     from gpsvwo.pipeline import Estimator
     from gpsvwo.run_config import load_config
 
+    known = {f.name for f in dataclasses.fields(
+        SmootherConfig if backend == "smoother" else MsckfConfig)}
+    missing = sorted(set(overrides) - known)
+    if missing:                        # e.g. gps_bias_* before the MSCKF has them
+        return {"skipped": f"{backend} config has no {missing}"}
     cfg: dict[str, Any] = {"backend": backend, backend: overrides}
     if no_camera:
         cfg["frontend"] = {"use_camera": False}
         cfg["tracker"] = "none"
     if max_seconds is not None:
         cfg["run"] = {"max_seconds": max_seconds}
+    conf = load_config(cfg)
     c0 = time.process_time()
-    res = Estimator(load_config(cfg)).run(dataset)
+    res = Estimator(conf).run(dataset)
     cpu = time.process_time() - c0
     m = res.metrics
     out: dict[str, Any] = {k: m.get(k) for k in KEYS}
@@ -77,6 +91,10 @@ def worker(dataset: str, backend: str, overrides: dict[str, Any], no_camera: boo
         "cpu_s": cpu,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "failures": b.get("failures"), "recoveries": b.get("recoveries"),
+        "divergence_recoveries": b.get("divergence_recoveries"),
+        "gps_bias": b.get("gps_bias"),
+        "bias_fields": {k: getattr(getattr(conf, backend), k, None) for k in
+                        ("gps_bias_sigma_h_m", "gps_bias_sigma_v_m", "gps_bias_tau_s")},
     })
     return out
 
@@ -105,13 +123,17 @@ def run_one(dataset: Path | str, backend: str, overrides: dict[str, Any] | None 
 
 
 # --------------------------------------------------------------------------- data
-def simulate(work: Path, seed: int, duration_s: float) -> Path:
+def simulate(work: Path, seed: int, duration_s: float, gps_model: str | None = None) -> Path:
     """``gpsvwo simulate --scenario city`` into ``work`` (kept when already there)."""
-    out = work / f"city_s{seed}_{int(duration_s)}s"
+    tag = "" if gps_model is None else f"{gps_model}_"
+    out = work / f"city_{tag}s{seed}_{int(duration_s)}s"
     if not (out / "sensor_data" / "gps.csv").exists():
-        subprocess.run([PY, "-m", "gpsvwo", "simulate", "--scenario", "city", "--seed",
-                        str(seed), "--duration-s", str(duration_s), "--out", str(out)],
-                       check=True, capture_output=True)
+        cmd = [PY, "-m", "gpsvwo", "simulate", "--scenario", "city", "--seed", str(seed),
+               "--duration-s", str(duration_s), "--jobs", "1", "--no-progress", "--out",
+               str(out)]
+        if gps_model is not None:
+            cmd += ["--gps-model", gps_model]
+        subprocess.run(cmd, check=True, capture_output=True)
     return out
 
 
@@ -182,8 +204,8 @@ def markdown(res: dict[str, Any]) -> str:
         "",
         "## Filter against smoother (`benchmarks/smoother/`)",
         "",
-        "- `compare.py [--seeds 1 2 3] [--duration-s 120] [--lags ...] [--real] [--readme]` "
-        "→ `results/smoother_vs_msckf.json`: the MSCKF and the GTSAM fixed-lag smoother "
+        "- `compare.py [--seeds 1 2 3] [--white-seeds 1] [--duration-s 180] [--lags ...]` "
+        "→ `results/smoother_vs_msckf.json`/`.png`: the MSCKF and the GTSAM fixed-lag smoother "
         "(`--backend smoother`, defaults: iSAM2 + QR, 1.1 s lag) through the pipeline on the "
         "same data, each run in its own subprocess (peak RSS from `getrusage`), the two "
         "back-ends alternating so the machine's load falls on both. "
@@ -225,18 +247,86 @@ def markdown(res: dict[str, Any]) -> str:
 
 
 # --------------------------------------------------------------------------- main
+def summary(res: dict[str, Any]) -> dict[str, Any]:
+    """The issue's goal on the simulated pairs: smoother ATE ≤ MSCKF ATE at ≤ 2× runtime."""
+    rows = []
+    for name, pair in res["pairs"].items():
+        m, s = pair["msckf"], pair["smoother"]
+        if not name.startswith("city") or "error" in m or "error" in s:
+            continue
+        rows.append({"data": name,
+                     "ate_ratio": s["ate_rmse_m"] / m["ate_rmse_m"],
+                     "cpu_ratio": s["cpu_s"] / m["cpu_s"],
+                     "ms_median_ratio": s["ms_per_frame_median"] / m["ms_per_frame_median"],
+                     "backend_ms_median_ratio": (s["backend_ms_per_keyframe_median"]
+                                                 / m["backend_ms_per_keyframe_median"])
+                     if m.get("backend_ms_per_keyframe_median") else None,
+                     "rss_ratio": s["peak_rss_mb"] / m["peak_rss_mb"],
+                     "goal_met": bool(s["ate_rmse_m"] <= m["ate_rmse_m"]
+                                      and s["cpu_s"] <= 2.0 * m["cpu_s"])})
+    out: dict[str, Any] = {"rows": rows}
+    if rows:
+        out["ate_ratio_geomean"] = float(math.exp(np.mean([math.log(r["ate_ratio"])
+                                                           for r in rows])))
+        out["cpu_ratio_geomean"] = float(math.exp(np.mean([math.log(r["cpu_ratio"])
+                                                           for r in rows])))
+        out["goal_met_on"] = f"{sum(r['goal_met'] for r in rows)}/{len(rows)}"
+    return out
+
+
+def plot(res: dict[str, Any], path: Path) -> None:
+    """ATE, ms/keyframe and peak RSS per drive; the lag sweep (ATE and ms/keyframe)."""
+    sys.path.insert(0, str(REPO / "benchmarks" / "msckf"))
+    from _common import figure, save_png
+
+    names = [n for n, p in res["pairs"].items() if "error" not in p["msckf"]
+             and "error" not in p["smoother"]]
+    fig = figure(13.0, 3.6)
+    x = np.arange(len(names))
+    short = [n.replace("city ", "").replace(", ", "\n") for n in names]
+    for j, (key, lab) in enumerate((("ate_rmse_m", "ATE (SE3) m"),
+                                    ("ms_per_frame_median", "ms / keyframe (median)"),
+                                    ("peak_rss_mb", "peak RSS MB"))):
+        ax = fig.add_subplot(1, 4, j + 1)
+        for k, (b, c) in enumerate((("msckf", "tab:blue"), ("smoother", "tab:orange"))):
+            ax.bar(x + (k - 0.5) * 0.38, [res["pairs"][n][b][key] for n in names], 0.38,
+                   label=b, color=c)
+        if key == "ate_rmse_m":
+            ax.plot(x, [res["pairs"][n]["msckf"].get("gps_ate_rmse_m") or np.nan
+                        for n in names], "k_", ms=18, label="GPS ATE")
+            ax.set_yscale("log")
+        ax.set_xticks(x, short, fontsize=7)
+        ax.set_title(lab, fontsize=9)
+        if j == 0:
+            ax.legend(fontsize=7)
+    ax = fig.add_subplot(1, 4, 4)
+    lags = [float(k) for k, r in res["lag_sweep"].items() if "error" not in r]
+    if lags:
+        rs = [res["lag_sweep"][str(lag)] for lag in lags]
+        ax.plot(lags, [r["ate_rmse_m"] for r in rs], "o-", color="tab:orange", label="ATE m")
+        ax.set_xscale("log")
+        ax.set_xlabel("lag s")
+        ax.set_ylabel("ATE (SE3) m")
+        ax2 = ax.twinx()
+        ax2.plot(lags, [r["ms_per_frame_median"] for r in rs], "s--", color="tab:gray",
+                 label="ms/kf")
+        ax2.set_ylabel("ms / keyframe (median)")
+        ax.set_title(f"lag sweep ({res['lag_sweep_data']})", fontsize=8)
+    save_png(fig, path)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[1])
-    ap.add_argument("--duration-s", type=float, default=120.0)
-    ap.add_argument("--lags", type=float, nargs="*", default=[0.5, 1.1, 2.0, 3.0, 5.0])
+    ap.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 3])
+    ap.add_argument("--white-seeds", type=int, nargs="*", default=[1])
+    ap.add_argument("--duration-s", type=float, default=180.0)
+    ap.add_argument("--lags", type=float, nargs="*", default=[1.1, 2.0, 4.0, 8.0])
     ap.add_argument("--no-options", action="store_true", help="skip the option runs")
     ap.add_argument("--real", action="store_true", help="also the real recordings")
     ap.add_argument("--real-max-seconds", type=float, default=None)
-    ap.add_argument("--work", type=Path, default=Path("/tmp/gpsvwo-bench-smoother"))
+    ap.add_argument("--work", type=Path, default=Path("/tmp/gpsvwo-bench-smoother2"))
     ap.add_argument("--out", type=Path, default=RESULTS / "smoother_vs_msckf.json")
-    ap.add_argument("--readme", action="store_true", help="append to benchmarks/README.md")
     ap.add_argument("--worker", nargs=3, metavar=("DATASET", "BACKEND", "JSON"),
                     help=argparse.SUPPRESS)
     ap.add_argument("--no-camera", action="store_true", help=argparse.SUPPRESS)
@@ -251,14 +341,20 @@ def main(argv: list[str] | None = None) -> int:
         load = list(os.getloadavg())
     except OSError:
         load = None
+    t_start = time.perf_counter()
     res: dict[str, Any] = {
-        "machine": {"date": datetime.date.today().isoformat(), "cpus": os.cpu_count(),
-                    "load_avg_1_5_15": load, "python": platform.python_version(),
-                    "platform": platform.platform(terse=True)},
+        "machine": {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="minutes"),
+                    "cpus": os.cpu_count(), "load_avg_1_5_15": load,
+                    "python": platform.python_version(),
+                    "platform": platform.platform(terse=True), "git_commit": git_commit()},
+        "command": "python benchmarks/smoother/compare.py " + " ".join(sys.argv[1:]),
         "pairs": {}, "lag_sweep": {}, "options": {}}
+    dur = int(a.duration_s)
     data: list[tuple[str, Path, bool, float | None]] = [
-        (f"city seed {s}, {int(a.duration_s)} s", simulate(a.work, s, a.duration_s), False, None)
+        (f"city seed {s}, kaist GPS, {dur} s", simulate(a.work, s, a.duration_s), False, None)
         for s in a.seeds]
+    data += [(f"city seed {s}, white GPS, {dur} s", simulate(a.work, s, a.duration_s, "white"),
+              False, None) for s in a.white_seeds]
     if a.real:
         data += [(n, p, nc, a.real_max_seconds) for n, p, nc in real_datasets(a.work)]
     for i, (name, path, no_cam, max_s) in enumerate(data):
@@ -273,25 +369,35 @@ def main(argv: list[str] | None = None) -> int:
         r = run_one(first, "smoother", {"lag_s": lag})
         res["lag_sweep"][str(lag)] = r
         print("lag", lag, {k: r.get(k) for k in ("ate_rmse_m", "final_yaw_error_deg",
-                                                 "ms_per_frame_median", "cpu_s")}, flush=True)
+                                                 "ms_per_frame_median", "cpu_s", "error")},
+              flush=True)
     if not a.no_options:
-        for name, over in (("batch smoother (LM, QR)", {"smoother": "batch"}),
-                           ("no GPS gate (Huber only)", {"gps_chi2_prob": 1.0}),
-                           ("Cauchy loss", {"gps_robust": "cauchy"}),
-                           ("planar prior 0.01 rad / 0.05 m", {"planar_sigma_rad": 0.01}),
-                           ("Cholesky", {"factorization": "CHOLESKY"})):
-            r = run_one(first, "smoother", over)
-            res["options"][name] = {"overrides": over, **r}
+        for name, backend, over in (
+                ("smoother, GPS bias off", "smoother", {"gps_bias_tau_s": 0.0}),
+                ("msckf, GPS bias off", "msckf", {"gps_bias_tau_s": 0.0}),
+                ("smoother, batch (LM, QR)", "smoother", {"smoother": "batch"}),
+                ("smoother, no GPS gate (Huber only)", "smoother", {"gps_chi2_prob": 1.0})):
+            r = run_one(first, backend, over)
+            res["options"][name] = {"backend": backend, "overrides": over, **r}
             print(name, {k: r.get(k) for k in ("ate_rmse_m", "final_yaw_error_deg",
-                                               "ms_per_frame_median", "failures")}, flush=True)
+                                               "ms_per_frame_median", "failures", "skipped",
+                                               "error")}, flush=True)
+    res["summary"] = summary(res)
+    res["wall_s"] = time.perf_counter() - t_start
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(res, indent=1, default=str) + "\n", encoding="utf-8")
-    md = markdown(res)
-    print(md)
-    if a.readme:
-        with open(REPO / "benchmarks" / "README.md", "a", encoding="utf-8") as fh:
-            fh.write(md)
+    plot(res, a.out.with_suffix(".png"))
+    print(markdown(res))
+    print(json.dumps(res["summary"], indent=1))
     return 0
+
+
+def git_commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, text=True,
+                              capture_output=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
 
 
 if __name__ == "__main__":
