@@ -382,10 +382,14 @@ class Estimator:
         VRS/RTK reference receiver are ignored (counted as ``vrs_ignored``).
 
         Raises:
-            GpsvwoError: :meth:`start` was not called.
+            GpsvwoError: :meth:`start` was not called, or ``measurement`` is not one.
         """
         if self._frontend is None or self._reorder is None:
             raise GpsvwoError("Estimator.feed: call start(dataset or calibration) first")
+        if type(measurement) not in _PRIORITY:
+            raise GpsvwoError(
+                "Estimator.feed: expected a measurement (WheelTicks, WheelTwist, WheelAngles, "
+                f"Image or GpsFix), got {type(measurement).__name__}")
         if isinstance(measurement, GpsFix) and measurement.source is GpsSource.VRS:
             self._vrs_ignored += 1
             return None

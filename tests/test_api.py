@@ -218,6 +218,10 @@ def test_feed_before_start_and_sim_tracker_without_data_set():
         gpsvwo.Estimator().feed(WheelTicks(0, 0, 0))
     with pytest.raises(DatasetError, match="sim"):
         gpsvwo.Estimator({"tracker": "sim"}).start(Calibration())
+    est = gpsvwo.Estimator({"tracker": "none"})
+    est.start(Calibration())
+    with pytest.raises(GpsvwoError, match="expected a measurement .* got dict"):
+        est.feed({"stamp_ns": 0})  # type: ignore[arg-type]
     with pytest.raises(gpsvwo.ConfigError, match="reorder_window_s"):
         gpsvwo.Estimator({"run": {"reorder_window_s": -1.0}})
 
