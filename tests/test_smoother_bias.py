@@ -282,6 +282,16 @@ def test_blow_up_is_undone():
     ref, e_ref, _ = run_logged(drive, cfg)
 
     def inject(be: SmootherBackend, n: int) -> None:
+        if n == 350:                              # an absurd marginal once
+            real_marginal = be._marginal
+            calls = {"n": 0}
+
+            def marginal(key):
+                calls["n"] += 1
+                C = real_marginal(key)
+                return C * 1e9 if calls["n"] == 1 else C
+
+            be._marginal = marginal
         if n not in (250, 300):
             return
         real = be._smoother
@@ -304,7 +314,7 @@ def test_blow_up_is_undone():
     be, ests, _ = run_logged(drive, cfg, inject)
     d = be.diagnostics()
     print(d["divergence_recoveries"], ate_E(drive, ests), ate_E(drive, e_ref))
-    assert d["divergence_recoveries"] == {"blow_up": 2}
+    assert d["divergence_recoveries"] == {"blow_up": 2, "covariance_blow_up": 1}
     assert len(ests) == len(e_ref)
     assert all(np.all(np.isfinite(e.T_E_O)) for e in ests)
     assert ate_E(drive, ests)[0] < 1.5 * ate_E(drive, e_ref)[0] + 0.3

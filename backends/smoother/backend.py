@@ -597,6 +597,10 @@ class SmootherBackend:
         """``C`` with its position block raised to at least ``recovery_pose_sigma_m``²."""
         C = np.array(C, dtype=np.float64)
         s2 = self.config.recovery_pose_sigma_m ** 2
+        if not np.all(np.isfinite(C)) or np.max(np.linalg.eigvalsh(0.5 * (C + C.T))) > (
+                self.config.divergence_sigma_m ** 2):
+            # a blown-up covariance is no prior: restart from (0.1 rad, the recovery sigma)
+            return np.diag([0.01] * 3 + [s2] * 3)
         w, V = np.linalg.eigh(0.5 * (C[3:, 3:] + C[3:, 3:].T))
         C[3:, 3:] = (V * np.maximum(w, s2)) @ V.T
         return C
@@ -794,6 +798,8 @@ class SmootherBackend:
             self._read_estimate(key, pose)
             if self._ext is not None and self._ext.estimated:
                 self._yaw_step = abs(self._ext.yaw - yaw0)
+            if self._ext is not None and self._cov_blown_up():
+                self._reanchor = "covariance_blow_up"     # at the next keyframe
         else:
             self._degraded_now = True
             self._alive.clear()
@@ -824,6 +830,14 @@ class SmootherBackend:
             return False
         return bool(np.linalg.norm(t - np.asarray(prediction.translation()))
                     > self.config.divergence_jump_m)
+
+    def _cov_blown_up(self) -> bool:
+        """Whether the newest marginal is not finite or its position sigma is absurd."""
+        P = self._cov[3:6, 3:6]
+        if not np.all(np.isfinite(self._cov)):
+            return True
+        return bool(np.max(np.linalg.eigvalsh(0.5 * (P + P.T)))
+                    > self.config.divergence_sigma_m ** 2)
 
     def _divergence_recovery(self, reason: str, graph: Any, values: Any,
                              stamps: dict[int, float]) -> bool:

@@ -103,6 +103,9 @@ class SmootherConfig:
         divergence_jump_m: divergence guard: a converged keyframe estimate farther than this
             from its wheel prediction (or not finite) is a blow-up: the update is undone by
             a re-anchor at the previous pose without that update's GPS factors, m.
+        divergence_sigma_m: divergence guard: a newest-pose marginal with a position 1-sigma
+            above this (or not finite) is a covariance blow-up: the next keyframe
+            re-anchors, m.
         recovery_pose_sigma_m: position 1-sigma (at least) of the re-anchored pose, m.
         recovery_yaw_sigma_deg: yaw 1-sigma (at least) after a re-anchor, deg.
         pixel_sigma_px: 1-sigma of a feature observation on the undistorted image, px.
@@ -163,6 +166,7 @@ class SmootherConfig:
     gps_reject_streak_s: float = 20.0
     gps_reject_streak_min: int = 10
     divergence_jump_m: float = 30.0
+    divergence_sigma_m: float = 1000.0
     recovery_pose_sigma_m: float = 5.0
     recovery_yaw_sigma_deg: float = 10.0
     pixel_sigma_px: float = 1.0
@@ -200,7 +204,8 @@ class SmootherConfig:
                   "wheel_cov_scale", "planar_sigma_m", "gps_robust_k",
                   "gps_gate_nonlinearity", "gps_degraded_after_s", "pixel_sigma_px",
                   "smart_rank_tolerance", "smart_outlier_px", "smart_max_distance_m",
-                  "divergence_jump_m", "recovery_pose_sigma_m", "recovery_yaw_sigma_deg"):
+                  "divergence_jump_m", "divergence_sigma_m", "recovery_pose_sigma_m",
+                  "recovery_yaw_sigma_deg"):
             v = getattr(self, k)
             _check(isinstance(v, int | float) and math.isfinite(v) and v > 0, k,
                    f"must be finite and > 0, got {v!r}")

@@ -43,7 +43,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results"
-SHARED = REPO.parent / "shared" / "data"
+SHARED = Path(os.environ.get("GPSVWO_SHARED_DATA", REPO.parent / "shared" / "data"))
 PY = sys.executable
 KEYS = ("ate_rmse_m", "ate_rmse_unaligned_m", "gps_ate_rmse_m", "final_yaw_error_deg",
         "final_yaw_sigma_deg", "ms_per_frame_median", "ms_per_frame_p99", "realtime_factor",
@@ -363,11 +363,13 @@ def main(argv: list[str] | None = None) -> int:
         res["pairs"][name] = {"msckf": pair["msckf"], "smoother": pair["smoother"],
                               "dataset": str(path), "no_camera": no_cam}
         print(pair_row(name, pair["msckf"], pair["smoother"]), flush=True)
+        save(res, a.out)
     first = data[0][1]
     res["lag_sweep_data"] = data[0][0]
     for lag in a.lags:
         r = run_one(first, "smoother", {"lag_s": lag})
         res["lag_sweep"][str(lag)] = r
+        save(res, a.out)
         print("lag", lag, {k: r.get(k) for k in ("ate_rmse_m", "final_yaw_error_deg",
                                                  "ms_per_frame_median", "cpu_s", "error")},
               flush=True)
@@ -379,25 +381,45 @@ def main(argv: list[str] | None = None) -> int:
                 ("smoother, no GPS gate (Huber only)", "smoother", {"gps_chi2_prob": 1.0})):
             r = run_one(first, backend, over)
             res["options"][name] = {"backend": backend, "overrides": over, **r}
+            save(res, a.out)
             print(name, {k: r.get(k) for k in ("ate_rmse_m", "final_yaw_error_deg",
                                                "ms_per_frame_median", "failures", "skipped",
                                                "error")}, flush=True)
-    res["summary"] = summary(res)
     res["wall_s"] = time.perf_counter() - t_start
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(res, indent=1, default=str) + "\n", encoding="utf-8")
+    save(res, a.out)
     plot(res, a.out.with_suffix(".png"))
     print(markdown(res))
     print(json.dumps(res["summary"], indent=1))
     return 0
 
 
-def git_commit() -> str | None:
+def save(res: dict[str, Any], out: Path) -> None:
+    """Write the JSON so far (a partial run still leaves its figures), with the summary."""
+    res["summary"] = summary(res)
+    res["complete"] = "wall_s" in res
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1, default=str) + "\n", encoding="utf-8")
+
+
+def git_commit() -> dict[str, Any]:
+    """HEAD and the estimator files modified in the work tree (shared with other sessions).
+
+    A snapshot copy of the tree (run from ``/tmp``, no ``.git``) carries them in
+    ``GIT_HEAD.txt`` and ``WORKTREE_MODIFIED.txt``."""
+    snap = REPO / "GIT_HEAD.txt"
+    if snap.exists():
+        mod = REPO / "WORKTREE_MODIFIED.txt"
+        return {"head": snap.read_text().strip(), "snapshot_of_work_tree": True,
+                "modified": mod.read_text().split() if mod.exists() else None}
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, text=True,
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, text=True,
                               capture_output=True, check=True).stdout.strip()
+        mod = subprocess.run(["git", "status", "--porcelain", "--", "backends", "frontend",
+                              "gpsvwo"], cwd=REPO, text=True, capture_output=True,
+                             check=True).stdout.split()
     except (OSError, subprocess.CalledProcessError):
-        return None
+        return {"head": None}
+    return {"head": head, "modified": mod}
 
 
 if __name__ == "__main__":

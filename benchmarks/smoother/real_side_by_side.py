@@ -36,7 +36,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 RESULTS = REPO / "benchmarks" / "results"
-SHARED = REPO.parent / "shared" / "data"
+SHARED = Path(os.environ.get("GPSVWO_SHARED_DATA", REPO.parent / "shared" / "data"))
 PY = sys.executable
 KEYS = ("ate_rmse_m", "ate_rmse_unaligned_m", "gps_ate_rmse_m", "final_yaw_error_deg",
         "final_yaw_sigma_deg", "ms_per_frame_median", "ms_per_frame_p99", "realtime_factor",
