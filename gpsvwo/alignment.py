@@ -49,6 +49,7 @@ __all__ = [
     "align_4dof",
     "alignment_residuals",
     "alignment_covariance",
+    "alignment_gain",
     "retract",
 ]
 
@@ -510,3 +511,59 @@ def alignment_covariance(
         raise singular from exc
     P = cho_solve(factor, np.eye(info.shape[0])) * np.outer(dinv, dinv)
     return 0.5 * (P + P.T)
+
+
+def alignment_gain(
+    src: ArrayLike,
+    dst: ArrayLike,
+    alignment: Alignment,
+    weights: ArrayLike | None = None,
+    mode: AlignMode | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """First-order sensitivity of a weighted least-squares alignment to the dst errors.
+
+    With ``dst_i = f_i(x_true) + e_i`` and the estimate minimizing ``sum_i w_i |r_i|^2``
+    (:func:`align_se3`, :func:`align_4dof` with the same weights), the error of the
+    estimate in the convention ``x_true = x_hat [+] delta`` (right perturbation, see
+    :func:`alignment_residuals`) is, to first order, ``delta = sum_i L_i e_i`` with
+    ``L_i = N^-1 w_i H_i^T`` and ``N = sum_i w_i H_i^T H_i``. For ANY error covariance
+    ``C`` of the stacked ``e`` the covariance of the estimate is then ``L C L^T`` (the
+    "sandwich"): with independent ``e_i ~ N(0, 1/w_i I)`` this is
+    :func:`alignment_covariance`; with errors correlated in time (a GPS bias) it is not.
+
+    Args:
+        src: (N, 3) source points.
+        dst: (N, 3) destination points.
+        alignment: the estimate (its ``mode`` picks the error state unless ``mode`` is given).
+        weights: optional (N,) non-negative weights the estimate used (uniform when None).
+        mode: error-state layout override (SE3, SIM3 or FOUR_DOF).
+
+    Returns:
+        ``L``: (N, k, 3) and the residuals ``r`` (N, 3) at the estimate.
+
+    Raises:
+        AlignmentError: bad shapes or weights, or a singular normal matrix.
+    """
+    m = alignment.mode if mode is None else mode
+    s, d = _check_pair(src, dst)
+    w = _check_weights(weights, s.shape[0])
+    r, H = alignment_residuals(s, d, alignment.R, alignment.t, alignment.scale, m)
+    info = np.einsum("n,nij,nik->jk", w, H, H)
+    info = 0.5 * (info + info.T)
+    dinv = 1.0 / np.sqrt(np.clip(np.diag(info), 1e-300, None))
+    info_n = info * np.outer(dinv, dinv)
+    ev = np.linalg.eigvalsh(info_n)
+    singular = AlignmentError(
+        "alignment normal matrix is singular: the geometry does not constrain every "
+        f"parameter (scaled eigenvalues {np.array2string(ev, precision=2)})"
+    )
+    if ev[0] <= _SINGULAR_RTOL * ev[-1]:
+        raise singular
+    try:
+        factor = cho_factor(info_n, lower=True)
+    except np.linalg.LinAlgError as exc:
+        raise singular from exc
+    Ninv = cho_solve(factor, np.eye(info.shape[0])) * np.outer(dinv, dinv)
+    # r_i(x_hat) = e_i - H_i delta, and the optimum has sum_i w_i H_i^T r_i = 0
+    L = np.einsum("jk,n,nik->nji", Ninv, w, H)
+    return L, r

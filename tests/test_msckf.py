@@ -573,8 +573,13 @@ def city() -> SynthDrive:
 
 @pytest.fixture(scope="module")
 def city_runs(city: SynthDrive) -> dict[str, tuple[MsckfBackend, list]]:
-    """The variants on the same drive: extrinsic from the alignment, or truth + error."""
-    base = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px)
+    """The variants on the same drive: extrinsic from the alignment, or truth + error.
+
+    The synthetic fixes are white (the paper's Sec. V-A model), so the filter uses the
+    matching white GPS model (``gps_bias=False``); the bias state is tested on fixes with a
+    Gauss-Markov error in ``tests/test_msckf_gps_bias.py``.
+    """
+    base = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px, gps_bias=False)
     out = {}
     for name, cfg, truth in (
             ("vwo", replace(base, variant=Variant.VWO), False),
@@ -596,7 +601,14 @@ def test_alignment_initialization_and_statuses(city, city_runs):
     assert ests[0].frame == "V" and ests[0].status is EstimateStatus.VWO_ONLY
     assert ests[-1].frame == "E" and ests[-1].status is EstimateStatus.GPS_ALIGNED
     assert np.isfinite(ests[-1].yaw_sigma_rad) and ests[-1].yaw_sigma_rad < math.radians(1)
-    assert abs(yaw_error_deg(be, city)) < 3.0 * math.degrees(ests[-1].yaw_sigma_rad)
+    # the extrinsic yaw and the VWO heading are one direction (the global yaw V cannot
+    # observe), so consistency is checked on the heading of O in E: T̂ Exp(φ) = T, φ's
+    # z-component in E against its sigma
+    R_hat = ests[-1].T_E_O[:3, :3]
+    phi_E = R_hat @ so3_log(R_hat.T @ city.R_E_O[len(ests) - 1])
+    var_E = R_hat @ ests[-1].covariance[:3, :3] @ R_hat.T
+    assert abs(phi_E[2]) < 3.0 * math.sqrt(var_E[2, 2])
+    assert abs(yaw_error_deg(be, city)) < 3.0
     vwo = city_runs["vwo"][0].diagnostics()
     assert vwo["gps_used"] == 0 and vwo["gps_not_fused"] > 200
     assert all(np.isnan(h.yaw_sigma_rad) for h in city_runs["fixed"][0].extrinsic_history())
@@ -652,8 +664,11 @@ def test_gps_jump_is_rejected_and_counted():
 def test_survives_a_60_s_gps_outage():
     drive = make_drive(SynthConfig(duration_s=110.0, seed=5, outage_s=(30.0, 90.0),
                                    landmarks_per_m=0.5))
+    # white fixes: the white GPS model (a bias state trusts the first fixes after a long
+    # outage less, which is right for a consumer receiver, not for these fixes)
     be, ests = run_estimates(drive, MsckfConfig(init_yaw_error_deg=5.0,
-                                                init_perturbed_sigma_deg=10.0))
+                                                init_perturbed_sigma_deg=10.0,
+                                                gps_bias=False))
     st = {e.stamp_ns // 10**9: e.status for e in ests}
     assert st[25] is EstimateStatus.GPS_ALIGNED
     assert st[60] is EstimateStatus.DEGRADED and st[89] is EstimateStatus.DEGRADED
@@ -694,7 +709,7 @@ def test_nees_of_pose_and_yaw_within_chi2_bounds():
         rng = np.random.default_rng(1000 + run_i)
         drive = make_drive(SynthConfig(duration_s=25.0, seed=1000 + run_i))
         cfg = MsckfConfig(init_yaw_error_deg=float(rng.normal(0.0, s0)),
-                          init_perturbed_sigma_deg=s0)
+                          init_perturbed_sigma_deg=s0, gps_bias=False)   # white fixes
         be = MsckfBackend(drive.calibration, cfg, origin=drive.origin,
                           initial_extrinsic=(drive.R_E_V, drive.p_E_V))
         k, ep, ey = -1, [], []

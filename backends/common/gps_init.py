@@ -11,6 +11,20 @@ constrains it (sigma below ``max_tilt_sigma_deg``); otherwise — typically: a s
 20 m, or a 2 m vertical GPS noise over a short track — it falls back to the 4-DoF alignment
 (yaw + translation, pitch = roll = 0: V is the vehicle frame at start, z up) and gives pitch
 and roll the prior sigma ``tilt_sigma_deg``.
+
+The covariance is honest about consumer GPS (docs/msckf.md, "Alignment covariance"):
+
+* outliers (multipath jumps) are dropped first: fixes whose residual exceeds ~4 robust
+  sigmas of a least-median-of-squares 4-DoF fit, keeping at least half of the fixes;
+* the covariance is the first-order "sandwich" ``L C Lᵀ`` of the weighted least-squares
+  estimate (:func:`gpsvwo.alignment.alignment_gain`), with ``C`` the reported per-fix
+  covariance (scaled up by the a-posteriori variance factor when the residuals are larger
+  than reported) PLUS, when ``bias_sigma_m`` and ``bias_tau_s`` are given, a first-order
+  Gauss-Markov error common to the fixes (``Cov(e_i, e_j) = Σ_b exp(-|t_i - t_j| / τ)``):
+  over a short baseline its slow variation tilts and turns the fit, which white noise
+  would average away;
+* :attr:`GpsAlignment.bias_cross` is the covariance between the alignment error and the
+  bias at the last fix, so a filter with a bias state starts correlated with it.
 """
 
 from __future__ import annotations
@@ -24,13 +38,22 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gpsvwo.alignment import AlignMode, align_4dof, align_se3, alignment_covariance
+from gpsvwo.alignment import Alignment, AlignMode, align_4dof, align_se3, alignment_gain
 from gpsvwo.errors import AlignmentError, ConfigError
 from gpsvwo.geometry import rot_x, rot_y, ypr_from_rot
 
 F64 = NDArray[np.float64]
 
-__all__ = ["GpsAligner", "GpsAlignment"]
+__all__ = ["AlignmentDeferredError", "GpsAligner", "GpsAlignment"]
+
+
+class AlignmentDeferredError(AlignmentError):
+    """The latest fix is an outlier of the fit (a multipath jump in progress): try later.
+
+    Initializing then would hand the filter a loosely known extrinsic and, right after
+    it, fixes that disagree with it by tens of metres, which a yaw of ~10° sigma can still
+    absorb at the 95% gate. The pairs are kept; the next fix retries.
+    """
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,6 +70,11 @@ class GpsAlignment:
         n: number of fixes used.
         stamp_ns: stamp of the last fix used, ns.
         distance_m: antenna path length in V over the fixes used, m.
+        bias_cross: (6, 3) covariance between ``(δθ, δt)`` and the GPS bias at
+            ``stamp_ns`` (error convention: truth = estimate ⊞ δ, bias error = the bias
+            itself), or None without a bias model.
+        outliers: fixes dropped as outliers.
+        variance_factor: the a-posteriori factor applied to the reported covariance (>= 1).
     """
 
     R_E_V: F64
@@ -57,6 +85,9 @@ class GpsAlignment:
     n: int
     stamp_ns: int
     distance_m: float
+    bias_cross: F64 | None = None
+    outliers: int = 0
+    variance_factor: float = 1.0
 
     def __iter__(self) -> Iterator[F64]:
         """Unpack as ``R_E_V, p_E_V, covariance``."""
@@ -83,12 +114,22 @@ class GpsAligner:
         max_tilt_sigma_deg: ``auto`` keeps the SE(3) tilt only below this sigma, deg.
         tilt_sigma_deg: pitch/roll sigma after a 4-DoF alignment, deg.
         max_pairs: the oldest pairs are dropped beyond this many.
+        bias_sigma_m: (east, north, up) stationary 1-sigma of a Gauss-Markov GPS bias, m
+            (None: white fixes only).
+        bias_tau_s: its correlation time, s (None or 0: no bias).
+        bias_cap_by_fix: the bias sigma of each fix and axis is the smaller of
+            ``bias_sigma_m`` and the fix's own sigma.
+        outlier_rejection: drop multipath-like outliers before solving.
+        variance_factor: scale the reported covariance up when the residuals exceed it.
     """
 
     def __init__(self, min_fixes: int = 10, min_distance_m: float = 20.0,
                  mode: Literal["se3", "4dof", "auto"] = "auto",
                  max_tilt_sigma_deg: float = 3.0, tilt_sigma_deg: float = 2.0,
-                 max_pairs: int = 2000) -> None:
+                 max_pairs: int = 2000, *, bias_sigma_m: ArrayLike | None = None,
+                 bias_tau_s: float | None = None, bias_cap_by_fix: bool = False,
+                 outlier_rejection: bool = True,
+                 variance_factor: bool = True) -> None:
         if min_fixes < 3:
             raise ConfigError(f"GpsAligner: min_fixes must be >= 3, got {min_fixes}")
         if mode not in ("se3", "4dof", "auto"):
@@ -98,6 +139,16 @@ class GpsAligner:
         self.mode = mode
         self.max_tilt_sigma_deg = float(max_tilt_sigma_deg)
         self.tilt_sigma_deg = float(tilt_sigma_deg)
+        self.bias_sigma_m: F64 | None = None
+        self.bias_tau_s = float(bias_tau_s) if bias_tau_s else 0.0
+        if bias_sigma_m is not None and self.bias_tau_s > 0:
+            b = np.broadcast_to(np.asarray(bias_sigma_m, dtype=np.float64), (3,)).copy()
+            if not (np.all(np.isfinite(b)) and np.all(b >= 0)):
+                raise ConfigError(f"GpsAligner: bias_sigma_m must be >= 0, got {bias_sigma_m}")
+            self.bias_sigma_m = b
+        self.outlier_rejection = bool(outlier_rejection)
+        self.bias_cap_by_fix = bool(bias_cap_by_fix)
+        self.variance_factor = bool(variance_factor)
         self._stamps: deque[int] = deque(maxlen=max_pairs)
         self._p_V: deque[F64] = deque(maxlen=max_pairs)
         self._p_E: deque[F64] = deque(maxlen=max_pairs)
@@ -134,6 +185,89 @@ class GpsAligner:
         """Whether K fixes and D metres have been collected."""
         return len(self) >= self.min_fixes and self.distance_m >= self.min_distance_m
 
+    def _inliers(self, src: F64, dst: F64, w: F64) -> NDArray[np.bool_]:
+        """Fixes kept by a least-median-of-squares 4-DoF fit (50% breakdown).
+
+        A multipath jump over the last third of a short track is absorbed by a
+        least-squares fit (the yaw turns towards it), so residuals of an LS fit cannot find
+        it. Instead, yaw hypotheses come from pairs of fixes far apart (the direction of
+        ``p_E_j - p_E_i`` against ``p_V_j - p_V_i``); each gets the coordinate-wise median
+        translation, and the one with the least median squared residual wins
+        (Rousseeuw 1984). Fixes beyond 4.03 robust sigmas (the 99.9% radius of chi²(3)) of
+        it are outliers; at least half are kept.
+        """
+        n = src.shape[0]
+        keep = np.ones(n, dtype=bool)
+        if not self.outlier_rejection or n < 6:
+            return keep
+        d_xy = np.linalg.norm(src[:, None, :2] - src[None, :, :2], axis=2)
+        span = float(d_xy.max())
+        if span <= 0:
+            return keep
+        ii, jj = np.nonzero(np.triu(d_xy >= span / 3.0, 1))
+        if ii.size > 600:
+            sel = np.linspace(0, ii.size - 1, 600).astype(int)
+            ii, jj = ii[sel], jj[sel]
+        a = src[jj, :2] - src[ii, :2]
+        b = dst[jj, :2] - dst[ii, :2]
+        yaws = np.arctan2(b[:, 1], b[:, 0]) - np.arctan2(a[:, 1], a[:, 0])
+        best_med, best_res = np.inf, None
+        for yaw in yaws:
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+            off = dst - src @ R.T
+            res = np.linalg.norm(off - np.median(off, axis=0), axis=1)
+            med = float(np.median(res**2))
+            if med < best_med:
+                best_med, best_res = med, res
+        assert best_res is not None
+        # robust sigma per axis from the median squared 3-D residual (median chi²(3) = 2.366)
+        scale = math.sqrt(best_med / 2.366) * (1.0 + 5.0 / max(n - 4, 1))
+        keep = best_res <= max(4.03 * scale, 1e-6)
+        k_min = max(3, (n + 1) // 2)
+        if keep.sum() < k_min:
+            keep = best_res <= np.sort(best_res)[k_min - 1]
+        return keep
+
+    def bias_sigma_at_end(self) -> F64 | None:
+        """(3,) bias sigma at the latest fix (capped by its sigma), m; None without a bias."""
+        if self.bias_sigma_m is None or not len(self):
+            return None
+        if self.bias_cap_by_fix:
+            return np.asarray(np.minimum(self.bias_sigma_m, self._sigma[-1]), dtype=np.float64)
+        return self.bias_sigma_m.copy()
+
+    def _covariance(self, src: F64, dst: F64, al: Alignment, mode: AlignMode, w: F64,
+                    sig: F64, t_s: F64, t_end_s: float
+                    ) -> tuple[F64, F64 | None, float]:
+        """Sandwich covariance (k, k), bias cross-covariance (k, 3) and variance factor.
+
+        The bias: ``Cov(e_i, e_j) = s_i s_j exp(-|t_i - t_j| / τ)`` per axis, ``s_i`` the
+        bias sigma at fix i; the cross term is with the bias at the LATEST fix (t = 0).
+        """
+        sb_end = self.bias_sigma_at_end()
+        L, r = alignment_gain(src, dst, al, w, mode)
+        k = L.shape[1]
+        n = src.shape[0]
+        vf = 1.0
+        if self.variance_factor and 3 * n > k:
+            vf = max(1.0, float(np.sum((r / sig) ** 2)) / (3 * n - k))
+        C = np.einsum("nja,na,nla->jl", L, vf * sig**2, L)
+        cross = None
+        if self.bias_sigma_m is not None:
+            tau = self.bias_tau_s
+            K = np.exp(-np.abs(t_s[:, None] - t_s[None, :]) / tau)
+            c_end = np.exp(-np.abs(t_end_s - t_s) / tau)
+            cross = np.zeros((k, 3))
+            for a in range(3):
+                sb = np.full(n, float(self.bias_sigma_m[a]))
+                if self.bias_cap_by_fix:
+                    sb = np.minimum(sb, sig[:, a])
+                La = L[:, :, a]                                  # (n, k)
+                C += La.T @ (np.outer(sb, sb) * K) @ La
+                cross[:, a] = La.T @ (sb * sb_end[a] * c_end)
+        return 0.5 * (C + C.T), cross, vf
+
     def solve(self) -> GpsAlignment:
         """Solve the alignment ``p_E_G ≈ R_E_V p_V_G + p_E_V`` over the collected pairs.
 
@@ -141,33 +275,46 @@ class GpsAligner:
             the :class:`GpsAlignment` (unpacks as ``R_E_V, p_E_V, covariance``).
 
         Raises:
+            AlignmentDeferredError: the latest fix is an outlier (outlier rejection on).
             AlignmentError: too few pairs or degenerate geometry (``se3``: collinear track).
         """
         if len(self) < 3:
             raise AlignmentError(f"GPS alignment needs >= 3 fixes, got {len(self)}")
-        src = np.asarray(self._p_V)
-        dst = np.asarray(self._p_E)
-        sig = np.asarray(self._sigma)
-        w = 1.0 / np.mean(sig**2, axis=1)
-        sigma = np.sqrt(np.mean(sig**2, axis=0))      # RMS per-axis sigma for the covariance
-        n, stamp, dist = len(self), self._stamps[-1], self.distance_m
+        src_all = np.asarray(self._p_V)
+        dst_all = np.asarray(self._p_E)
+        sig_all = np.asarray(self._sigma)
+        st_all = np.asarray(self._stamps, dtype=np.int64)
+        w_all = 1.0 / np.mean(sig_all**2, axis=1)
+        stamp, dist = int(st_all[-1]), self.distance_m
+        keep = self._inliers(src_all, dst_all, w_all)
+        if not keep[-1]:
+            raise AlignmentDeferredError(
+                f"GPS alignment deferred: the latest fix is an outlier of the fit "
+                f"({int((~keep).sum())} of {keep.size} fixes rejected)")
+        src, dst, sig, w = src_all[keep], dst_all[keep], sig_all[keep], w_all[keep]
+        t_s = (st_all[keep] - st_all[-1]) * 1e-9
+        n, n_out = int(keep.sum()), int((~keep).sum())
         if self.mode in ("se3", "auto"):
             try:
                 al = align_se3(src, dst, w)
-                cov = alignment_covariance(src, dst, al, sigma)
-                if self.mode == "se3":
-                    return GpsAlignment(al.R, al.t, cov, AlignMode.SE3, al.rmse_m, n, stamp, dist)
+                cov, cross, vf = self._covariance(src, dst, al, AlignMode.SE3, w, sig, t_s, 0.0)
                 sp, sr = _tilt_sigma_deg(al.R, cov[:3, :3])
-                if max(sp, sr) <= self.max_tilt_sigma_deg:
-                    return GpsAlignment(al.R, al.t, cov, AlignMode.SE3, al.rmse_m, n, stamp, dist)
+                if self.mode == "se3" or max(sp, sr) <= self.max_tilt_sigma_deg:
+                    return GpsAlignment(al.R, al.t, cov, AlignMode.SE3, al.rmse_m, n, stamp,
+                                        dist, cross, n_out, vf)
             except AlignmentError:
                 if self.mode == "se3":
                     raise
         al4 = align_4dof(src, dst, w)
-        c4 = alignment_covariance(src, dst, al4, sigma)        # over (dyaw, dt)
+        c4, x4, vf = self._covariance(src, dst, al4, AlignMode.FOUR_DOF, w, sig, t_s, 0.0)
         cov = np.zeros((6, 6))
         st = math.radians(self.tilt_sigma_deg)
         cov[0, 0] = cov[1, 1] = st**2
         idx = np.array([2, 3, 4, 5])                           # R Rz(dyaw) = R Exp(e_z dyaw)
         cov[np.ix_(idx, idx)] = c4
-        return GpsAlignment(al4.R, al4.t, cov, AlignMode.FOUR_DOF, al4.rmse_m, n, stamp, dist)
+        cross6 = None
+        if x4 is not None:
+            cross6 = np.zeros((6, 3))
+            cross6[idx] = x4
+        return GpsAlignment(al4.R, al4.t, cov, AlignMode.FOUR_DOF, al4.rmse_m, n, stamp, dist,
+                            cross6, n_out, vf)

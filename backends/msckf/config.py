@@ -28,6 +28,8 @@ class MsckfConfig:
         max_clones: sliding-window size N (eq. 1): clones kept after marginalization.
         init_min_fixes: GPS fixes K collected before the V→E alignment.
         init_min_distance_m: distance D the antenna must have travelled (in V) before it, m.
+            With consumer GPS 20 m leave a yaw of ~10° (1-sigma) and 40 m ~5°
+            (``benchmarks/msckf/alignment_consistency.py``); the covariance says so.
         init_alignment: ``se3`` (the paper), ``4dof`` (yaw + translation; pitch = roll = 0)
             or ``auto``: SE(3), unless the alignment's pitch or roll sigma exceeds
             ``init_max_tilt_sigma_deg`` (or SE(3) is degenerate), then 4-DoF.
@@ -47,17 +49,50 @@ class MsckfConfig:
         gps_sigma_m: (east, north, up) 1-sigma used when the covariance comes from the
             config, m.
         gps_chi2_prob: chi² gate probability of a GPS update (3 dof).
-        gps_iterations: iterations of the GPS update in the nonlinear regime (while the gate
-            is suspended, see ``gps_gate_nonlinearity``): an iterated EKF that moves the mean
+        gps_iterations: iterations of the GPS update in the nonlinear regime (see
+            ``gps_gate_nonlinearity``): an iterated EKF that moves the mean
             to the posterior mode instead of a linearized step; 1 = plain EKF. In the linear
             regime one EKF step is taken.
         gps_second_order: add the second-order term of the extrinsic rotation to the GPS
             noise (:func:`backends.msckf.models.extrinsic_second_order_cov`).
-        gps_gate_nonlinearity: the GPS gate is suspended while the second-order term of
-            the extrinsic rotation at 3 sigma, ``½ (3 σ_e)² |p_V_G|``, exceeds this many GPS
+        gps_gate_nonlinearity: the GPS update is in the nonlinear regime (iterated, with the
+            loose gate ``gps_nonlinear_chi2_prob``) while the second-order term of the
+            extrinsic rotation at 3 sigma, ``½ (3 σ_e)² |p_V_G|``, exceeds this many GPS
             sigmas: a residual that large is the linearization's error, not an outlier, and
-            a linearized gate would reject every fix of a large-error start (Sec. V-A).
+            the 95% linearized gate would reject every fix of a large-error start (Sec. V-A).
+        gps_nonlinear_chi2_prob: gate probability in that nonlinear regime. The chi² uses
+            ``S`` with the second-order term, so it stays meaningful for large extrinsic
+            errors; a very high probability keeps a large-error start converging while
+            multipath jumps (tens of metres) cannot rotate a loosely known extrinsic.
+            1 suspends the gate there (the previous behaviour).
         gps_degraded_after_s: status DEGRADED after this long without an accepted fix, s.
+        gps_bias: model the GPS error's slowly varying part as a state ``b_E_G`` (3-D
+            first-order Gauss-Markov in E, ``z = h(x) + b + n``) in the fused variants, and
+            in the alignment's covariance. The defaults below are generic values for a
+            single-frequency consumer receiver in a city (docs/msckf.md, "GPS bias"): a few
+            metres horizontally, more vertically (VDOP > HDOP), correlated over about a
+            minute (satellite geometry, atmosphere and multipath change on that scale).
+        gps_bias_sigma_h_m: stationary 1-sigma of each horizontal bias axis, m.
+        gps_bias_sigma_v_m: stationary 1-sigma of the vertical bias, m.
+        gps_bias_tau_s: correlation time of the bias, s. 0 (or ``gps_bias = False``)
+            disables the bias (fixes are white noise, as in the paper).
+        gps_bias_cap_by_fix: the bias sigma of each axis is the smaller of the configured
+            one and the fix's reported sigma: a receiver's accuracy estimate describes its
+            total error, so a fix reported at 1 m cannot carry a 5 m bias (simulated white
+            fixes, RTK-grade receivers keep a small bias).
+        gps_recovery: detect divergence (a long streak of chi²-rejected fixes) and recover by
+            re-inflating the position (and the estimated extrinsic) along the directions VWO
+            cannot observe, then let GPS pull the filter back (docs/msckf.md, "Recovery").
+        gps_recovery_after_s: a streak must last this long (no accepted fix in between) to
+            count as divergence, s. GPS multipath jumps last seconds; they must stay below it.
+        gps_recovery_min_rejects: and contain at least this many rejected fixes.
+        gps_recovery_sigma_m: smallest 1-sigma added to every position at a recovery, m
+            (the mean residual of the streak is used when larger).
+        gps_recovery_yaw_sigma_deg: 1-sigma added to the estimated extrinsic angle(s) at a
+            recovery (``gps-vwo`` only; ``gps-vwo-fixed`` keeps its extrinsic), deg.
+        gps_recovery_settle_s: status stays DEGRADED this long after a recovery, s.
+        init_outlier_rejection: drop fixes whose alignment residual is far beyond the
+            residuals' robust scale (multipath jumps) and re-solve, before the covariance.
         pixel_sigma_px: 1-sigma of a feature observation, px (converted by the focal length
             to normalized coordinates).
         visual_chi2_prob: chi² gate probability of each feature's projected residual.
@@ -96,7 +131,20 @@ class MsckfConfig:
     gps_iterations: int = 5
     gps_second_order: bool = True
     gps_gate_nonlinearity: float = 1.0
+    gps_nonlinear_chi2_prob: float = 0.9999
     gps_degraded_after_s: float = 10.0
+    gps_bias: bool = True
+    gps_bias_sigma_h_m: float = 5.0
+    gps_bias_sigma_v_m: float = 8.0
+    gps_bias_tau_s: float = 60.0
+    gps_bias_cap_by_fix: bool = True
+    gps_recovery: bool = True
+    gps_recovery_after_s: float = 20.0
+    gps_recovery_min_rejects: int = 10
+    gps_recovery_sigma_m: float = 10.0
+    gps_recovery_yaw_sigma_deg: float = 10.0
+    gps_recovery_settle_s: float = 5.0
+    init_outlier_rejection: bool = True
     pixel_sigma_px: float = 1.0
     visual_chi2_prob: float = 0.95
     max_features_per_update: int = 100
@@ -132,6 +180,20 @@ class MsckfConfig:
                   "tri_max_reprojection_px", "psd_tolerance"):
             v = getattr(self, k)
             _check(math.isfinite(v) and v > 0, k, f"must be finite and > 0, got {v}")
+        for k in ("gps_bias_sigma_h_m", "gps_bias_sigma_v_m", "gps_bias_tau_s",
+                  "gps_recovery_settle_s"):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v >= 0, k, f"must be finite and >= 0, got {v}")
+        for k in ("gps_recovery_after_s", "gps_recovery_sigma_m", "gps_recovery_yaw_sigma_deg"):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v > 0, k, f"must be finite and > 0, got {v}")
+        _check(0.0 < self.gps_nonlinear_chi2_prob <= 1.0, "gps_nonlinear_chi2_prob",
+               f"must be in (0, 1], got {self.gps_nonlinear_chi2_prob}")
+        _check(self.gps_recovery_min_rejects >= 1, "gps_recovery_min_rejects",
+               f"must be >= 1, got {self.gps_recovery_min_rejects}")
+        _check(not self.bias_enabled or (self.gps_bias_sigma_h_m > 0
+                                         and self.gps_bias_sigma_v_m > 0),
+               "gps_bias_sigma_h_m", "the bias sigmas must be > 0 when the bias is enabled")
         for k in ("init_yaw_error_deg", "init_pitch_error_deg", "init_roll_error_deg"):
             v = getattr(self, k)
             _check(v is None or (math.isfinite(v) and abs(v) <= 180.0), k,
@@ -164,6 +226,16 @@ class MsckfConfig:
         """Whether the extrinsic starts from the true one plus a perturbation (Sec. V-A)."""
         return any(v is not None for v in (self.init_yaw_error_deg, self.init_pitch_error_deg,
                                            self.init_roll_error_deg))
+
+    @property
+    def bias_enabled(self) -> bool:
+        """Whether the GPS bias is modelled (``gps_bias`` and ``gps_bias_tau_s > 0``)."""
+        return bool(self.gps_bias) and self.gps_bias_tau_s > 0
+
+    @property
+    def gps_bias_sigma(self) -> tuple[float, float, float]:
+        """(east, north, up) stationary 1-sigma of the GPS bias, m."""
+        return (self.gps_bias_sigma_h_m, self.gps_bias_sigma_h_m, self.gps_bias_sigma_v_m)
 
     @property
     def fuses_gps(self) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections import Counter
@@ -12,18 +13,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backends.base import register
-from backends.common.gps_init import GpsAligner, GpsAlignment
+from backends.common.gps_init import AlignmentDeferredError, GpsAligner, GpsAlignment
 from backends.msckf import helper
 from backends.msckf.config import MsckfConfig
 from backends.msckf.models import (
     extrinsic_second_order_cov,
     fej_transition,
+    gauss_markov_transition,
     gps_residual,
     pose_in_E,
     propagate_pose,
 )
 from backends.msckf.state import (
     EXTRINSIC,
+    GPS_BIAS,
     POSE,
     ExtrinsicState,
     MsckfState,
@@ -42,6 +45,7 @@ F64 = NDArray[np.float64]
 __all__ = ["ExtrinsicSample", "MsckfBackend", "NeesInputs"]
 
 _TMP_P_E_V = "p_E_V(init)"
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -156,7 +160,19 @@ class MsckfBackend:
         self._frame = LocalFrame(origin) if origin is not None else None
         self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
                                    cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
-                                   cfg.init_tilt_sigma_deg)
+                                   cfg.init_tilt_sigma_deg,
+                                   bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
+                                   bias_tau_s=cfg.gps_bias_tau_s if cfg.bias_enabled else None,
+                                   bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
+                                   outlier_rejection=cfg.init_outlier_rejection)
+        self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
+        self._bias_sigma = self._bias_sigma_cfg.copy()     # at the latest fix (capped)
+        # reject streak (divergence detection) and recoveries
+        self._streak_start: int | None = None
+        self._streak_n = 0
+        self._streak_r = np.zeros(3)
+        self._recovered_at: int | None = None
+        self._recoveries: list[dict[str, Any]] = []
         self._state: MsckfState | None = None
         self._store = FeatureStore()
         self._estimate: Estimate | None = None
@@ -211,12 +227,20 @@ class MsckfBackend:
             "gps_before_first_keyframe": c["gps_before_first_keyframe"],
             "gps_unplaceable": c["gps_unplaceable"],
             "gps_covariance_from_config": c["gps_cov_config"],
+            "gps_bias_state": bool(st is not None and st.has(GPS_BIAS)),
+            "gps_bias_m": (st.gps_bias.tolist() if st is not None and st.has(GPS_BIAS)
+                           else None),
+            "gps_bias_sigma_m": (np.sqrt(np.diag(st.cov([GPS_BIAS]))).tolist()
+                                 if st is not None and st.has(GPS_BIAS) else None),
+            "gps_reject_streak_max": c["gps_reject_streak_max"],
+            "recoveries": len(self._recoveries),
+            "recovery_events": list(self._recoveries),
             "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
             "gps_nis_per_dof_mean": (float(np.mean(self._gps_nis)) / 3.0 if self._gps_nis
                                      else float("nan")),
             "init": self._init_info,
             "warnings": {k: c[k] for k in ("wheel_gap", "keyframe_out_of_order",
-                                           "alignment_failed") if c[k]},
+                                           "alignment_failed", "alignment_deferred") if c[k]},
             "timing_ms": {"keyframe": _ms_stats(self._t_kf),
                           "visual_update": _ms_stats(self._t_vis),
                           "gps_event": _ms_stats(self._t_gps)},
@@ -361,6 +385,9 @@ class MsckfBackend:
                 if self._aligner.ready():
                     try:
                         sol = self._aligner.solve()
+                    except AlignmentDeferredError:
+                        self._c["alignment_deferred"] += 1
+                        return
                     except AlignmentError:
                         self._c["alignment_failed"] += 1
                         return
@@ -372,17 +399,26 @@ class MsckfBackend:
             self._c["gps_not_fused"] += 1
             return
         A = ext.axes() if ext.estimated else np.zeros((3, 0))
+        has_b = st.has(GPS_BIAS)
+        if has_b:
+            self._propagate_bias(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
+        b0 = st.gps_bias if has_b else None
         g = gps_residual(z_E, R_k, p_k, d.R_O0_O1, d.p_O0_O1, self._p_O_G, ext.R_E_V,
-                         ext.p_E_V, A)
-        names = [name] + ([EXTRINSIC] if ext.estimated else [])
+                         ext.p_E_V, A, b0)
+        names = [name] + ([EXTRINSIC] if ext.estimated else []) + ([GPS_BIAS] if has_b else [])
+        n_e = A.shape[1]
         gate: float | None = cfg.gps_chi2_prob
+        nonlinear = False
         P_e = st.cov([EXTRINSIC]) if ext.estimated else np.zeros((0, 0))
         if ext.estimated:
             s_e = float(np.sqrt(np.max(np.linalg.eigvalsh(P_e))))
             s_gps = float(np.sqrt(np.min(np.linalg.eigvalsh(R_gps))))
             if 0.5 * (3.0 * s_e) ** 2 * float(np.linalg.norm(g.p_V_G)) > (
                     cfg.gps_gate_nonlinearity * s_gps):
-                gate = None
+                # nonlinear regime: the gate is loosened (S includes the second-order
+                # term), or suspended when gps_nonlinear_chi2_prob is 1
+                nonlinear = True
+                gate = cfg.gps_nonlinear_chi2_prob if cfg.gps_nonlinear_chi2_prob < 1 else None
                 self._c["gps_ungated"] += 1
         p_O_G = self._p_O_G
 
@@ -392,11 +428,12 @@ class MsckfBackend:
             pb = p_k + dx[3:6]
             if ext.estimated:
                 e = ext.copy()
-                e.retract(dx[6:])
+                e.retract(dx[6:6 + n_e])
                 Ri, Ai = e.R_E_V, e.axes()
             else:
                 Ri, Ai = ext.R_E_V, A
-            gi = gps_residual(z_E, Rb, pb, d.R_O0_O1, d.p_O0_O1, p_O_G, Ri, ext.p_E_V, Ai)
+            bi = None if b0 is None else b0 + dx[6 + n_e:9 + n_e]
+            gi = gps_residual(z_E, Rb, pb, d.R_O0_O1, d.p_O0_O1, p_O_G, Ri, ext.p_E_V, Ai, bi)
             # the delta's noise enters through its Jacobian (independent of the state)
             Rx = gi.H_r_D_delta @ d.covariance @ gi.H_r_D_delta.T
             H = gi.H_r_D_pose
@@ -404,18 +441,97 @@ class MsckfBackend:
                 H = np.hstack([H, gi.H_r_D_ext])
                 if cfg.gps_second_order:
                     Rx = Rx + extrinsic_second_order_cov(Ri, gi.p_V_G, Ai, P_e)
+            if bi is not None:
+                H = np.hstack([H, gi.H_r_D_bias])
             return gi.r, H, Rx
 
-        # nonlinear regime (gate suspended): iterated EKF; otherwise one EKF step
-        iters = cfg.gps_iterations if gate is None else 1
+        # nonlinear regime: iterated EKF; otherwise one EKF step
+        iters = cfg.gps_iterations if nonlinear else 1
         out = helper.iterated_update(st, names, model, R_gps, gate, iters, 1e-9,
                                      cfg.joseph_form, cfg.psd_tolerance)
         if out.accepted:
             self._c["gps_used"] += 1
             self._gps_nis.append(out.chi2)
             self._last_gps_ok = fix.stamp_ns
+            self._streak_start, self._streak_n = None, 0
         else:
             self._c["gps_rejected"] += 1
+            self._on_rejected(fix.stamp_ns, g.r)
+
+    # ------------------------------------------------------------------ bias, recovery
+    def _propagate_bias(self, stamp_ns: int, sigma_fix: F64) -> None:
+        """Gauss-Markov step of the GPS bias (mean and covariance) to ``stamp_ns``.
+
+        The stationary sigma is the configured one, capped by the fix's reported sigma when
+        ``gps_bias_cap_by_fix`` (``P ← φ² P + (1 - φ²) Σ``: it relaxes towards the level of
+        the current fixes).
+        """
+        st = self._state
+        assert st is not None and st.gps_bias_stamp_ns is not None
+        if self.config.gps_bias_cap_by_fix:
+            self._bias_sigma = np.minimum(self._bias_sigma_cfg, sigma_fix)
+        dt = (int(stamp_ns) - st.gps_bias_stamp_ns) * 1e-9
+        if dt <= 0.0:
+            return
+        Phi, Q = gauss_markov_transition(dt, self._bias_sigma, self.config.gps_bias_tau_s)
+        helper.propagate_block(st, GPS_BIAS, Phi, Q)
+        st.gps_bias = Phi @ st.gps_bias
+        st.gps_bias_stamp_ns = int(stamp_ns)
+
+    def _on_rejected(self, stamp_ns: int, r: F64) -> None:
+        """Track the streak of rejected fixes; recover once it looks like divergence."""
+        cfg = self.config
+        if self._streak_start is None:
+            self._streak_start, self._streak_n, self._streak_r = int(stamp_ns), 0, np.zeros(3)
+        self._streak_n += 1
+        self._streak_r = self._streak_r + r
+        self._c["gps_reject_streak_max"] = max(self._c["gps_reject_streak_max"],
+                                               self._streak_n)
+        span_s = (int(stamp_ns) - self._streak_start) * 1e-9
+        if (cfg.gps_recovery and self._streak_n >= cfg.gps_recovery_min_rejects
+                and span_s >= cfg.gps_recovery_after_s):
+            self._recover(int(stamp_ns), self._streak_r / self._streak_n, span_s)
+
+    def _recover(self, stamp_ns: int, mean_r: F64, span_s: float) -> None:
+        """Re-inflate the covariance along the directions VWO cannot observe.
+
+        Every position (the current pose and the clones) gets a common offset of 1-sigma
+        ``max(gps_recovery_sigma_m, |mean residual|)`` (a global translation of V: the
+        visual and wheel updates are blind to it, so their information is kept); the
+        estimated extrinsic angle(s) get ``gps_recovery_yaw_sigma_deg``; the GPS bias
+        restarts from its stationary covariance. The fixes that follow then pass the gate
+        and pull the filter back to GPS.
+        """
+        cfg = self.config
+        st = self._state
+        assert st is not None and st.extrinsic is not None
+        if st.has(GPS_BIAS):
+            helper.reset_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
+            st.gps_bias = np.zeros(3)
+        sig = max(cfg.gps_recovery_sigma_m, float(np.linalg.norm(mean_r)))
+        cols = 3 + (st.block(EXTRINSIC).dim if st.has(EXTRINSIC) else 0)
+        J = np.zeros((st.dim, cols))
+        RT = st.extrinsic.R_E_V.T
+        for b in st.blocks:
+            if b.name == POSE or b.name.startswith("clone:"):
+                J[b.offset + 3:b.offset + 6, :3] = RT
+        S = np.zeros((cols, cols))
+        S[:3, :3] = sig**2 * np.eye(3)
+        if st.has(EXTRINSIC):
+            e = st.block(EXTRINSIC)
+            J[e.slice, 3:] = np.eye(e.dim)
+            S[3:, 3:] = math.radians(cfg.gps_recovery_yaw_sigma_deg) ** 2 * np.eye(e.dim)
+        helper.add_covariance(st, J, S, cfg.psd_tolerance)
+        ev = {"stamp_ns": int(stamp_ns), "rejected_fixes": int(self._streak_n),
+              "span_s": float(span_s), "mean_residual_m": float(np.linalg.norm(mean_r)),
+              "position_sigma_added_m": sig}
+        self._recoveries.append(ev)
+        _log.warning("msckf: divergence: %d GPS fixes rejected over %.1f s (mean residual "
+                     "%.1f m); re-inflating the position by %.1f m (1-sigma)%s and recovering "
+                     "from GPS", self._streak_n, span_s, ev["mean_residual_m"], sig,
+                     " and the extrinsic" if st.has(EXTRINSIC) else "")
+        self._recovered_at = int(stamp_ns)
+        self._streak_start, self._streak_n = None, 0
 
     # ------------------------------------------------------------------ initialization
     def _init_from_truth(self, stamp_ns: int) -> None:
@@ -432,6 +548,9 @@ class MsckfBackend:
         if ext.estimated:
             s = math.radians(cfg.init_perturbed_sigma_deg)
             helper.insert_block(st, EXTRINSIC, s**2 * np.eye(ext.dim))
+        if cfg.fuses_gps and cfg.bias_enabled:
+            helper.insert_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
+            st.gps_bias, st.gps_bias_stamp_ns = np.zeros(3), int(stamp_ns)
         self._init_stamp = stamp_ns
         self._init_info = {"method": "truth+perturbation", "stamp_ns": int(stamp_ns),
                            "yaw_deg": math.degrees(ypr[0]), "pitch_deg": math.degrees(ypr[1]),
@@ -460,6 +579,18 @@ class MsckfBackend:
             C_ee = J @ C[:3, :3] @ J.T
             C_et = J @ C[:3, 3:]
             helper.insert_block(st, EXTRINSIC, C_ee)
+        X = sol.bias_cross                     # (6, 3) Cov((δθ, δt), b) or None
+        if cfg.fuses_gps and cfg.bias_enabled:
+            # the bias at the last fix, correlated with the alignment error (the fit has
+            # absorbed the bias common to its fixes into p_E_V): Cov(δe, b), Cov(δt, b)
+            cross_b = np.zeros((st.dim, 3))
+            if X is not None and ext.estimated:
+                cross_b[st.block(EXTRINSIC).slice] = J @ X[:3]
+            sb = self._aligner.bias_sigma_at_end()
+            if sb is not None:
+                self._bias_sigma = sb
+            helper.insert_block(st, GPS_BIAS, np.diag(self._bias_sigma**2), cross_b)
+            st.gps_bias, st.gps_bias_stamp_ns = np.zeros(3), int(sol.stamp_ns)
         if cfg.fuses_gps:
             # p_E_V is held fixed (unobservable, Sec. IV): its uncertainty δt becomes a common
             # offset R_E_Vᵀ δt of every position in V (exact change of variables), then δt
@@ -467,6 +598,8 @@ class MsckfBackend:
             cross = np.zeros((st.dim, 3))
             if ext.estimated:
                 cross[st.block(EXTRINSIC).slice] = C_et
+            if st.has(GPS_BIAS) and X is not None:
+                cross[st.block(GPS_BIAS).slice] = X[3:].T
             helper.insert_block(st, _TMP_P_E_V, C_tt, cross)
             M = np.eye(st.dim)
             t = st.block(_TMP_P_E_V).slice
@@ -482,7 +615,8 @@ class MsckfBackend:
                            "yaw_deg": math.degrees(y), "pitch_deg": math.degrees(p),
                            "roll_deg": math.degrees(r),
                            "sigma_deg": np.degrees(np.sqrt(np.diag(C[:3, :3]))).tolist(),
-                           "sigma_p_E_V_m": np.sqrt(np.diag(C_tt)).tolist()}
+                           "sigma_p_E_V_m": np.sqrt(np.diag(C_tt)).tolist(),
+                           "outliers": sol.outliers, "variance_factor": sol.variance_factor}
 
     # ------------------------------------------------------------------ outputs
     def _ext_sigmas(self) -> F64:
@@ -527,6 +661,9 @@ class MsckfBackend:
         if self.config.fuses_gps:
             ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp
             if ref is not None and (st.stamp_ns - ref) * 1e-9 > self.config.gps_degraded_after_s:
+                status = EstimateStatus.DEGRADED
+            rec = self._recovered_at
+            if rec is not None and (st.stamp_ns - rec) * 1e-9 < self.config.gps_recovery_settle_s:
                 status = EstimateStatus.DEGRADED
         return Estimate(st.stamp_ns, T, 0.5 * (cov + cov.T), yaw_E_V_rad=float(ext.ypr[0]),
                         yaw_sigma_rad=float(self._ext_sigmas()[0]), status=status, frame="E")

@@ -5,7 +5,11 @@
 * :func:`insert_block` / :func:`linear_map` — add a block with its covariance, change variables;
 * :func:`update` — EKF update with a Cholesky-factored innovation covariance, optional chi²
   gate, Joseph-form (or symmetric) covariance update, then a PSD check;
-* :func:`marginalize` — drop a block's rows and columns.
+* :func:`marginalize` — drop a block's rows and columns;
+* :func:`propagate_block` — ``P ← Φ P Φᵀ + Q`` on one block (the GPS bias's Gauss-Markov step);
+* :func:`add_covariance` — ``P ← P + J Σ Jᵀ`` (re-inflation along chosen directions, e.g.
+  the divergence recovery);
+* :func:`reset_block` — replace a block's covariance and zero its correlations.
 
 Residuals and Jacobians follow the models' convention: ``r = z - h(x̂)`` and
 ``H_r_D_x = ∂r/∂δx = -∂h/∂δx``, so ``r ≈ -H_r_D_x δx + n``. Nothing here calls ``inv``.
@@ -27,9 +31,9 @@ from gpsvwo.errors import NumericalError
 
 F64 = NDArray[np.float64]
 
-__all__ = ["UpdateResult", "check_psd", "chi2_threshold", "chi2_test", "clone",
-           "insert_block", "iterated_update", "linear_map", "marginalize", "propagate",
-           "update"]
+__all__ = ["UpdateResult", "add_covariance", "check_psd", "chi2_threshold", "chi2_test",
+           "clone", "insert_block", "iterated_update", "linear_map", "marginalize", "propagate",
+           "propagate_block", "reset_block", "update"]
 
 
 @lru_cache(maxsize=4096)
@@ -89,6 +93,41 @@ def propagate(state: MsckfState, stamp_ns: int, R_V_O: F64, p_V_O: F64, Phi: F64
     state.R_V_O = np.asarray(R_V_O, dtype=np.float64).copy()
     state.p_V_O = np.asarray(p_V_O, dtype=np.float64).copy()
     state.fej[POSE] = (state.R_V_O.copy(), state.p_V_O.copy())
+
+
+def propagate_block(state: MsckfState, name: str, Phi: F64, Q: F64) -> None:
+    """Propagate one block: ``P_bb ← Φ P_bb Φᵀ + Q``, ``P_bx ← Φ P_bx`` (the caller moves its mean).
+
+    Args:
+        state: the filter state (modified).
+        name: the block.
+        Phi: (d, d) transition of the block's error.
+        Q: (d, d) process noise added to the block.
+    """
+    P = state.cov()
+    s = state.block(name).slice
+    P[s, :] = Phi @ P[s, :]
+    P[:, s] = P[:, s] @ Phi.T
+    P[s, s] += Q
+    state._set_P(_sym(P))
+
+
+def add_covariance(state: MsckfState, J: F64, Sigma: F64, psd_tol: float = 1e-9) -> None:
+    """Add uncertainty along the directions ``J`` (n, d): ``P ← P + J Σ Jᵀ`` (Σ (d, d) PSD)."""
+    P = state.cov() + J @ Sigma @ J.T
+    P = _sym(P)
+    check_psd(P, psd_tol, "after covariance inflation")
+    state._set_P(P)
+
+
+def reset_block(state: MsckfState, name: str, P_block: F64) -> None:
+    """Set a block's covariance to ``P_block`` (d, d) and zero its cross-covariances."""
+    P = state.cov()
+    s = state.block(name).slice
+    P[s, :] = 0.0
+    P[:, s] = 0.0
+    P[s, s] = P_block
+    state._set_P(_sym(P))
 
 
 def insert_block(state: MsckfState, name: str, P_block: F64, P_cross: F64 | None = None) -> None:

@@ -19,8 +19,8 @@ from gpsvwo.geometry import skew
 F64 = NDArray[np.float64]
 
 __all__ = ["GpsResidual", "camera_residuals", "extrinsic_second_order_cov", "fej_transition",
-           "gps_residual", "inverse_depth_residuals", "pose_in_E", "propagate_pose",
-           "skew_batch"]
+           "gauss_markov_transition", "gps_residual", "inverse_depth_residuals", "pose_in_E",
+           "propagate_pose", "skew_batch"]
 
 
 def skew_batch(v: F64) -> F64:
@@ -93,6 +93,7 @@ class GpsResidual:
         H_r_D_pose: (3, 6) w.r.t. the base pose ``(δθ, δp)`` (a clone or the current pose).
         H_r_D_ext: (3, d) w.r.t. the extrinsic error state (d = 1 or 3).
         H_r_D_delta: (3, 6) w.r.t. the wheel delta's ``ξ = (δθ_Δ, δρ_Δ)``.
+        H_r_D_bias: (3, 3) w.r.t. the GPS bias ``δb`` (``-I``; used when it is a state).
     """
 
     r: F64
@@ -100,13 +101,38 @@ class GpsResidual:
     H_r_D_pose: F64
     H_r_D_ext: F64
     H_r_D_delta: F64
+    H_r_D_bias: F64
+
+
+def gauss_markov_transition(dt_s: float, sigma_m: F64, tau_s: float) -> tuple[F64, F64]:
+    """Exact discretization of a first-order Gauss-Markov process over ``dt_s``.
+
+    ``ḃ = -b / τ + w`` with the stationary covariance ``Σ = diag(σ²)`` gives
+    ``b(t + Δt) = φ b(t) + q``, ``φ = exp(-Δt / τ)``, ``q ~ N(0, (1 - φ²) Σ)`` (exact for any
+    ``Δt``; the stationary covariance is preserved).
+
+    Args:
+        dt_s: time step, s (``<= 0``: identity, no noise).
+        sigma_m: (3,) stationary 1-sigma per axis, m.
+        tau_s: correlation time, s (> 0).
+
+    Returns:
+        ``Phi`` (3, 3) and ``Q`` (3, 3).
+    """
+    s = np.asarray(sigma_m, dtype=np.float64)
+    if dt_s <= 0.0:
+        return np.eye(3), np.zeros((3, 3))
+    phi = float(np.exp(-dt_s / tau_s))
+    return phi * np.eye(3), np.diag((1.0 - phi * phi) * s * s)
 
 
 def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
-                 p_O_G: F64, R_E_V: F64, p_E_V: F64, A_ext: F64) -> GpsResidual:
+                 p_O_G: F64, R_E_V: F64, p_E_V: F64, A_ext: F64,
+                 b_E_G: F64 | None = None) -> GpsResidual:
     """GPS antenna position at the fix's stamp, placed by the wheel delta from keyframe k.
 
-    ``h = p_E_V + R_E_V (p_V_Ok + R_V_Ok (Δp + ΔR p_O_G))`` — eq. (6) with the pose at the
+    ``h = p_E_V + R_E_V (p_V_Ok + R_V_Ok (Δp + ΔR p_O_G)) + b_E_G`` — eq. (6) (plus the
+    optional GPS bias ``b_E_G``, a Gauss-Markov state: ``z = h(x) + b + n``) with the pose at the
     fix's own stamp written as the keyframe pose composed with the front-end's delta (the
     paper's footnote 1 places the fix in time; we use the delta instead of interpolation).
     Jacobians of ``h`` (``H_r = -∂h``):
@@ -116,7 +142,8 @@ def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
     * ``∂h/∂δe = -R_E_V [p_V_G]× A``, ``A`` from :meth:`ExtrinsicState.axes`: for 3-DoF
       (A = I) this is eq. (12) ``[R_E_V p_V_G]× R_E_V``-equivalent, for the 1-DoF yaw
       ``Rz'(α) Ry(β) Rx(γ) p_V_G`` (eq. 13);
-    * ``∂h/∂δθ_Δ = -R_E_V R_V_Ok ΔR [p_O_G]×``, ``∂h/∂δρ_Δ = R_E_V R_V_Ok ΔR``.
+    * ``∂h/∂δθ_Δ = -R_E_V R_V_Ok ΔR [p_O_G]×``, ``∂h/∂δρ_Δ = R_E_V R_V_Ok ΔR``;
+    * ``∂h/∂δb = I``.
 
     Args:
         z_E: (3,) the fix in E, m.
@@ -128,6 +155,7 @@ def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
         R_E_V: (3, 3) extrinsic rotation.
         p_E_V: (3,) extrinsic translation, m.
         A_ext: (3, d) extrinsic perturbation axes.
+        b_E_G: (3,) GPS bias in E, m (None: no bias).
 
     Returns:
         the :class:`GpsResidual`.
@@ -135,6 +163,8 @@ def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
     v = p_Ok_Og + R_Ok_Og @ p_O_G                 # antenna in O_k
     p_V_G = p_V_Ok + R_V_Ok @ v
     h = p_E_V + R_E_V @ p_V_G
+    if b_E_G is not None:
+        h = h + np.asarray(b_E_G, dtype=np.float64)
     R_E_Ok = R_E_V @ R_V_Ok
     R_E_Og = R_E_Ok @ R_Ok_Og
     H_pose = np.empty((3, 6))
@@ -144,7 +174,7 @@ def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
     H_delta = np.empty((3, 6))
     H_delta[:, :3] = R_E_Og @ skew(p_O_G)
     H_delta[:, 3:] = -R_E_Og
-    return GpsResidual(z_E - h, p_V_G, H_pose, H_ext, H_delta)
+    return GpsResidual(z_E - h, p_V_G, H_pose, H_ext, H_delta, -np.eye(3))
 
 
 def extrinsic_second_order_cov(R_E_V: F64, p_V_G: F64, A_ext: F64, P_ext: F64) -> F64:

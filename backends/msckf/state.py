@@ -7,7 +7,10 @@ Error state (paper eqs. 1 and 8, right perturbations as in docs/conventions.md):
 * ``clone:<stamp_ns>``: a past pose, same layout, 6 dims each, in time order;
 * ``extrinsic`` (``gps-vwo`` only, after the initialization): the rotation ``R_E_V``,
   1 dim (the active angle of eq. 7, additive: ``α = α̂ + δα``) or 3 dims
-  (``R_E_V = R̂ Exp(δθ)``).
+  (``R_E_V = R̂ Exp(δθ)``);
+* ``gps_bias`` (optional, the fused variants after the initialization): the GPS error
+  ``b_E_G`` in E, a first-order Gauss-Markov process, 3 dims, additive (``b = b̂ + δb``);
+  its mean is :attr:`MsckfState.gps_bias`, valid at :attr:`MsckfState.gps_bias_stamp_ns`.
 
 ``p_E_V`` is NOT a state: Sec. IV of the paper shows it unobservable, so it is held fixed
 after the initialization (its initial uncertainty is folded into the positions, see
@@ -28,11 +31,12 @@ from gpsvwo.geometry import rot_from_ypr, rot_x, rot_y, so3_exp, ypr_from_rot
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Block", "ExtrinsicState", "MsckfState", "POSE", "EXTRINSIC", "clone_name",
-           "ypr_rates_to_body"]
+__all__ = ["Block", "ExtrinsicState", "GPS_BIAS", "MsckfState", "POSE", "EXTRINSIC",
+           "clone_name", "ypr_rates_to_body"]
 
 POSE = "pose"
 EXTRINSIC = "extrinsic"
+GPS_BIAS = "gps_bias"
 
 
 def clone_name(stamp_ns: int) -> str:
@@ -174,6 +178,8 @@ class MsckfState:
         p_V_O: (3,) current position of O in V, m.
         clones: stamp -> ``(R_V_O, p_V_O)`` of each clone, oldest first.
         extrinsic: the V→E extrinsic once initialized, else None.
+        gps_bias: (3,) mean of the GPS bias ``b_E_G`` in E, m (zero while not a state).
+        gps_bias_stamp_ns: stamp the bias mean and covariance refer to, ns (None: no bias).
     """
 
     def __init__(self, stamp_ns: int, R_V_O: F64, p_V_O: F64, P_pose: F64) -> None:
@@ -184,6 +190,8 @@ class MsckfState:
         # first estimates (FEJ): the predicted pose at propagation, kept by its clones
         self.fej: dict[str, tuple[F64, F64]] = {POSE: (self.R_V_O.copy(), self.p_V_O.copy())}
         self.extrinsic: ExtrinsicState | None = None
+        self.gps_bias: F64 = np.zeros(3)
+        self.gps_bias_stamp_ns: int | None = None
         self._blocks: list[Block] = [Block(POSE, 6, 0)]
         self._index: dict[str, Block] = {POSE: self._blocks[0]}
         self._P = np.asarray(P_pose, dtype=np.float64).copy()
@@ -266,4 +274,6 @@ class MsckfState:
             elif b.name == EXTRINSIC:
                 assert self.extrinsic is not None
                 self.extrinsic.retract(d)
+            elif b.name == GPS_BIAS:
+                self.gps_bias = self.gps_bias + d
             # temporary blocks (e.g. the alignment translation) have no mean to update

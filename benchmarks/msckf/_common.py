@@ -262,8 +262,10 @@ def backend_summary(res: Any) -> dict[str, Any]:
     """The counters of a run worth keeping in a results file."""
     b = res.diagnostics.get("backend", {})
     keys = ("gps_fixes", "gps_used", "gps_rejected", "gps_ungated", "gps_used_for_init",
-            "gps_nis_per_dof_mean", "visual_updates", "features_used")
+            "gps_nis_per_dof_mean", "visual_updates", "features_used", "recoveries",
+            "gps_reject_streak_max", "gps_bias_state")
     out = {k: b.get(k) for k in keys}
+    out["warnings"] = b.get("warnings")
     out["init"] = b.get("init")
     m = res.metrics
     for k in ("frames", "duration_s", "runtime_s", "ms_per_frame_median", "ms_per_frame_p99",

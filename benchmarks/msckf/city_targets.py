@@ -23,9 +23,13 @@ Writes ``benchmarks/results/msckf_city_targets.json`` and ``msckf_city_targets.p
 
     python benchmarks/msckf/city_targets.py [--seeds 1 2 3] [--wheels ideal calib calib+slip]
         [--images-duration-s 90] [--skip-images] [--decompose] [--merge] [--work DIR]
+        [--results FILE] [--combine PART.json ...]
 
 ``--merge`` keeps the drives, image timing and decomposition already in the results file
-and replaces only what this invocation ran.
+and replaces only what this invocation ran. Parts can run in parallel: each with
+``--results /tmp/part_X.json`` (its own file), then ``--combine /tmp/part_*.json`` merges
+their drives into the results file (with ``--merge``: into what it already holds) and
+recomputes the summary and the figure without running anything.
 """
 
 from __future__ import annotations
@@ -169,9 +173,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--decompose", action="store_true")
     ap.add_argument("--merge", action="store_true")
     ap.add_argument("--work", type=Path, default=DEFAULT_WORK)
+    ap.add_argument("--results", type=Path, default=RESULTS / "msckf_city_targets.json")
+    ap.add_argument("--combine", type=Path, nargs="+", default=None)
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
-    path = RESULTS / "msckf_city_targets.json"
+    path = args.results
     result: dict = {"drives": {}}
     if args.merge and path.exists():
         result = json.loads(path.read_text())
@@ -179,9 +185,17 @@ def main(argv: list[str] | None = None) -> int:
                    "wheel_variants": WHEELS})
     result.setdefault("invocations", []).append({"machine_at_start": machine(), "argv": argv
                                                  if argv is not None else sys.argv[1:]})
-    for seed in args.seeds:
-        for wheels in args.wheels:
-            result["drives"][f"seed {seed}/{wheels}"] = drive_runs(args.work, seed, wheels)
+    if args.combine:
+        for part in args.combine:
+            pr = json.loads(part.read_text())
+            result["drives"].update(pr["drives"])
+            result["invocations"][-1].setdefault("combined", []).append(
+                {"part": str(part), "invocations": pr.get("invocations")})
+        args.skip_images = True
+    else:
+        for seed in args.seeds:
+            for wheels in args.wheels:
+                result["drives"][f"seed {seed}/{wheels}"] = drive_runs(args.work, seed, wheels)
     summ = {}
     for wheels in WHEELS:
         ds = [v for k, v in result["drives"].items() if k.endswith(f"/{wheels}")]
@@ -208,8 +222,9 @@ def main(argv: list[str] | None = None) -> int:
                                       "wall_s": time.perf_counter() - t_start})
     result["command"] = ("python benchmarks/msckf/city_targets.py --seeds 1 2 3 --decompose "
                          "--images-duration-s 90  (or in parts with --merge)")
-    png = plot(result["drives"], RESULTS / "msckf_city_targets.png")
-    result["png"] = str(png.relative_to(RESULTS.parents[1]))
+    png = plot(result["drives"], path.with_suffix(".png"))
+    result["png"] = (str(png.relative_to(RESULTS.parents[1])) if png.is_relative_to(
+        RESULTS.parents[1]) else str(png))
     write_json(path, result)
     for wheels, s in summ.items():
         print(f"{wheels}: GPS-VWO/GPS mean ratio {s['ratio_gps_vwo_to_gps_mean']:.2f} "

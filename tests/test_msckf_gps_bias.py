@@ -1,0 +1,276 @@
+"""MSCKF: the GPS bias state, the honest alignment covariance and the divergence recovery.
+
+* the bias enters the GPS model as ``z = h(x) + b + n``: its Jacobian is checked
+  numerically, and the Gauss-Markov discretization is checked to be exact (it composes over
+  any split of the interval and keeps the stationary covariance);
+* the alignment covariance is the sandwich ``L C Lᵀ`` of the least-squares fit: ``L`` is
+  checked against a perturbed re-solve, and the claimed yaw sigma against Monte-Carlo yaw
+  errors with a Gauss-Markov GPS error (normalized RMS ~1, where white noise claims far
+  too little);
+* on synthetic drives (``tests/msckf_synth.py``) whose fixes carry a Gauss-Markov bias the
+  bias state lowers the ATE; a long persistent disagreement triggers one recovery (status
+  DEGRADED meanwhile), and 50-500 m jumps lasting seconds are rejected without one.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
+
+from backends.common.gps_init import AlignmentDeferredError, GpsAligner
+from backends.msckf import MsckfBackend, MsckfConfig
+from backends.msckf.models import gauss_markov_transition, gps_residual
+from backends.msckf.state import EXTRINSIC, GPS_BIAS, POSE
+from frontend.events import GpsEvent
+from gpsvwo.alignment import align_4dof, align_se3, alignment_covariance, alignment_gain, retract
+from gpsvwo.errors import ConfigError
+from gpsvwo.geodesy import LocalFrame
+from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
+from gpsvwo.testing import numerical_jacobian
+from gpsvwo.types import EstimateStatus
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_blas_thread() -> Iterator[None]:
+    with single_threaded_blas():
+        yield
+
+
+def gauss_markov(rng: np.random.Generator, t_s: np.ndarray, sigma: np.ndarray,
+                 tau_s: float) -> np.ndarray:
+    """A first-order Gauss-Markov sample path (N, 3) at the times ``t_s``, stationary start."""
+    b = np.empty((t_s.size, 3))
+    b[0] = rng.normal(0.0, sigma)
+    for i in range(1, t_s.size):
+        phi = math.exp(-(t_s[i] - t_s[i - 1]) / tau_s)
+        b[i] = phi * b[i - 1] + rng.normal(0.0, sigma * math.sqrt(1.0 - phi * phi))
+    return b
+
+
+def with_gps_error(drive: SynthDrive, err: np.ndarray, reported_sigma: tuple[float, ...]
+                   ) -> SynthDrive:
+    """The drive with its fixes replaced by ``truth + err`` (N, 3) and a reported sigma."""
+    frame = LocalFrame(drive.origin)
+    cov = np.diag(np.square(reported_sigma))
+    p = drive.gps_true_E + err
+    events, k = [], 0
+    for ev in drive.events:
+        if isinstance(ev, GpsEvent):
+            lat, lon, alt = frame.to_geodetic(p[k])
+            fix = replace(ev.fix, lat_deg=float(lat), lon_deg=float(lon), alt_m=float(alt),
+                          covariance_enu=cov)
+            ev = replace(ev, fix=fix)
+            k += 1
+        events.append(ev)
+    assert k == len(p)
+    return replace(drive, events=events, gps_E=p)
+
+
+def run(drive: SynthDrive, cfg: MsckfConfig, truth: bool = False):
+    be = MsckfBackend(drive.calibration, cfg, origin=drive.origin,
+                      initial_extrinsic=(drive.R_E_V, drive.p_E_V) if truth else None)
+    ests = [e for e in (be.process(ev) for ev in drive.events) if e is not None]
+    return be, ests
+
+
+def aligned_ate(drive: SynthDrive, ests: list) -> float:
+    P = np.array([e.T_E_O[:3, 3] for e in ests if e.frame == "E"])
+    T = np.array([drive.p_E_O[i] for i, e in enumerate(ests) if e.frame == "E"])
+    al = align_se3(P, T)
+    return float(np.sqrt(np.mean(np.sum((al.apply(P) - T) ** 2, axis=1))))
+
+
+def gps_aligned_ate(drive: SynthDrive) -> float:
+    al = align_se3(drive.gps_E, drive.gps_true_E)
+    return float(np.sqrt(np.mean(np.sum((al.apply(drive.gps_E) - drive.gps_true_E) ** 2, 1))))
+
+
+# --------------------------------------------------------------------------- models
+def test_gps_residual_bias_jacobian(seeded_rng):
+    rng = seeded_rng
+    Rk, pk = so3_exp(rng.normal(size=3)), rng.normal(size=3) * 20
+    dR, dp = so3_exp(rng.normal(size=3) * 0.1), rng.normal(size=3)
+    p_O_G = np.array([-0.32, 0.1, 1.75])
+    R_E_V, p_E_V = rot_from_ypr(0.7, 0.1, -0.05), rng.normal(size=3)
+    A = np.array([[0.0], [0.0], [1.0]])
+    z, b = rng.normal(size=3) * 20, rng.normal(size=3) * 4
+
+    def res(b_):
+        return gps_residual(z, Rk, pk, dR, dp, p_O_G, R_E_V, p_E_V, A, b_).r
+
+    g = gps_residual(z, Rk, pk, dR, dp, p_O_G, R_E_V, p_E_V, A, b)
+    np.testing.assert_allclose(g.H_r_D_bias, numerical_jacobian(res, b), atol=1e-7)
+    g0 = gps_residual(z, Rk, pk, dR, dp, p_O_G, R_E_V, p_E_V, A)
+    np.testing.assert_allclose(g.r, g0.r - b, atol=1e-12)          # z = h(x) + b + n
+    for k in ("H_r_D_pose", "H_r_D_ext", "H_r_D_delta"):
+        np.testing.assert_allclose(getattr(g, k), getattr(g0, k), atol=0)
+
+
+def test_gauss_markov_discretization_is_exact():
+    sig, tau = np.array([3.0, 3.0, 5.0]), 40.0
+    P1, Q1 = gauss_markov_transition(7.0, sig, tau)
+    P2, Q2 = gauss_markov_transition(13.0, sig, tau)
+    P, Q = gauss_markov_transition(20.0, sig, tau)
+    np.testing.assert_allclose(P2 @ P1, P, atol=1e-14)
+    np.testing.assert_allclose(P2 @ Q1 @ P2.T + Q2, Q, atol=1e-12)
+    S = np.diag(sig**2)
+    np.testing.assert_allclose(P @ S @ P.T + Q, S, atol=1e-12)     # stationary
+    np.testing.assert_allclose(P[0, 0], math.exp(-0.5), rtol=1e-14)
+    I, Z = gauss_markov_transition(0.0, sig, tau)
+    assert np.array_equal(I, np.eye(3)) and not Z.any()
+
+
+def test_config_of_the_bias_and_the_recovery():
+    assert MsckfConfig().bias_enabled
+    assert not MsckfConfig(gps_bias=False).bias_enabled
+    assert not MsckfConfig(gps_bias_tau_s=0.0).bias_enabled
+    with pytest.raises(ConfigError, match="gps_bias_sigma_h_m"):
+        MsckfConfig(gps_bias_sigma_h_m=-1.0)
+    with pytest.raises(ConfigError, match="gps_recovery_after_s"):
+        MsckfConfig(gps_recovery_after_s=0.0)
+
+
+# --------------------------------------------------------------------------- alignment
+def test_alignment_gain_is_the_first_order_sensitivity(seeded_rng):
+    rng = seeded_rng
+    src = rng.normal(0.0, 10.0, (25, 3))
+    R, t = so3_exp(np.array([0.1, -0.2, 0.9])), np.array([3.0, -1.0, 2.0])
+    dst = src @ R.T + t
+    w = rng.uniform(0.5, 2.0, 25)
+    e = rng.normal(0.0, 1e-4, (25, 3))
+    est = align_se3(src, dst + e, w)
+    L, r = alignment_gain(src, dst + e, est, w)
+    R1, t1, _ = retract(est, np.einsum("njk,nk->j", L, e))          # truth = est ⊞ L e
+    assert np.abs(R1 - R).max() < 1e-9 and np.abs(t1 - t).max() < 1e-8
+    assert np.abs(est.R - R).max() > 1e-7                         # (the error was not nil)
+    # independent isotropic errors: the sandwich is the classic covariance
+    L0, _ = alignment_gain(src, dst, align_se3(src, dst), None)
+    np.testing.assert_allclose(np.einsum("njk,nlk->jl", L0, L0),
+                               alignment_covariance(src, dst, align_se3(src, dst), 1.0),
+                               atol=1e-14)
+    flat = src * [1.0, 1.0, 0.0]
+    a4 = align_4dof(flat, flat @ R.T + t)
+    assert alignment_gain(flat, flat @ R.T + t, a4)[0].shape == (25, 4, 3)
+
+
+def _aligner_yaw_errors(rng, bias: bool, n_trials: int, jump: float = 0.0):
+    """Yaw error and claimed sigma over Monte-Carlo 20 m alignments with a GM GPS error."""
+    sig_b, tau, white = np.array([4.0, 4.0, 5.0]), 40.0, np.array([1.0, 1.0, 2.0])
+    t = np.arange(45) * 0.2                                       # 9 s at 5 Hz
+    s = 2.2 * t
+    src = np.column_stack([s, 0.04 * s**2, np.zeros_like(s)])     # gentle curve, ~20 m
+    out = []
+    for _ in range(n_trials):
+        e = gauss_markov(rng, t, sig_b, tau) + rng.normal(0.0, white, (t.size, 3))
+        if jump:
+            e[20:30, 0] += jump
+        al = GpsAligner(10, 20.0, "auto", bias_sigma_m=sig_b if bias else None,
+                        bias_tau_s=tau if bias else None, outlier_rejection=bias,
+                        variance_factor=bias)
+        for i in range(t.size):
+            al.add(int(t[i] * 1e9), src[i], src[i] + e[i], np.sqrt(sig_b**2 + white**2)
+                   if bias else white)
+        try:
+            sol = al.solve()
+        except AlignmentDeferredError:      # the latest fix is an outlier: the filter retries
+            continue
+        out.append((ypr_from_rot(sol.R_E_V)[0], math.sqrt(sol.covariance[2, 2]), sol))
+    assert len(out) >= 0.95 * n_trials
+    return out
+
+
+def test_alignment_yaw_sigma_is_honest_with_a_gauss_markov_gps_error(seeded_rng):
+    """Normalized yaw errors ~N(0, 1) with the bias model; white noise claims too little."""
+    honest = _aligner_yaw_errors(seeded_rng, True, 300)
+    z = np.array([y / s for y, s, _ in honest])
+    white = _aligner_yaw_errors(seeded_rng, False, 300)
+    zw = np.array([y / s for y, s, _ in white])
+    print("normalized yaw RMS: bias model", np.sqrt(np.mean(z**2)), "white",
+          np.sqrt(np.mean(zw**2)))
+    assert 0.75 < np.sqrt(np.mean(z**2)) < 1.25
+    assert 0.9 < np.mean(np.abs(z) < 1.96) <= 1.0
+    assert np.sqrt(np.mean(zw**2)) > 2.0
+    # the fit absorbs the bias common to its fixes (t̂ = t + b̄, so δt = t - t̂ = -b̄): the
+    # bias state starts anti-correlated with the translation error
+    sol = honest[0][2]
+    assert sol.bias_cross is not None and sol.bias_cross.shape == (6, 3)
+    assert np.all(np.diag(sol.bias_cross[3:]) < -0.5 * 16.0)
+
+
+def test_alignment_drops_a_multipath_jump(seeded_rng):
+    res = _aligner_yaw_errors(seeded_rng, True, 20, jump=30.0)       # fixes 20-29 jump
+    assert all(sol.outliers >= 10 for _, _, sol in res)
+    assert max(abs(math.degrees(y)) for y, _, _ in res) < 20.0
+    z = np.array([y / s for y, s, _ in res])
+    assert np.sqrt(np.mean(z**2)) < 1.5
+
+
+# --------------------------------------------------------------------------- filter
+@pytest.fixture(scope="module")
+def biased() -> tuple[SynthDrive, SynthDrive]:
+    """A 90 s drive; its fixes carry a GM bias (σ 4/4/5 m, τ 40 s) + N(0, diag(1, 1, 4))."""
+    d = make_drive(SynthConfig(duration_s=90.0, seed=21, camera=False))
+    rng = np.random.default_rng(5)
+    t = (d.gps_stamps - d.gps_stamps[0]) * 1e-9
+    err = gauss_markov(rng, t, np.array([4.0, 4.0, 5.0]), 40.0) + rng.normal(
+        0.0, [1.0, 1.0, 2.0], (t.size, 3))
+    # the receiver reports its total error (bias + white), as consumer receivers do
+    return d, with_gps_error(d, err, (4.1, 4.1, 5.4))
+
+
+def test_bias_state_lowers_the_ate_on_biased_gps(biased):
+    _, drive = biased
+    be, ests = run(drive, MsckfConfig())
+    st = be.state
+    assert st is not None and st.has(GPS_BIAS) and st.block(GPS_BIAS).dim == 3
+    assert [b.name for b in st.blocks][0] == POSE and st.has(EXTRINSIC)
+    d = be.diagnostics()
+    assert d["gps_bias_state"] and len(d["gps_bias_sigma_m"]) == 3
+    _, ests_w = run(drive, MsckfConfig(gps_bias=False))
+    assert not run(drive, MsckfConfig(gps_bias_tau_s=0.0))[0].state.has(GPS_BIAS)
+    a_b, a_w, a_g = aligned_ate(drive, ests), aligned_ate(drive, ests_w), gps_aligned_ate(drive)
+    print(f"aligned ATE: bias state {a_b:.2f} m, white GPS model {a_w:.2f} m, GPS {a_g:.2f} m")
+    assert a_b < 0.8 * a_w
+    assert a_b < 0.5 * a_g
+
+
+def test_persistent_disagreement_is_recovered_and_short_jumps_are_not(biased, caplog):
+    base, _ = biased
+    t = (base.gps_stamps - base.gps_stamps[0]) * 1e-9
+    rng = np.random.default_rng(9)
+    white = rng.normal(0.0, [1.0, 1.0, 2.0], (t.size, 3))
+    cfg = MsckfConfig(gps_bias=False)
+    # short jumps (8 s) of 50 and 500 m: rejected, no recovery
+    err = white.copy()
+    err[(t >= 40) & (t < 48), 0] += 500.0
+    err[(t >= 60) & (t < 68), 1] += 50.0
+    be, _ = run(with_gps_error(base, err, (1.0, 1.0, 2.0)), cfg)
+    d = be.diagnostics()
+    assert d["recoveries"] == 0 and d["gps_rejected"] >= 70
+    # a disagreement that persists (a filter that diverged looks the same): one recovery
+    err = white.copy()
+    err[t >= 40, 0] += 80.0
+    drive = with_gps_error(base, err, (1.0, 1.0, 2.0))
+    with caplog.at_level(logging.WARNING, logger="backends.msckf.filter"):
+        be, ests = run(drive, cfg)
+    d = be.diagnostics()
+    assert d["recoveries"] == 1, d["recovery_events"]
+    assert sum("divergence" in r.getMessage() for r in caplog.records) == 1
+    ev = d["recovery_events"][0]
+    assert 20.0 <= ev["span_s"] < 22.0 and ev["mean_residual_m"] > 60.0
+    status = {round(e.stamp_ns * 1e-9 - base.kf_stamps[0] * 1e-9, 1): e.status for e in ests}
+    assert status[55.0] is EstimateStatus.DEGRADED            # streak > gps_degraded_after_s
+    assert status[62.0] is EstimateStatus.DEGRADED            # settling after the recovery
+    assert status[85.0] is EstimateStatus.GPS_ALIGNED
+    end = ests[-1].T_E_O[:3, 3] - base.p_E_O[len(ests) - 1]
+    assert abs(end[0] - 80.0) < 5.0                           # follows the GPS again
+    # without the recovery the filter never comes back
+    be_n, _ = run(drive, replace(cfg, gps_recovery=False))
+    assert be_n.diagnostics()["recoveries"] == 0
+    assert be_n.diagnostics()["gps_rejected"] > 200
