@@ -86,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Stream a data set through the estimator and print what the planner sees."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset", nargs="?", default=str(gpsvwo.sample_dataset_path()))
-    ap.add_argument("--seconds", type=float, default=60.0, help="data to stream, s")
+    ap.add_argument("--seconds", type=float, default=90.0, help="data to stream, s")
     ap.add_argument("--backend", choices=("msckf", "smoother"), default="msckf")
     ap.add_argument("--jitter-s", type=float, default=0.05,
                     help="largest delivery delay per message, s (< run.reorder_window_s)")

@@ -5,7 +5,7 @@
 files are plain text, so the second half shows how to read them without gpsvwo.
 
     python examples/read_results.py RUN_DIR
-    python examples/read_results.py            # first makes a 60 s run of the shipped sample
+    python examples/read_results.py            # first makes a 75 s run of the shipped sample
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         with tempfile.TemporaryDirectory() as tmp:
             run_dir = Path(tmp) / "run"
-            cfg = gpsvwo.load_config({"run": {"max_seconds": 60.0}})
+            cfg = gpsvwo.load_config({"run": {"max_seconds": 75.0}})
             gpsvwo.Estimator(cfg).run(gpsvwo.sample_dataset_path(), out_dir=run_dir)
             summarize(run_dir)
             read_raw(run_dir)

@@ -5,7 +5,7 @@ Nothing in the code names a back-end: the YAML below does (``backend:``), and ea
 reads its own section (``msckf:``, ``smoother:``), with its own ``variant``. A config file
 passed as argument replaces the built-in text.
 
-    python examples/switch_backends.py                   # the shipped sample, 60 s
+    python examples/switch_backends.py                   # the shipped sample, 75 s
     python examples/switch_backends.py my_config.yaml --dataset DATASET
 """
 
@@ -31,7 +31,7 @@ smoother:
   variant: gps-vwo
   lag_s: 1.1
 run:
-  max_seconds: 60.0
+  max_seconds: 75.0
 """
 
 
