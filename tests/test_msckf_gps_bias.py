@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
-from backends.common.gps_init import AlignmentDeferredError, GpsAligner
+from backends.common.gps_init import AlignmentDeferred, GpsAligner
 from backends.msckf import MsckfBackend, MsckfConfig
 from backends.msckf.models import gauss_markov_transition, gps_residual
 from backends.msckf.state import EXTRINSIC, GPS_BIAS, POSE
@@ -178,7 +178,7 @@ def _aligner_yaw_errors(rng, bias: bool, n_trials: int, jump: float = 0.0):
                    if bias else white)
         try:
             sol = al.solve()
-        except AlignmentDeferredError:      # the latest fix is an outlier: the filter retries
+        except AlignmentDeferred:      # the latest fix is an outlier: the filter retries
             continue
         out.append((ypr_from_rot(sol.R_E_V)[0], math.sqrt(sol.covariance[2, 2]), sol))
     assert len(out) >= 0.95 * n_trials

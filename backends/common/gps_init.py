@@ -44,10 +44,10 @@ from gpsvwo.geometry import rot_x, rot_y, ypr_from_rot
 
 F64 = NDArray[np.float64]
 
-__all__ = ["AlignmentDeferredError", "GpsAligner", "GpsAlignment"]
+__all__ = ["AlignmentDeferred", "GpsAligner", "GpsAlignment"]
 
 
-class AlignmentDeferredError(AlignmentError):
+class AlignmentDeferred(AlignmentError):  # noqa: N818  (the smoother matches this name)
     """The latest fix is an outlier of the fit (a multipath jump in progress): try later.
 
     Initializing then would hand the filter a loosely known extrinsic and, right after
@@ -275,7 +275,7 @@ class GpsAligner:
             the :class:`GpsAlignment` (unpacks as ``R_E_V, p_E_V, covariance``).
 
         Raises:
-            AlignmentDeferredError: the latest fix is an outlier (outlier rejection on).
+            AlignmentDeferred: the latest fix is an outlier (outlier rejection on).
             AlignmentError: too few pairs or degenerate geometry (``se3``: collinear track).
         """
         if len(self) < 3:
@@ -288,7 +288,7 @@ class GpsAligner:
         stamp, dist = int(st_all[-1]), self.distance_m
         keep = self._inliers(src_all, dst_all, w_all)
         if not keep[-1]:
-            raise AlignmentDeferredError(
+            raise AlignmentDeferred(
                 f"GPS alignment deferred: the latest fix is an outlier of the fit "
                 f"({int((~keep).sum())} of {keep.size} fixes rejected)")
         src, dst, sig, w = src_all[keep], dst_all[keep], sig_all[keep], w_all[keep]

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backends.base import register
-from backends.common.gps_init import AlignmentDeferredError, GpsAligner, GpsAlignment
+from backends.common.gps_init import AlignmentDeferred, GpsAligner, GpsAlignment
 from backends.msckf import helper
 from backends.msckf.config import MsckfConfig
 from backends.msckf.models import (
@@ -385,7 +385,7 @@ class MsckfBackend:
                 if self._aligner.ready():
                     try:
                         sol = self._aligner.solve()
-                    except AlignmentDeferredError:
+                    except AlignmentDeferred:
                         self._c["alignment_deferred"] += 1
                         return
                     except AlignmentError:
