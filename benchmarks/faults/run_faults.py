@@ -162,7 +162,8 @@ def _estimates(path: Path) -> dict[str, np.ndarray]:
 def analyze_run(folder: Path, run_dir: Path, fault: dict | None) -> dict:
     res = json.loads((run_dir / "result.json").read_text())
     row: dict = {"finished": bool(res.get("finished")), "error": res.get("error"),
-                 "wall_s": res.get("wall_s"), "peak_rss_mb": res.get("peak_rss_mb")}
+                 "wall_s": res.get("wall_s"), "peak_rss_mb": res.get("peak_rss_mb"),
+                 "code": res.get("code")}
     m = res.get("metrics") or {}
     row.update(ate_se3_m=m.get("ate_rmse_m"), ate_unaligned_m=m.get("ate_rmse_unaligned_m"),
                gps_used=m.get("gps_fixes_used"), gps_rejected=m.get("gps_fixes_rejected"),
@@ -286,6 +287,11 @@ def write_markdown(res: dict, path: Path) -> None:
                 f"| {name} | {win} | {b} | {fin} | {_fmt(r.get('ate_se3_m'))} | {_fmt(maxe)} | "
                 f"{_fmt(r.get('pre_fault_rms_m'))} | {rec} | {deg} | "
                 f"{r.get('gps_used', '—')} / {r.get('gps_rejected', '—')} | {sk} |")
+    versions = sorted({json.dumps(r.get("code"), sort_keys=True)
+                       for c in res["cases"].values() for r in c["runs"].values()})
+    lines += ["", "Code of the runs (commit, hash of uncommitted back-end/front-end changes; "
+              "the work tree is shared with the back-end work): "
+              + "; ".join(f"`{v}`" for v in versions)]
     lines += ["", "Back-end diagnostics mentioning divergence / re-initialization / standstill "
               "(when the back-end reports any):", ""]
     for name, case in res["cases"].items():
@@ -361,6 +367,9 @@ def main() -> int:
                       f"Python {platform.python_version()}",
            "git": subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
                                  capture_output=True, text=True).stdout.strip(),
+           "uncommitted_backend_files": subprocess.run(
+               ["git", "-C", str(REPO), "status", "--porcelain", "backends", "frontend", "gpsvwo"],
+               capture_output=True, text=True).stdout.split("\n")[:40],
            "command": "nice python benchmarks/faults/run_faults.py --work " + str(a.work),
            "definitions": {"pre_window_s": PRE_WINDOW_S, "band": "max(2 x pre-fault RMS, "
                            f"{FLOOR_M} m)", "settle_s": SETTLE_S},

@@ -32,6 +32,24 @@ def _rss_mb() -> float:
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+def _code_version() -> dict:
+    """The commit, and a hash of the uncommitted back-end / front-end changes, at the start
+    (the work tree is shared with people editing the back-ends while benchmarks run)."""
+    import hashlib
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[2]
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(repo), *args], capture_output=True,
+                              text=True).stdout
+
+    diff = git("diff", "HEAD", "--", "backends", "frontend", "gpsvwo/pipeline.py")
+    return {"head": git("rev-parse", "--short", "HEAD").strip(),
+            "uncommitted_diff_sha1": hashlib.sha1(diff.encode()).hexdigest()[:10] if diff
+            else None}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("folder", type=Path)
@@ -82,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
                 row += [cur / 2**20, peak / 2**20]
             mem_rows.append(tuple(row))
 
-    out: dict = {"folder": str(a.folder), "backend": a.backend, "variant": a.variant}
+    out: dict = {"folder": str(a.folder), "backend": a.backend, "variant": a.variant,
+                 "code": _code_version()}
     try:
         res = Estimator(cfg, on_estimate=on_estimate).run(a.folder, out_dir=a.out)
         out.update(finished=True, metrics=res.metrics,
