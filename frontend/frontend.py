@@ -65,6 +65,10 @@ class FrontendConfig:
         gap_noise_scale: σ factor of the wheel noise over bridged gaps and resets (>= 1).
         max_wheel_speed_mps: a faster wheel speed is an implausible jump (skipped), m/s.
         max_buffer_segments: hard cap on the buffered wheel segments.
+        max_pending: hard cap on the images and GPS fixes waiting for wheel data to cover
+            their stamps (they wait while the wheel stream lags or stops); beyond it the
+            oldest is dropped and counted (``images_pending_overflow``,
+            ``gps_pending_overflow``). 300 is 20 s of 10 Hz images and 5 Hz fixes.
         wheel_noise: the wheel-model noise densities (paper Sec. V).
     """
 
@@ -75,6 +79,7 @@ class FrontendConfig:
     gap_noise_scale: float = 10.0
     max_wheel_speed_mps: float = 60.0
     max_buffer_segments: int = 100_000
+    max_pending: int = 300
     wheel_noise: WheelNoise = field(default_factory=WheelNoise)
 
     def __post_init__(self) -> None:
@@ -90,6 +95,9 @@ class FrontendConfig:
         if not (math.isfinite(self.gap_noise_scale) and self.gap_noise_scale >= 1.0):
             raise ConfigError(f"frontend.gap_noise_scale: must be >= 1, got "
                               f"{self.gap_noise_scale}")
+        if not (isinstance(self.max_pending, int) and self.max_pending >= 1):
+            raise ConfigError(f"frontend.max_pending: must be an integer >= 1, got "
+                              f"{self.max_pending!r}")
         if not (isinstance(self.max_buffer_segments, int) and self.max_buffer_segments >= 100):
             raise ConfigError(f"frontend.max_buffer_segments: must be an integer >= 100, got "
                               f"{self.max_buffer_segments!r}")
@@ -237,6 +245,9 @@ class Frontend:
             return
         heapq.heappush(self._pending, (s, prio, self._seq, m))
         self._seq += 1
+        if len(self._pending) > self.config.max_pending:
+            _, p_old, _, _ = heapq.heappop(self._pending)   # the oldest stamp
+            self._counts[f"{'images' if p_old == _IMAGE else 'gps'}_pending_overflow"] += 1
 
     def _drop_before(self, t0: int) -> None:
         keep = []

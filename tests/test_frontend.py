@@ -313,3 +313,21 @@ def test_memory_stays_bounded_over_a_long_stream():
     assert n_kf == 10_000 and n_gps == 5_000
     assert max(c[0] for c in caps) <= 12 and max(c[1] for c in caps) <= 256
     assert fe.stats["wheel_samples"] == n
+
+
+def test_pending_queue_is_bounded_when_the_wheel_data_stop():
+    fe = Frontend(CALIB, FrontendConfig(max_pending=20), tracker=FakeTracker())
+    fe.process(ticks(T0))
+    for k in range(1, 200):  # the wheels stop; images and fixes keep coming
+        fe.process(image(T0 + k * 100 * MS))
+        fe.process(fix(T0 + k * 100 * MS + 50 * MS))
+        assert len(fe._pending) <= 20
+    st = fe.stats
+    assert st["images_pending_overflow"] + st["gps_pending_overflow"] == 2 * 199 - 20
+    # the newest items survive: once the wheels resume they are emitted
+    ev = fe.process(ticks(T0 + 200 * 100 * MS))
+    kfs, gps = split(ev)
+    img = [e.stamp_ns for e in kfs if e.has_image]
+    assert len(img) + len(gps) == 20 and min(img + [g.fix.stamp_ns for g in gps]) >= T0 + 189 * 100 * MS
+    with pytest.raises(ConfigError, match="max_pending"):
+        FrontendConfig(max_pending=0)
