@@ -192,6 +192,9 @@ class MsckfProbe:
         from backends.msckf import MsckfBackend, MsckfConfig
 
         base = MsckfConfig()
+        # the analysis is of the paper's model (white GPS, eqs. 6-13); the optional GPS
+        # bias state of the MSCKF (docs/msckf.md) would add its own directions
+        config.setdefault("gps_bias", False)
         sr = base.init_pose_sigma_rad if anchored else free_sigma_rad
         sm = base.init_pose_sigma_m if anchored else free_sigma_m
         self.config = MsckfConfig(extrinsic=ExtrinsicParam(parameterization),

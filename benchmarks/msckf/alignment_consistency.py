@@ -9,7 +9,8 @@ part) and the fixes, from several start times per drive, until ``init_min_fixes`
 ``init_min_distance_m`` of travel. The yaw error divided by the claimed sigma should be
 ~N(0, 1): its RMS ~1, and ~95% inside ±1.96. The same is done with the white-noise
 covariance (the previous initializer: no bias model, no outlier rejection, no variance
-factor) for comparison.
+factor) and without ``gps_bias_cap_by_fix`` (the cap trusts the reported sigma, which the
+``kaist`` model makes optimistic 30% of the time) for comparison.
 
 Writes ``benchmarks/results/msckf_alignment_consistency.json``.
 
@@ -49,13 +50,17 @@ def drive_gps(seed: int):
 
 
 def one_alignment(gps, i0: int, aligner) -> tuple[float, float] | None:
+    from backends.common.gps_init import AlignmentDeferred
     from gpsvwo.geometry import ypr_from_rot
 
     for i in range(i0, len(gps.stamps_ns)):
         sig = np.sqrt(np.diag(gps.cov_enu[i]))
         aligner.add(int(gps.stamps_ns[i]), gps.p_E_G_true[i], gps.p_E_G[i], sig)
         if aligner.ready():
-            sol = aligner.solve()
+            try:
+                sol = aligner.solve()
+            except AlignmentDeferred:            # a jump in progress: the filter retries
+                continue
             yaw = ypr_from_rot(sol.R_E_V)[0]
             # 4-DoF: cov[2, 2] is the yaw; SE(3): yaw sigma from the right perturbation
             return float(yaw), float(math.sqrt(sol.covariance[2, 2]))
@@ -84,9 +89,11 @@ def main(argv: list[str] | None = None) -> int:
                           cfg.init_max_tilt_sigma_deg, cfg.init_tilt_sigma_deg,
                           bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
                           bias_tau_s=cfg.gps_bias_tau_s,
+                          bias_cap_by_fix=cfg.gps_bias_cap_by_fix and "no cap" not in kind,
                           outlier_rejection=cfg.init_outlier_rejection)
 
-    kinds = ("white (previous)", "bias model + robust (now)")
+    kinds = ("white (previous)", "bias model + robust (now)",
+             "bias model + robust, no cap by the fix's sigma")
     rows: dict[str, list[tuple[float, float]]] = {k: [] for k in kinds}
     for seed in range(1, args.seeds + 1):
         gps = drive_gps(seed)

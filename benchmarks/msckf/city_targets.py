@@ -68,13 +68,15 @@ METHODS = (("VWO", {"variant": "vwo"}),
            ("GPS-VWO (no camera)", {"variant": "gps-vwo", "use_camera": False}))
 
 
-def drive_runs(work: Path, seed: int, wheels: str) -> dict:
+def drive_runs(work: Path, seed: int, wheels: str, methods: list[str] | None = None) -> dict:
     folder, desc = simulate_drive(work, f"city_kaist_s{seed}_{wheels}", "city", seed,
                                   WHEELS[wheels])
     desc["command"] = f"gpsvwo simulate --scenario city --seed {seed}" + (
         " --config wheel_errors.yaml" if WHEELS[wheels] else "")
     out: dict = {"drive": desc, "methods": {}}
     for label, kw in METHODS:
+        if methods is not None and label not in methods:
+            continue
         t0 = time.perf_counter()
         res = run(folder, **kw)
         r = backend_summary(res)
@@ -86,9 +88,16 @@ def drive_runs(work: Path, seed: int, wheels: str) -> dict:
               f"(GPS {out['gps_ate_m']:.2f} m)  ms/frame {r['ms_per_frame_median']:.1f}  "
               f"fixes used {r['gps_used']} rejected {r['gps_rejected']}  "
               f"final yaw err {r['final_yaw_error_deg']:+.2f}°", flush=True)
-    g = out["gps_ate_m"]
-    out["ratio_gps_vwo_to_gps"] = out["methods"]["GPS-VWO"]["ate_rmse_m"] / g
-    out["ratio_fixed_to_gps"] = out["methods"]["GPS-VWO-fixed"]["ate_rmse_m"] / g
+    return with_ratios(out)
+
+
+def with_ratios(out: dict) -> dict:
+    """Add the ratios to the GPS ATE of the methods that ran."""
+    g = out.get("gps_ate_m")
+    for key, label in (("ratio_gps_vwo_to_gps", "GPS-VWO"),
+                       ("ratio_fixed_to_gps", "GPS-VWO-fixed")):
+        if g and label in out["methods"]:
+            out[key] = out["methods"][label]["ate_rmse_m"] / g
     return out
 
 
@@ -149,7 +158,8 @@ def plot(drives: dict, path: Path) -> Path:
         w = 0.8 / len(labels)
         for j, lab in enumerate(labels):
             vals = [drives[d]["gps_ate_m"] if lab == "GPS" else
-                    drives[d]["methods"][lab]["ate_rmse_m"] for d in keys]
+                    drives[d]["methods"].get(lab, {}).get("ate_rmse_m", np.nan)
+                    for d in keys]
             ax.bar(np.arange(len(keys)) + (j - len(labels) / 2 + 0.5) * w, vals, w,
                    label=lab, color="0.6" if lab == "GPS" else f"C{j - 1}")
         ax.set_xticks(np.arange(len(keys)), [d.split("/")[0] for d in keys])
@@ -175,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=DEFAULT_WORK)
     ap.add_argument("--results", type=Path, default=RESULTS / "msckf_city_targets.json")
     ap.add_argument("--combine", type=Path, nargs="+", default=None)
+    ap.add_argument("--methods", nargs="+", choices=[m for m, _ in METHODS], default=None,
+                    help="run only these (parts; --combine merges them per drive)")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     path = args.results
@@ -186,24 +198,37 @@ def main(argv: list[str] | None = None) -> int:
     result.setdefault("invocations", []).append({"machine_at_start": machine(), "argv": argv
                                                  if argv is not None else sys.argv[1:]})
     if args.combine:
+        seen: set[str] = set()
         for part in args.combine:
             pr = json.loads(part.read_text())
-            result["drives"].update(pr["drives"])
+            for key, d in pr["drives"].items():
+                if key in seen:              # another part of the same drive: its methods
+                    result["drives"][key]["methods"].update(d["methods"])
+                else:                        # the first part replaces the drive
+                    result["drives"][key] = d
+                seen.add(key)
+                with_ratios(result["drives"][key])
             result["invocations"][-1].setdefault("combined", []).append(
                 {"part": str(part), "invocations": pr.get("invocations")})
         args.skip_images = True
     else:
         for seed in args.seeds:
             for wheels in args.wheels:
-                result["drives"][f"seed {seed}/{wheels}"] = drive_runs(args.work, seed, wheels)
+                result["drives"][f"seed {seed}/{wheels}"] = drive_runs(args.work, seed, wheels,
+                                                                       args.methods)
     summ = {}
     for wheels in WHEELS:
         ds = [v for k, v in result["drives"].items() if k.endswith(f"/{wheels}")]
         if not ds:
             continue
+        ds = [d for d in ds if "ratio_gps_vwo_to_gps" in d and "ratio_fixed_to_gps" in d]
+        if not ds:
+            continue
         summ[wheels] = {
+            "drives": [k for k, v in result["drives"].items() if v in ds],
             "gps_ate_m": [d["gps_ate_m"] for d in ds],
-            **{f"{m}_ate_m": [d["methods"][m]["ate_rmse_m"] for d in ds] for m, _ in METHODS},
+            **{f"{m}_ate_m": [d["methods"].get(m, {}).get("ate_rmse_m") for d in ds]
+               for m, _ in METHODS},
             "ratio_gps_vwo_to_gps": [d["ratio_gps_vwo_to_gps"] for d in ds],
             "ratio_gps_vwo_to_gps_mean": float(np.mean([d["ratio_gps_vwo_to_gps"]
                                                         for d in ds])),
