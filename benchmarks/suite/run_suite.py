@@ -39,7 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "benchmarks" / "results" / "suite"
 WORLD = Path(__file__).resolve().parent / "world.yaml"
-SHARED = ROOT.parent / "shared" / "data"
+SHARED = Path(os.environ.get("GPSVWO_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
 # id -> (scenario, seed, extra simulate arguments)
 SIMULATED: dict[str, tuple[str, int, list[str]]] = {
