@@ -275,7 +275,10 @@ def summary(res: dict[str, Any]) -> dict[str, Any]:
 
 
 def plot(res: dict[str, Any], path: Path) -> None:
-    """ATE, ms/keyframe and peak RSS per drive; the lag sweep (ATE and ms/keyframe)."""
+    """ATE, CPU ms per keyframe and peak RSS per drive; the lag sweep (ATE and CPU).
+
+    CPU time, not wall time: the machine is shared, and the wall-clock ms per keyframe
+    follow its load (both are in the JSON)."""
     sys.path.insert(0, str(REPO / "benchmarks" / "msckf"))
     from _common import figure, save_png
 
@@ -284,12 +287,17 @@ def plot(res: dict[str, Any], path: Path) -> None:
     fig = figure(13.0, 3.6)
     x = np.arange(len(names))
     short = [n.replace("city ", "").replace(", ", "\n") for n in names]
+    def val(r: dict[str, Any], key: str) -> float:
+        if key == "cpu_ms_per_frame":
+            return 1e3 * r["cpu_s"] / r["frames"]
+        return float(r[key])
+
     for j, (key, lab) in enumerate((("ate_rmse_m", "ATE (SE3) m"),
-                                    ("ms_per_frame_median", "ms / keyframe (median)"),
+                                    ("cpu_ms_per_frame", "CPU ms / keyframe (mean, all)"),
                                     ("peak_rss_mb", "peak RSS MB"))):
         ax = fig.add_subplot(1, 4, j + 1)
         for k, (b, c) in enumerate((("msckf", "tab:blue"), ("smoother", "tab:orange"))):
-            ax.bar(x + (k - 0.5) * 0.38, [res["pairs"][n][b][key] for n in names], 0.38,
+            ax.bar(x + (k - 0.5) * 0.38, [val(res["pairs"][n][b], key) for n in names], 0.38,
                    label=b, color=c)
         if key == "ate_rmse_m":
             ax.plot(x, [res["pairs"][n]["msckf"].get("gps_ate_rmse_m") or np.nan
@@ -304,13 +312,13 @@ def plot(res: dict[str, Any], path: Path) -> None:
     if lags:
         rs = [res["lag_sweep"][str(lag)] for lag in lags]
         ax.plot(lags, [r["ate_rmse_m"] for r in rs], "o-", color="tab:orange", label="ATE m")
-        ax.set_xscale("log")
+        ax.set_xticks(lags, [f"{v:g}" for v in lags])
         ax.set_xlabel("lag s")
-        ax.set_ylabel("ATE (SE3) m")
+        ax.set_ylabel("ATE (SE3) m", color="tab:orange")
         ax2 = ax.twinx()
-        ax2.plot(lags, [r["ms_per_frame_median"] for r in rs], "s--", color="tab:gray",
-                 label="ms/kf")
-        ax2.set_ylabel("ms / keyframe (median)")
+        ax2.plot(lags, [1e3 * r["cpu_s"] / r["frames"] for r in rs], "s--", color="tab:gray",
+                 label="CPU ms/kf")
+        ax2.set_ylabel("CPU ms / keyframe (mean, all)", color="tab:gray")
         ax.set_title(f"lag sweep ({res['lag_sweep_data']})", fontsize=8)
     save_png(fig, path)
 

@@ -17,6 +17,7 @@ the two back-ends with their defaults and the same front-end:
 Writes ``benchmarks/results/smoother_real.json`` and ``smoother_real.png``.
 
     python benchmarks/smoother/real_side_by_side.py [--work DIR] [--max-seconds S]
+        [--variants gps-vwo ...]
 """
 
 from __future__ import annotations
@@ -209,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
         "GPSVWO_BENCH_WORK", "/tmp/gpsvwo-bench")))
     ap.add_argument("--max-seconds", type=float, default=None)
     ap.add_argument("--out", type=Path, default=RESULTS / "smoother_real.json")
+    ap.add_argument("--variants", nargs="+", default=None,
+                    help="only these variants (default: gps-vwo, and gps-vwo-fixed on Plaza1)")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("--no-camera", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--husky", action="store_true", help=argparse.SUPPRESS)
@@ -245,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
              "|---|---|---|---|---|---|---|---|---|"]
     for i, d in enumerate(data):
         res["runs"][d["name"]] = {}
-        for j, variant in enumerate(d["variants"]):
+        variants = [v for v in d["variants"] if a.variants is None or v in a.variants]
+        for j, variant in enumerate(variants):
             order = ("msckf", "smoother") if (i + j) % 2 == 0 else ("smoother", "msckf")
             pair = {b: run_one(d["path"], b, {"variant": variant}, no_camera=d["no_camera"],
                                max_seconds=a.max_seconds, husky=d.get("husky", False))
