@@ -116,8 +116,10 @@ def prepare(work: Path, base: Path, still: Path, names: list[str]) -> dict[str, 
     return cases
 
 
-def run_all(work: Path, cases: dict[str, dict], jobs: int, timeout_s: float) -> None:
-    todo = [(name, b) for name in cases for b in BACKENDS]
+def run_all(work: Path, cases: dict[str, dict], jobs: int, timeout_s: float,
+            keep: bool = False) -> None:
+    todo = [(name, b) for name in cases for b in BACKENDS
+            if not (keep and (work / "runs" / f"{name}__{b}" / "result.json").exists())]
 
     def one(item: tuple[str, str]) -> None:
         name, b = item
@@ -236,14 +238,24 @@ def analyze_run(folder: Path, run_dir: Path, fault: dict | None) -> dict:
     return row
 
 
-def analyze(work: Path, cases: dict[str, dict]) -> dict:
+def analyze(work: Path, cases: dict[str, dict], fallback: Path | None = None) -> dict:
+    """Analyze every run of ``work``; a run missing there is taken from ``fallback`` (an
+    earlier benchmark's work folder) and marked so in its row."""
     out: dict = {}
+    fb_cases = (json.loads((fallback / "cases.json").read_text())
+                if fallback is not None and (fallback / "cases.json").exists() else {})
     for name, case in cases.items():
         rows = {}
         for b in BACKENDS:
             d = work / "runs" / f"{name}__{b}"
             if (d / "result.json").exists():
                 rows[b] = analyze_run(Path(case["folder"]), d, case["fault"])
+                rows[b]["from"] = str(work)
+            elif name in fb_cases and (fallback / "runs" / f"{name}__{b}" / "result.json").exists():
+                fc = fb_cases[name]
+                rows[b] = analyze_run(Path(fc["folder"]), fallback / "runs" / f"{name}__{b}",
+                                      fc["fault"])
+                rows[b]["from"] = f"{fallback} (earlier run)"
         out[name] = {"fault": case["fault"], "runs": rows}
     return out
 
@@ -275,6 +287,8 @@ def write_markdown(res: dict, path: Path) -> None:
         win = "—" if f is None else f"{f['start_s']:.0f}–{f['end_s']:.0f}"
         for b, r in case["runs"].items():
             fin = "yes" if r.get("finished") else f"**no** ({r.get('error') or r.get('note')})"
+            if "earlier run" in str(r.get("from", "")):
+                fin += " ¹"
             deg = "—"
             if r.get("degraded_during_fault") is not None:
                 deg = (f"{100 * r['degraded_during_fault']:.0f} % / "
@@ -287,6 +301,9 @@ def write_markdown(res: dict, path: Path) -> None:
                 f"| {name} | {win} | {b} | {fin} | {_fmt(r.get('ate_se3_m'))} | {_fmt(maxe)} | "
                 f"{_fmt(r.get('pre_fault_rms_m'))} | {rec} | {deg} | "
                 f"{r.get('gps_used', '—')} / {r.get('gps_rejected', '—')} | {sk} |")
+    if any("earlier run" in str(r.get("from", "")) for c in res["cases"].values()
+           for r in c["runs"].values()):
+        lines += ["", "¹ from the earlier benchmark run (not re-run in time)."]
     versions = sorted({json.dumps(r.get("code"), sort_keys=True)
                        for c in res["cases"].values() for r in c["runs"].values()})
     lines += ["", "Code of the runs (commit, hash of uncommitted back-end/front-end changes; "
@@ -346,8 +363,12 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", nargs="*", default=None, help="fault names (default: all)")
     ap.add_argument("--analyze-only", action="store_true")
+    ap.add_argument("--keep", action="store_true",
+                    help="do not re-run a case x back-end whose result is already in --work")
     ap.add_argument("--timeout-s", type=float, default=3600.0)
     ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--fallback-work", type=Path, default=None,
+                    help="an earlier --work folder: its runs stand in for runs missing here")
     a = ap.parse_args()
     names = a.only or list(FAULTS)
     a.work.mkdir(parents=True, exist_ok=True)
@@ -356,11 +377,18 @@ def main() -> int:
     cases = prepare(a.work, base, still, names) if not a.analyze_only else None
     if cases is None:
         cases = json.loads((a.work / "cases.json").read_text())
+        if a.fallback_work is not None:
+            fb = json.loads((a.fallback_work / "cases.json").read_text())
+            cases = {n: cases.get(n, fb.get(n)) for n in FAULTS if n in cases or n in fb}
     else:
-        (a.work / "cases.json").write_text(json.dumps(
-            {k: {"folder": str(v["folder"]), "fault": v["fault"]} for k, v in cases.items()},
-            indent=1))
-        run_all(a.work, cases, a.jobs, a.timeout_s)
+        run_all_cases = cases
+        cj = a.work / "cases.json"
+        merged = json.loads(cj.read_text()) if (a.keep and cj.exists()) else {}
+        merged.update({k: {"folder": str(v["folder"]), "fault": v["fault"]}
+                       for k, v in cases.items()})
+        cj.write_text(json.dumps(merged, indent=1))
+        run_all(a.work, run_all_cases, a.jobs, a.timeout_s, keep=a.keep)
+        cases = {n: merged[n] for n in FAULTS if n in merged}
     res = {"what": "issue 10 fault-injection benchmark",
            "when": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
            "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared), "
@@ -373,7 +401,7 @@ def main() -> int:
            "command": "nice python benchmarks/faults/run_faults.py --work " + str(a.work),
            "definitions": {"pre_window_s": PRE_WINDOW_S, "band": "max(2 x pre-fault RMS, "
                            f"{FLOOR_M} m)", "settle_s": SETTLE_S},
-           "cases": analyze(a.work, cases),
+           "cases": analyze(a.work, cases, a.fallback_work),
            "wall_s": time.perf_counter() - t0}
     a.results.mkdir(parents=True, exist_ok=True)
     slim = json.loads(json.dumps(res, default=str))

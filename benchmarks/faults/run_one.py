@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variant", default="gps-vwo")
     ap.add_argument("--memory-every-s", type=float, default=None)
     ap.add_argument("--tracemalloc", action="store_true")
+    ap.add_argument("--max-seconds", type=float, default=None,
+                    help="process only the first S seconds of data")
     a = ap.parse_args(argv)
 
     import yaml
@@ -68,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     truth = yaml.safe_load((a.folder / "simulation" / "truth.yaml").read_text())
     o = truth["origin"]
     cfg = load_config({"backend": a.backend, a.backend: {"variant": a.variant},
-                       "tracker": "sim",
+                       "tracker": "sim", "run": {"max_seconds": a.max_seconds},
                        "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
                                                           o["alt_m"]]}})
     a.out.mkdir(parents=True, exist_ok=True)

@@ -33,6 +33,7 @@ BACKENDS = ("msckf", "smoother")
 LENGTHS_KM = (2.0, 12.0)
 SEED = 1
 SAMPLE_EVERY_S = 30.0
+PROBE_S = 60.0
 
 
 def _env() -> dict:
@@ -72,6 +73,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--results", type=Path, default=RESULTS)
     ap.add_argument("--analyze-only", action="store_true")
+    ap.add_argument("--probe", action="store_true",
+                    help=f"also measure the peak RSS of the first {60} s of every run")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -90,9 +93,29 @@ def main() -> int:
                                 env=_env()).returncode
         print(f"  {km:g} km {b:8s} exit {rc} {time.perf_counter() - t:6.0f} s", flush=True)
 
+    def probe(item: tuple[float, str]) -> None:
+        km, b = item
+        out = a.work / "probe" / f"{km:g}km__{b}"
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "log.txt", "w") as fh:
+            subprocess.run(["nice", "-n", "5", sys.executable, str(RUN_ONE), str(folders[km]),
+                            b, str(out), "--max-seconds", str(PROBE_S), "--memory-every-s", "10"],
+                           stdout=fh, stderr=subprocess.STDOUT, env=_env())
+
     if not a.analyze_only:
         with ThreadPoolExecutor(max_workers=a.jobs) as ex:
             list(ex.map(one, todo))
+    if a.probe:
+        for item in todo:
+            probe(item)
+    probes = {}
+    for km, b in todo:
+        f = a.work / "probe" / f"{km:g}km__{b}" / "result.json"
+        if f.exists():
+            r = json.loads(f.read_text())
+            probes[f"{km:g}km/{b}"] = {"peak_rss_mb": r.get("peak_rss_mb"),
+                                       "finished": r.get("finished"),
+                                       "code": r.get("code"), "wall_s": r.get("wall_s")}
 
     runs: dict = {}
     for km, b in todo:
@@ -112,8 +135,8 @@ def main() -> int:
                 est_last = (int(lines[-1].split(",")[0]) - int(lines[1].split(",")[0])) * 1e-9
         runs[f"{km:g}km/{b}"] = {
             "length_km": float(dist[-1] / 1e3), "duration_s": float(t_s[-1]), "backend": b,
-            "finished": bool(res.get("finished")) and est_last is not None
-            and est_last >= t_s[-1] - 15.0,
+            "finished": bool(bool(res.get("finished")) and est_last is not None
+                             and est_last >= t_s[-1] - 15.0),
             "error": res.get("error"), "peak_rss_mb": res.get("peak_rss_mb"),
             "wall_s": res.get("wall_s"), "cpu_s": res.get("cpu_s"),
             "ate_se3_m": m.get("ate_rmse_m"), "ate_unaligned_m": m.get("ate_rmse_unaligned_m"),
@@ -144,7 +167,11 @@ def main() -> int:
                                  capture_output=True, text=True).stdout.strip(),
            "command": f"nice python benchmarks/long_run/run_long.py --work {a.work}",
            "simulate": f"gpsvwo simulate --scenario city --seed {SEED} --length-km K",
-           "summary": summary, "runs": runs, "wall_s": time.perf_counter() - t0}
+           "summary": summary, "runs": runs,
+           "startup_probe": {"what": f"peak RSS of the first {PROBE_S:.0f} s of data only "
+                             "(start-up: reading and converting the ground truth, the "
+                             "initialization), separate subprocesses", "runs": probes},
+           "wall_s": time.perf_counter() - t0}
     a.results.mkdir(parents=True, exist_ok=True)
     (a.results / "long_run.json").write_text(json.dumps(res, indent=1, default=str) + "\n")
     _plot(res, a.results / "long_run.png")
@@ -175,7 +202,8 @@ def _plot(res: dict, path: Path) -> None:
     ax[0].grid(alpha=0.3)
     ax[0].legend(fontsize=7)
     ax[0].set_title("RSS sampled every 30 s of data", fontsize=9)
-    labels, vals, cols = [], [], []
+    labels, vals, cols, probe = [], [], [], []
+    probes = res.get("startup_probe", {}).get("runs", {})
     for b in BACKENDS:
         for km in ("2km", "12km"):
             r = res["runs"].get(f"{km}/{b}")
@@ -183,7 +211,14 @@ def _plot(res: dict, path: Path) -> None:
                 labels.append(f"{b}\n{km}")
                 vals.append(r["peak_rss_mb"])
                 cols.append(colors[b])
-    ax[1].bar(labels, vals, color=cols)
+                probe.append((probes.get(f"{km}/{b}") or {}).get("peak_rss_mb") or 0.0)
+    x = np.arange(len(labels))
+    ax[1].bar(x - 0.2, vals, 0.4, color=cols, label="whole run")
+    if any(probe):
+        ax[1].bar(x + 0.2, probe, 0.4, color=cols, alpha=0.45, hatch="//",
+                  label=f"first {PROBE_S:.0f} s only (after the reader's ground-truth fix)")
+    ax[1].set_xticks(x, labels)
+    ax[1].legend(fontsize=7, loc="upper left")
     ax[1].set_ylabel("peak RSS (MB), ru_maxrss")
     ax[1].set_title("peak memory: 2 km vs 12 km", fontsize=9)
     ax[1].grid(alpha=0.3, axis="y")

@@ -37,6 +37,7 @@ import math
 import os
 import re
 import struct
+from array import array
 from collections.abc import Iterable, Iterator, Mapping
 from functools import partial
 from pathlib import Path
@@ -1119,9 +1120,11 @@ class KaistDataset(Dataset):
         if path is None:
             return None
         f = str(path)
-        stamps: list[int] = []
-        mats: list[list[float]] = []
-        lines: list[int] = []
+        # typed arrays, not lists of Python floats: a 12 km drive has 150 k poses, which as
+        # lists took ~180 MB (the run's peak memory); as arrays 15 MB
+        stamps = array("q")
+        mats = array("d")
+        lines = array("q")
         order = _StampGuard()
         for line, cols in _rows(path):
             if len(cols) != 13:
@@ -1139,15 +1142,21 @@ class KaistDataset(Dataset):
                 continue
             order.accept(stamp)
             stamps.append(stamp)
-            mats.append(vals)
+            mats.extend(vals)
             lines.append(line)
         if not stamps:
             self.warn(f"{GLOBAL_POSE_CSV} holds no valid pose: no ground truth")
             return None
-        T = np.array(mats, dtype=np.float64).reshape(-1, 3, 4)
+        T = np.frombuffer(mats, dtype=np.float64).reshape(-1, 3, 4).copy()
+        del mats
         M = T[:, :, :3]
-        R = _project_to_so3(M)
-        bad = (np.linalg.det(M) <= 0) | (np.max(np.abs(M - R), axis=(1, 2)) > 1e-2)
+        R = np.empty_like(M)
+        bad = np.zeros(len(M), dtype=bool)
+        for a in range(0, len(M), 20000):   # in blocks: the SVD's temporaries stay small
+            Ma = M[a:a + 20000]
+            R[a:a + 20000] = Ra = _project_to_so3(Ma)
+            bad[a:a + 20000] = (np.linalg.det(Ma) <= 0) | (
+                np.max(np.abs(Ma - Ra), axis=(1, 2)) > 1e-2)
         for i in np.flatnonzero(bad):
             self._skip("global_pose: not a rotation matrix",
                        f"the 3x3 block {M[i].round(6).tolist()} is not a rotation", f,
@@ -1156,7 +1165,7 @@ class KaistDataset(Dataset):
         if not np.any(keep):
             self.warn(f"{GLOBAL_POSE_CSV} holds no valid pose: no ground truth")
             return None
-        return Trajectory(stamps_ns=np.array(stamps, dtype=np.int64)[keep],
+        return Trajectory(stamps_ns=np.frombuffer(stamps, dtype=np.int64)[keep].copy(),
                           p_A_B=T[keep, :, 3], q_A_B=rotmat_to_quat_wxyz(R[keep]),
                           parent="UTM", child="O")
 
