@@ -10,7 +10,8 @@ city-s1, city-s2        2.5    street grid, KAIST-like GPS (Gauss-Markov bias + 
 city-slip-s3            2.5    the same, plus wheel-slip bursts (2 per km)
 outage-s1               4      GPS outages of 20, 45 and 75 s (paper Fig. 6)
 noisy-gps-s1            5      a poor receiver (GPS ATE about 20 m, like urban36)
-long-s1                 11     the length of the long KAIST sequences (urban28/31/37-39)
+city-s4                 2.5    street grid, KAIST-like GPS (a fourth seed)
+long-s1                 11     the long KAIST sequences (urban28/31/37-39); --with-long
 ======================  =====  ===========================================================
 
 Real rows (``../shared/data``, skipped when absent), converted by ``benchmarks/real/``:
@@ -48,8 +49,12 @@ SIMULATED: dict[str, tuple[str, int, list[str]]] = {
     "city-slip-s3": ("city", 3, ["slip"]),
     "outage-s1": ("outage", 1, []),
     "noisy-gps-s1": ("noisy-gps", 1, []),
+    "city-s4": ("city", 4, []),
     "long-s1": ("long", 1, []),
 }
+# long-s1 (11 km, 40 % of the suite's data) only with --with-long: on this 2-core machine the
+# whole suite with it takes ~1.5 h; the 12 km memory run is benchmarks/long_run/.
+DEFAULT = [k for k in SIMULATED if k != "long-s1"]
 
 
 def _run(cmd: list[str], **kw) -> None:
@@ -65,7 +70,7 @@ def _gpsvwo() -> str:
 def simulate(work: Path, only: list[str] | None, duration_s: float | None) -> list[Path]:
     out = []
     for sid, (scenario, seed, extra) in SIMULATED.items():
-        if only and sid not in only:
+        if sid not in (only or DEFAULT):
             continue
         folder = work / "sequences" / sid
         if not (folder / "simulation" / "truth.yaml").exists():
@@ -123,12 +128,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", help="simulated sequence ids to keep")
     ap.add_argument("--duration-s", type=float, help="shorten every simulated drive (smoke)")
     ap.add_argument("--no-real", action="store_true")
+    ap.add_argument("--with-long", action="store_true", help="add the 11 km long-s1 drive")
     ap.add_argument("--backends", default="msckf,smoother")
     ap.add_argument("--results", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     t0 = time.time()
     args.work.mkdir(parents=True, exist_ok=True)
-    datasets = [f"{p}:sim" for p in simulate(args.work, args.only, args.duration_s)]
+    only = args.only or (list(SIMULATED) if args.with_long else None)
+    datasets = [f"{p}:sim" for p in simulate(args.work, only, args.duration_s)]
     if not args.no_real:
         datasets += real_rows(args.work)
     bench = args.work / "bench"
