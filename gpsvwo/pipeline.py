@@ -676,7 +676,7 @@ class Estimator:
             from gpsvwo.evaluation.metrics import ate
 
             try:
-                a = ate(traj, gt_E, "se3")
+                a, m["ate_alignment"] = _ate_se3(traj, gt_E)
                 m["ate_rmse_m"] = a.rmse
                 m["ate_matched"] = a.matched
                 m["ate_rmse_unaligned_m"] = ate(traj, gt_E, "none").rmse
@@ -702,7 +702,6 @@ def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any,
 
     Only the fixes inside ``span_ns`` (the processed part of the data) count.
     """
-    from gpsvwo.evaluation.metrics import ate
     from gpsvwo.geodesy import LocalFrame
 
     if origin is None:
@@ -727,9 +726,23 @@ def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any,
     est = Trajectory(s[keep], np.asarray(pts)[keep], np.tile([1.0, 0, 0, 0], (int(keep.sum()), 1)),
                      "E", "G")
     try:
-        return float(ate(est, gt_G, "se3").rmse)
+        return float(_ate_se3(est, gt_G)[0].rmse)
     except GpsvwoError:
         return None
+
+
+def _ate_se3(est: Trajectory, gt: Trajectory) -> tuple[Any, str]:
+    """SE(3)-aligned ATE; 4-DoF when the reference is collinear (a straight drive leaves
+    the rotation about the line unobservable, and E is gravity-aligned), with the mode used."""
+    from gpsvwo.alignment import COLLINEAR_RTOL
+    from gpsvwo.evaluation.metrics import ate
+
+    p = np.asarray(gt.p_A_B, dtype=np.float64)
+    if len(p) >= 3:
+        sig = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+        if sig[0] > 0 and sig[1] <= COLLINEAR_RTOL * sig[0] * 10.0:
+            return ate(est, gt, "4dof"), "4dof"
+    return ate(est, gt, "se3"), "se3"
 
 
 def _trajectory(poses: list[tuple[int, F64]]) -> Trajectory:

@@ -161,7 +161,8 @@ def format_summary(metrics: dict[str, Any], out: Path,
                      "stayed in V and were not written): too few fixes or too little travel")
     if "ate_rmse_m" in metrics:
         lines.append(
-            f"  ATE (SE3-aligned) {f('ate_rmse_m', ' m')}   unaligned "
+            f"  ATE ({str(metrics.get('ate_alignment') or 'se3').upper()}-aligned) "
+            f"{f('ate_rmse_m', ' m')}   unaligned "
             f"{f('ate_rmse_unaligned_m', ' m')}   GPS ATE {f('gps_ate_rmse_m', ' m')}")
     if "final_yaw_error_deg" in metrics:
         lines.append(f"  final yaw error {f('final_yaw_error_deg', ' deg', '.3f')}"

@@ -247,6 +247,17 @@ def _write_csv_rows(path: Path, fmt: str, cols: list[Any], chunk: int = 50_000) 
             fh.write((fmt * (b - a)) % tuple(flat))
 
 
+def _aligned_rmse(src: Any, dst: Any) -> float:
+    """SE(3)-aligned RMSE of ``src`` against ``dst``; 4-DoF when ``dst`` is collinear (a
+    straight drive: the rotation about the line is unobservable, E is gravity-aligned)."""
+    from gpsvwo.alignment import align_4dof, align_se3
+    from gpsvwo.errors import AlignmentError
+    try:
+        return float(align_se3(src, dst).rmse_m)
+    except AlignmentError:
+        return float(align_4dof(src, dst).rmse_m)
+
+
 def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
              force: bool = False, progress: Progress | None = None) -> SimulationReport:
     """Simulate one drive and write it as a KAIST-format folder (see the module docstring).
@@ -269,7 +280,6 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
         ConfigError: the drive cannot be built from ``config``.
     """
     from gpsvwo import __version__
-    from gpsvwo.alignment import align_se3
     from gpsvwo.datasets.kaist_writer import KaistWriter
     from gpsvwo.geodesy import GeodeticPoint, LocalFrame, geodetic_to_utm
     from gpsvwo.simulation import sensors as sn
@@ -418,13 +428,13 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
     cols += [v_O[:, i] for i in range(3)] + [w_O[:, i] for i in range(3)]
     _write_csv_rows(side / "ground_truth.csv", "%d" + ",%.17g" * 13 + "\n", cols)
 
-    gps_ate = (align_se3(gps.p_E_G, gps.p_E_O_true).rmse_m if gps.stamps_ns.size >= 3
+    gps_ate = (_aligned_rmse(gps.p_E_G, gps.p_E_O_true) if gps.stamps_ns.size >= 3
                else float("nan"))
     vrs_ate = float("nan")
     if vrs is not None and vrs.stamps_ns.size >= 3:
         R_v, p_v = traj.pose(vrs.stamps_ns * 1e-9)
         p_v_G = p_v + R_v @ np.asarray(config.gps.lever_arm_m, dtype=np.float64)
-        vrs_ate = align_se3(vrs.p_E_G, p_v_G).rmse_m
+        vrs_ate = _aligned_rmse(vrs.p_E_G, p_v_G)
     counts = {"encoder": int(enc.stamps_ns.size), "ground_truth": int(enc.stamps_ns.size),
               "gps": int(gps.stamps_ns.size),
               "vrs_gps": int(vrs.stamps_ns.size) if vrs is not None else 0,
