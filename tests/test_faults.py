@@ -73,14 +73,15 @@ def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
     ref_folder = inject.copy_sequence(drive, tmp_path / "gap")
     inject.gps_outage(ref_folder, start_s=100.0, duration_s=10.0)
     f, ref = _run(folder, backend, 125.0), _run(ref_folder, backend, 125.0)
-    # the 50 jumped fixes are rejected by the chi-square gate ...
-    rejected = f["metrics"]["gps_fixes_rejected"] - ref["metrics"]["gps_fixes_rejected"]
-    assert rejected >= 45, (f["metrics"], ref["metrics"])
-    # ... and move the estimate by no more than a few metres from where it is without them
+    # the jump moves the estimate by no more than a few metres from where it is without
+    # those fixes ...
     common, i, j = np.intersect1d(f["t_ns"], ref["t_ns"], return_indices=True)
     assert len(common) > 0.95 * len(ref["t_ns"])
     shift = np.linalg.norm(f["p"][i] - ref["p"][j], axis=1)
     assert shift.max() < 3.0, f"moved by {shift.max():.1f} m at t = {f['t'][i][shift.argmax()]:.1f}"
+    # ... because the chi-square gate rejects the 50 jumped fixes
+    rejected = f["metrics"]["gps_fixes_rejected"] - ref["metrics"]["gps_fixes_rejected"]
+    assert rejected >= 45, (f["metrics"], ref["metrics"])
     assert f["err"].max() < 15.0
     assert f["t"][-1] >= 123.0
 
