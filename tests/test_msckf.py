@@ -751,3 +751,37 @@ def test_gps_events_before_a_keyframe_and_unplaceable_are_counted(city):
     assert be.diagnostics()["gps_unplaceable"] == 1
     with pytest.raises(TypeError):
         be.process("not an event")  # type: ignore[arg-type]
+
+
+def test_a_numerical_failure_in_an_update_is_skipped_and_counted(city, monkeypatch):
+    """A visual or GPS update whose innovation covariance cannot be factored leaves the
+    state untouched; the filter counts it and keeps running (no exception escapes)."""
+    import backends.msckf.filter as flt
+    from gpsvwo.errors import NumericalError
+
+    calls = {"n": 0}
+    real_visual = flt.visual_update
+
+    def flaky_visual(*a, **k):
+        calls["n"] += 1
+        if calls["n"] % 3 == 0:
+            raise NumericalError("innovation covariance is not positive definite (test)")
+        return real_visual(*a, **k)
+
+    real_iter = flt.helper.iterated_update
+
+    def flaky_iter(*a, **k):
+        calls["n"] += 1
+        if calls["n"] % 5 == 0:
+            raise NumericalError("innovation covariance is not positive definite (test)")
+        return real_iter(*a, **k)
+
+    monkeypatch.setattr(flt, "visual_update", flaky_visual)
+    monkeypatch.setattr(flt.helper, "iterated_update", flaky_iter)
+    cfg = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px, gps_bias=False)
+    be, ests = run_estimates(city, cfg, truth=False)
+    d = be.diagnostics()
+    assert d["visual_numerical_skipped"] > 0 and d["gps_numerical_skipped"] > 0
+    assert len(ests) > 0.9 * len(city.kf_stamps)
+    a, _ = ate(city, ests)
+    assert np.isfinite(a) and a < 5.0

@@ -35,7 +35,7 @@ from backends.msckf.state import (
 )
 from backends.msckf.visual import FeatureStore, focal_length, visual_update
 from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
-from gpsvwo.errors import AlignmentError, ConfigError, GeometryError
+from gpsvwo.errors import AlignmentError, ConfigError, GeometryError, NumericalError
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.geometry import check_rotation, so3_exp, ypr_from_rot
 from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
@@ -233,6 +233,8 @@ class MsckfBackend:
             "gps_bias_sigma_m": (np.sqrt(np.diag(st.cov([GPS_BIAS]))).tolist()
                                  if st is not None and st.has(GPS_BIAS) else None),
             "gps_reject_streak_max": c["gps_reject_streak_max"],
+            "visual_numerical_skipped": c["visual_numerical_skipped"],
+            "gps_numerical_skipped": c["gps_numerical_skipped"],
             "recoveries": len(self._recoveries),
             "recovery_events": list(self._recoveries),
             "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
@@ -312,12 +314,21 @@ class MsckfBackend:
             lost = {int(t) for t in ev.lost_track_ids.tolist() if int(t) in self._store}
             lost |= self._store.not_seen_at(stamp)
             cand = lost | self._store.seen_at(marg)
+            res = None
             if cand:
                 tv = time.perf_counter()
                 ordered = sorted(cand, key=lambda t: -self._store.length(t))
-                res = visual_update(st, self._store, ordered, self._R_O_C, self._p_O_C,
-                                    self._focal, cfg)
+                try:
+                    res = visual_update(st, self._store, ordered, self._R_O_C, self._p_O_C,
+                                        self._focal, cfg)
+                except NumericalError as e:
+                    # the update did not touch the state (S is factored and P checked
+                    # before anything is written): skip it, count it, go on
+                    self._c["visual_numerical_skipped"] += 1
+                    _log.warning("visual update at %.3f s skipped: %s", stamp * 1e-9, e)
+                    res = None
                 self._t_vis.append(1e3 * (time.perf_counter() - tv))
+            if cand and res is not None:
                 self._c["features_candidates"] += res.candidates
                 self._c["features_used"] += res.used
                 self._rej.update(res.rejected)
@@ -447,8 +458,14 @@ class MsckfBackend:
 
         # nonlinear regime: iterated EKF; otherwise one EKF step
         iters = cfg.gps_iterations if nonlinear else 1
-        out = helper.iterated_update(st, names, model, R_gps, gate, iters, 1e-9,
-                                     cfg.joseph_form, cfg.psd_tolerance)
+        try:
+            out = helper.iterated_update(st, names, model, R_gps, gate, iters, 1e-9,
+                                         cfg.joseph_form, cfg.psd_tolerance)
+        except NumericalError as e:
+            # nothing was written to the state: count the fix as skipped and go on
+            self._c["gps_numerical_skipped"] += 1
+            _log.warning("GPS update at %.3f s skipped: %s", fix.stamp_ns * 1e-9, e)
+            return
         if out.accepted:
             self._c["gps_used"] += 1
             self._gps_nis.append(out.chi2)

@@ -58,6 +58,9 @@ ANGLES = ("yaw", "pitch", "roll")
 RANGES = {"yaw": 170.0, "pitch": 80.0, "roll": 80.0}
 
 
+GPS_BIAS = False
+
+
 def prepare(drive: str, work: Path, duration_s: float, seed: int) -> tuple[Path, dict, bool]:
     """The data set folder, a description, and whether the camera is used."""
     if drive == "sim":
@@ -90,7 +93,9 @@ def prepare(drive: str, work: Path, duration_s: float, seed: int) -> tuple[Path,
 def one_run(folder: Path, camera: bool, extrinsic: str, errors: dict[str, float]) -> dict:
     kw = {f"init_{a}_error_deg": v for a, v in errors.items()}
     t0 = time.perf_counter()
-    res = run(folder, use_camera=camera, extrinsic=extrinsic, **kw)
+    # the paper's Sec. V-A GPS is white with an honest covariance: the GPS bias state is off
+    # (GPS_BIAS; --gps-bias turns it on to show what it does to a large initial error)
+    res = run(folder, use_camera=camera, extrinsic=extrinsic, gps_bias=GPS_BIAS, **kw)
     wall = time.perf_counter() - t0
     init = res.diagnostics["backend"]["init"]
     true = np.array([init["yaw_deg"], init["pitch_deg"], init["roll_deg"]]) - np.array(
@@ -230,8 +235,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="drive length, s (default 120 for sim, 600 for plaza1)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--n", type=int, default=9, help="initial errors per angle")
+    ap.add_argument("--gps-bias", action="store_true",
+                    help="keep the MSCKF's GPS bias state on (default off: the GPS is white)")
     ap.add_argument("--work", type=Path, default=DEFAULT_WORK)
     args = ap.parse_args(argv)
+    global GPS_BIAS
+    GPS_BIAS = bool(args.gps_bias)
     drives = ("sim", "plaza1") if args.drive == "both" else (args.drive,)
     for d in drives:
         dur = args.duration_s or (120.0 if d == "sim" else 600.0)
