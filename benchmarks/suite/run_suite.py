@@ -130,28 +130,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--with-long", action="store_true", help="add the 11 km long-s1 drive")
     ap.add_argument("--backends", default="msckf,smoother")
+    ap.add_argument("--real-max-seconds", type=float, default=300.0,
+                    help="the real rows run as a second bench on their first S seconds "
+                         "(0: whole; the smoother needs ~0.4 CPU s per data second on the "
+                         "camera-less Plaza1 and Husky, docs/smoother.md)")
     ap.add_argument("--results", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     t0 = time.time()
     args.work.mkdir(parents=True, exist_ok=True)
     only = args.only or (list(SIMULATED) if args.with_long else None)
     datasets = [f"{p}:sim" for p in simulate(args.work, only, args.duration_s)]
-    if not args.no_real:
-        datasets += real_rows(args.work)
-    bench = args.work / "bench"
+    real = [] if args.no_real else real_rows(args.work)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    _run([_gpsvwo(), "bench", "--datasets", *datasets, "--backends", args.backends,
-          "--executor", args.executor, "--jobs", args.jobs, "--out", bench, "--force",
-          "--no-progress"], env=env)
     args.results.mkdir(parents=True, exist_ok=True)
-    shutil.copy(bench / "table.md", args.results / "table.md")
-    res = json.loads((bench / "results.json").read_text())
-    res["suite"] = {"command": "python benchmarks/suite/run_suite.py " + " ".join(
-        argv if argv is not None else sys.argv[1:]), "world": WORLD.read_text(),
-        "wall_s": round(time.time() - t0, 1)}
-    (args.results / "results.json").write_text(json.dumps(res, indent=1) + "\n")
-    for png in sorted((bench / "plots").glob("*.png")):
-        quantize(png, args.results / png.name)
+    for name, sets, extra in (("_real", real, ["--max-seconds", args.real_max_seconds]
+                               if args.real_max_seconds else []),
+                              ("", datasets, [])):
+        if not sets:
+            continue
+        bench = args.work / f"bench{name}"
+        _run([_gpsvwo(), "bench", "--datasets", *sets, "--backends", args.backends,
+              "--executor", args.executor, "--jobs", args.jobs, "--out", bench, "--force",
+              "--no-progress", *extra], env=env)
+        shutil.copy(bench / "table.md", args.results / f"table{name}.md")
+        res = json.loads((bench / "results.json").read_text())
+        res["suite"] = {"command": "python benchmarks/suite/run_suite.py " + " ".join(
+            argv if argv is not None else sys.argv[1:]), "world": WORLD.read_text(),
+            "bench_args": [str(x) for x in extra], "wall_s": round(time.time() - t0, 1)}
+        (args.results / f"results{name}.json").write_text(json.dumps(res, indent=1) + "\n")
+        for png in sorted((bench / "plots").glob("*.png")):
+            quantize(png, args.results / png.name)
     print(f"wrote {args.results} ({time.time() - t0:.0f} s)")
     return 0
 
