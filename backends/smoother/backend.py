@@ -219,6 +219,12 @@ class SmootherBackend:
             self._gate = float(chi2.ppf(cfg.gps_chi2_prob, 3))
         else:
             self._gate = math.inf
+        if cfg.gps_nonlinear_chi2_prob < 1.0:
+            from scipy.stats import chi2
+
+            self._gate_nonlinear = float(chi2.ppf(cfg.gps_nonlinear_chi2_prob, 3))
+        else:
+            self._gate_nonlinear = math.inf
         self._smoother: Any = self._new_smoother()
         self._t0_ns: int | None = None
         self._alive: dict[int, int] = {}          # stamp_ns -> pose key, in the smoother
@@ -1022,7 +1028,7 @@ class SmootherBackend:
             s_gps = float(np.sqrt(np.min(np.linalg.eigvalsh(R_gps))))
             if 0.5 * (3.0 * s_y) ** 2 * float(np.linalg.norm(g.p_V_G[:2])) > (
                     cfg.gps_gate_nonlinearity * s_gps):
-                gate = math.inf
+                gate = self._gate_nonlinear
                 self._c["gps_ungated"] += 1
             if cfg.gps_second_order:
                 noise = noise + yaw_second_order_cov(ext.R_E_V, g.p_V_G, s_y)

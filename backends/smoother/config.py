@@ -77,8 +77,14 @@ class SmootherConfig:
         gps_robust_k: its threshold, in sigmas of the whitened residual.
         gps_chi2_prob: chi² gate probability at insertion (3 dof), against the cached joint
             marginal of the pose and the yaw; a rejected fix is not added. 1.0 disables it.
-        gps_gate_nonlinearity: the gate is suspended while the yaw's second-order term at
-            3 sigma, ``½ (3 σ_yaw)² |p_V_G|``, exceeds this many GPS sigmas (as the MSCKF).
+        gps_gate_nonlinearity: the loose gate ``gps_nonlinear_chi2_prob`` is used while the
+            yaw's second-order term at 3 sigma, ``½ (3 σ_yaw)² |p_V_G|``, exceeds this many
+            GPS sigmas (as the MSCKF).
+        gps_nonlinear_chi2_prob: gate probability in that nonlinear regime (as the MSCKF's).
+            The chi² uses ``S`` with the yaw's second-order term, so a large-yaw-error start
+            still converges while a jump of tens or hundreds of metres is rejected. 1
+            suspends the gate there (the behaviour before; a 200 m jump then got in and sent
+            a wheel+GPS run 173 km away).
         gps_second_order: add the covariance of the yaw's second-order term at insertion to
             the GPS noise (``factors.yaw_second_order_cov``) while the yaw is uncertain.
         gps_degraded_after_s: status DEGRADED after this long without an accepted fix, s.
@@ -157,6 +163,7 @@ class SmootherConfig:
     gps_robust_k: float = 2.5
     gps_chi2_prob: float = 0.95
     gps_gate_nonlinearity: float = 1.0
+    gps_nonlinear_chi2_prob: float = 0.9999
     gps_second_order: bool = True
     gps_degraded_after_s: float = 10.0
     gps_bias: bool = True
@@ -230,6 +237,8 @@ class SmootherConfig:
         _check(len(self.gps_sigma_m) == 3 and all(math.isfinite(s) and s > 0
                                                   for s in self.gps_sigma_m),
                "gps_sigma_m", f"must be three finite values > 0, got {self.gps_sigma_m}")
+        _check(0.0 < self.gps_nonlinear_chi2_prob <= 1.0, "gps_nonlinear_chi2_prob",
+               f"must be in (0, 1], got {self.gps_nonlinear_chi2_prob}")
         _check(0.0 < self.gps_chi2_prob <= 1.0, "gps_chi2_prob",
                f"must be in (0, 1], got {self.gps_chi2_prob}")
         _check(self.init_min_fixes >= 3, "init_min_fixes",
