@@ -552,13 +552,27 @@ def run_variant(job: _RunJob) -> dict[str, Any]:
             if "ate_rmse_m" not in res.metrics:
                 why = res.metrics.get("ate_error") or ("no ground truth" if res.metrics.get(
                     "poses", 0) >= 3 else "fewer than 3 poses estimated")
-                rec.update(status="failed", error=f"no ATE: {why}")
+                if why == "no ground truth":
+                    # the run finished; a recording without ground truth has no ATE
+                    rec.update(status=NO_TRUTH, error=None)
+                else:
+                    rec.update(status="failed", error=f"no ATE: {why}")
     except Exception as e:  # noqa: BLE001 - every failure becomes a table entry
         rec.update(status="failed", error=_error_text(e))
         _write_error(out, e)
     rec["warnings"] = warnings
     rec["wall_s"] = time.perf_counter() - t0
     return _jsonable(rec)
+
+
+NO_TRUTH = "no_truth"
+"""Status of a run that finished on a recording without ground truth (no ATE)."""
+
+
+def _finished(r: Mapping[str, Any]) -> bool:
+    """Whether a run record finished (with an ATE, or without ground truth)."""
+    return r.get("status") in ("ok", NO_TRUTH) or (
+        r.get("status") == "failed" and r.get("error") == "no ATE: no ground truth")
 
 
 def _write_error(out: Path, e: BaseException) -> None:
@@ -1070,7 +1084,9 @@ def _goal_rows(ix: _Index) -> tuple[list[Mapping[str, Any]], str]:
     sim = [s for s in ix.sequences if not s.get("real")]
     if sim:
         return sim, f"{len(sim)} simulated sequence{'s' if len(sim) != 1 else ''}"
-    return ix.sequences, f"{len(ix.sequences)} sequence{'s' if len(ix.sequences) != 1 else ''}"
+    # real rows: those without ground truth cannot count for or against an ATE goal
+    rows = [s for s in ix.sequences if s.get("gps_ate_error") != "no ground truth"]
+    return rows, f"{len(rows)} sequence{'s' if len(rows) != 1 else ''} with ground truth"
 
 
 def evaluate_goals(results: Mapping[str, Any]) -> list[GoalCheck]:
@@ -1191,6 +1207,9 @@ def build_table(results: Mapping[str, Any]) -> str:
         r = ix.run(sid, b, v)
         if r is None:
             return "–", None
+        if r.get("status") != "ok" and _finished(r):
+            k = notes.setdefault("finished; no ground truth, so no ATE", len(notes) + 1)
+            return f"n/a [{k}]", None
         if r.get("status") != "ok":
             k = notes.setdefault(str(r.get("error") or "failed"), len(notes) + 1)
             return f"× [{k}]", None
@@ -1200,7 +1219,7 @@ def build_table(results: Mapping[str, Any]) -> str:
     def metric(sid: str, b: str, key: str) -> float | None:
         for v in ("gps-vwo", *reversed(VARIANTS)):
             r = ix.run(sid, b, v)
-            if r is not None and r.get("status") == "ok":
+            if r is not None and _finished(r):
                 return _num((r.get("metrics") or {}).get(key))
         return None
 
@@ -1280,7 +1299,8 @@ def build_table(results: Mapping[str, Any]) -> str:
     for b in gv_backends:
         if not ix.requested(b, "gps-vwo"):
             continue
-        pairs = [(ix.gps(s), ix.ate(str(s["id"]), b, "gps-vwo")) for s in ix.sequences]
+        pairs = [(ix.gps(s), ix.ate(str(s["id"]), b, "gps-vwo")) for s in ix.sequences
+                 if s.get("gps_ate_error") != "no ground truth"]
         both = _complete(pairs)
         failed = sum(1 for _, e in pairs if e is None)
         r_means = _ratio_of_means(pairs)
@@ -1309,7 +1329,7 @@ def build_table(results: Mapping[str, Any]) -> str:
     if notes:
         out.append("")
         for msg, k in notes.items():
-            out.append(f"[{k}] failed: {msg}")
+            out.append(f"[{k}] {msg}" if msg.startswith("finished") else f"[{k}] failed: {msg}")
     return "\n".join(out) + "\n"
 
 

@@ -258,3 +258,22 @@ def test_time_budget_stops_runs_and_says_so(tiny, tmp_path):
     (r,) = rep.results["runs"]
     assert r["status"] == "failed" and "time budget of 0.05 s ran out" in r["error"]
     assert "time budget" in rep.table
+
+
+def test_a_real_row_without_ground_truth_is_finished_not_failed():
+    res = _results([("urban25", 2.5, 7.09, {("msckf", "gps-vwo"): 2.09}, {"real": True}),
+                    ("husky", 0.0, None, {("msckf", "gps-vwo"): 1.0},
+                     {"real": True, "gps_ate_error": "no ground truth"})],
+                   backends=("msckf",), variants=("gps-vwo",))
+    res["runs"][-1].update(status="no_truth", error=None,
+                           metrics={"ms_per_frame_median": 3.0, "realtime_factor": 40.0})
+    table = build_table(res)
+    row = next(ln for ln in table.splitlines() if ln.startswith("| husky (real)"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    header = _header(table)
+    assert cells[header.index("GPS-VWO (msckf)")] == "n/a [1]"
+    assert cells[header.index("ms/frame (msckf)")] == "3.0"
+    assert "[1] finished; no ground truth, so no ATE" in table and "×" not in row
+    mean = {g.name.split(" ")[0]: g for g in evaluate_goals(res)}["mean"]
+    assert mean.status == "met" and "1 sequence with ground truth" in mean.detail
+    assert "failed" not in next(ln for ln in table.splitlines() if ln.startswith("Mean ratio"))
