@@ -36,18 +36,23 @@ def _cmd(out: Path, config: Path | None = None, *extra: str) -> list[str]:
 @pytest.fixture(scope="module")
 def flush_config(tmp_path_factory) -> Path:
     p = tmp_path_factory.mktemp("cfg") / "fast_flush.yaml"
-    p.write_text("run:\n  flush_every_s: 0.1\n")
+    # flushed often: after the alignment the rest of the sample takes only ~2 s of wall time,
+    # so the signal must go as soon as the first poses are on disk
+    p.write_text("run:\n  flush_every_s: 0.02\n")
     return p
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory, flush_config) -> np.ndarray:
-    """Poses of an uninterrupted run over the first 30 s (the same code path)."""
+    """Poses of an uninterrupted run over the first 75 s (the same code path). The sample's
+    robot stands still for ~45 s, so its GPS alignment (and the first pose in E) comes at
+    ~50-60 s; the reference must reach beyond it or it would hold no pose at all."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    r = subprocess.run(_cmd(out, flush_config, "--max-seconds", "30"), capture_output=True,
+    r = subprocess.run(_cmd(out, flush_config, "--max-seconds", "75"), capture_output=True,
                        text=True, timeout=300, env=ENV)
     assert r.returncode == 0, r.stderr
     t = read_tum(out / "trajectory.tum", strict=True)
+    assert len(t) > 20, "the reference holds too few poses to compare against"
     return np.column_stack([t.stamps_ns.astype(np.float64), t.p_A_B])
 
 
@@ -58,7 +63,7 @@ def _pose_lines(path: Path) -> int:
         return 0
 
 
-def _start_and_wait(out: Path, config: Path, min_poses: int = 15,
+def _start_and_wait(out: Path, config: Path, min_poses: int = 3,
                     timeout_s: float = 120) -> subprocess.Popen:
     proc = subprocess.Popen(_cmd(out, config), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=ENV)
@@ -80,7 +85,7 @@ def _check_partial(out: Path, reference: np.ndarray, at_least: int) -> int:
     # the poses written are those an uninterrupted run writes (compare on the common stamps)
     common, ia, ib = np.intersect1d(traj.stamps_ns.astype(np.float64), reference[:, 0],
                                     return_indices=True)
-    assert len(common) >= min(len(traj), len(reference)) - 1
+    assert len(common) >= min(len(traj), len(reference)) - 1 and len(common) >= 1
     np.testing.assert_allclose(traj.p_A_B[ia], reference[ib, 1:], atol=2e-6)
     return len(traj)
 
