@@ -283,4 +283,6 @@ def test_stream_of_a_simulated_drive_with_its_tracker_matches_the_batch_run(tmp_
     assert est.diagnostics()["backend"]["visual_updates"] == res.diagnostics["backend"][
         "visual_updates"]
     assert [e.stamp_ns for e in streamed] == [e.stamp_ns for e in batch]
-    np.testing.assert_allclose(streamed[-1].T_E_O, batch[-1].T_E_O, atol=1e-9)
+    # the same operations in the same order; a multi-threaded BLAS (a fresh CI venv) may
+    # still sum in another order: 1.5e-6 m was seen after 60 m, so 10 µm is the bound
+    np.testing.assert_allclose(streamed[-1].T_E_O, batch[-1].T_E_O, atol=1e-5)
