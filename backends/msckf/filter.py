@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from backends.base import register
 from backends.common.gps_init import AlignmentDeferred, GpsAligner, GpsAlignment
+from backends.common.truth import checked_initial_extrinsic
 from backends.msckf import helper
 from backends.msckf.config import MsckfConfig
 from backends.msckf.models import (
@@ -35,9 +36,9 @@ from backends.msckf.state import (
 )
 from backends.msckf.visual import FeatureStore, focal_length, visual_update
 from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
-from gpsvwo.errors import AlignmentError, ConfigError, GeometryError, NumericalError
+from gpsvwo.errors import AlignmentError, ConfigError, NumericalError
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
-from gpsvwo.geometry import check_rotation, so3_exp, ypr_from_rot
+from gpsvwo.geometry import so3_exp, ypr_from_rot
 from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
 
 F64 = NDArray[np.float64]
@@ -132,22 +133,8 @@ class MsckfBackend:
         if not isinstance(cfg, MsckfConfig):
             raise ConfigError(f"msckf: config must be a MsckfConfig, got {type(cfg).__name__}")
         self.calibration = calibration
-        self._truth: tuple[F64, F64] | None = None
-        if cfg.perturbed_start:
-            if initial_extrinsic is None:
-                raise ConfigError(
-                    "msckf: init_yaw/pitch/roll_error_deg start the extrinsic from the true "
-                    "R_E_V, p_E_V (paper Sec. V-A), which needs ground truth: pass "
-                    "initial_extrinsic=(R_E_V, p_E_V)")
-            try:
-                R = check_rotation(np.asarray(initial_extrinsic[0], dtype=np.float64), "R_E_V")
-                p = np.asarray(initial_extrinsic[1], dtype=np.float64)
-            except (GeometryError, ValueError, TypeError, IndexError) as exc:
-                raise ConfigError(f"msckf: bad initial_extrinsic: {exc}") from exc
-            if p.shape != (3,) or not np.all(np.isfinite(p)):
-                raise ConfigError(f"msckf: initial_extrinsic p_E_V must be a finite (3,), "
-                                  f"got shape {p.shape}")
-            self._truth = (R, p)
+        self._truth = checked_initial_extrinsic("msckf", cfg.perturbed_start,
+                                                initial_extrinsic)
         cam = calibration.camera
         self._camera_on = (cam is not None and calibration.R_O_C is not None
                            and calibration.p_O_C is not None)

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backends.common.gps_init import GpsAligner, GpsAlignment
+from backends.common.truth import checked_initial_extrinsic
 from backends.smoother.config import SmootherConfig
 from backends.smoother.factors import (
     antenna_in_keyframe,
@@ -34,9 +35,9 @@ from backends.smoother.factors import (
     yaw_sigma_of_rotation_cov,
 )
 from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
-from gpsvwo.errors import AlignmentError, ConfigError, GeometryError
+from gpsvwo.errors import AlignmentError, ConfigError
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
-from gpsvwo.geometry import check_rotation, rot_from_ypr, ypr_from_rot
+from gpsvwo.geometry import rot_from_ypr, ypr_from_rot
 from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
 
 F64 = NDArray[np.float64]
@@ -163,22 +164,8 @@ class SmootherBackend:
             raise ConfigError(
                 f"smoother: config must be a SmootherConfig, got {type(cfg).__name__}")
         self.calibration = calibration
-        self._truth: tuple[F64, F64] | None = None
-        if cfg.perturbed_start:
-            if initial_extrinsic is None:
-                raise ConfigError(
-                    "smoother: init_yaw/pitch/roll_error_deg start the extrinsic from the "
-                    "true R_E_V, p_E_V (paper Sec. V-A), which needs ground truth: pass "
-                    "initial_extrinsic=(R_E_V, p_E_V)")
-            try:
-                R = check_rotation(np.asarray(initial_extrinsic[0], dtype=np.float64), "R_E_V")
-                p = np.asarray(initial_extrinsic[1], dtype=np.float64)
-            except (GeometryError, ValueError, TypeError, IndexError) as exc:
-                raise ConfigError(f"smoother: bad initial_extrinsic: {exc}") from exc
-            if p.shape != (3,) or not np.all(np.isfinite(p)):
-                raise ConfigError(f"smoother: initial_extrinsic p_E_V must be a finite (3,), "
-                                  f"got shape {p.shape}")
-            self._truth = (R, p)
+        self._truth = checked_initial_extrinsic("smoother", cfg.perturbed_start,
+                                                initial_extrinsic)
         cam = calibration.camera
         self._camera_on = (cam is not None and calibration.R_O_C is not None
                            and calibration.p_O_C is not None)
