@@ -259,6 +259,7 @@ class GpsAligner:
             K = np.exp(-np.abs(t_s[:, None] - t_s[None, :]) / tau)
             c_end = np.exp(-np.abs(t_end_s - t_s) / tau)
             cross = np.zeros((k, 3))
+            assert sb_end is not None            # a bias model and at least one fix
             for a in range(3):
                 sb = np.full(n, float(self.bias_sigma_m[a]))
                 if self.bias_cap_by_fix:

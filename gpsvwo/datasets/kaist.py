@@ -1151,17 +1151,17 @@ class KaistDataset(Dataset):
         del mats
         M = T[:, :, :3]
         R = np.empty_like(M)
-        bad = np.zeros(len(M), dtype=bool)
+        not_rot = np.zeros(len(M), dtype=bool)
         for a in range(0, len(M), 20000):   # in blocks: the SVD's temporaries stay small
             Ma = M[a:a + 20000]
             R[a:a + 20000] = Ra = _project_to_so3(Ma)
-            bad[a:a + 20000] = (np.linalg.det(Ma) <= 0) | (
+            not_rot[a:a + 20000] = (np.linalg.det(Ma) <= 0) | (
                 np.max(np.abs(Ma - Ra), axis=(1, 2)) > 1e-2)
-        for i in np.flatnonzero(bad):
+        for i in np.flatnonzero(not_rot):
             self._skip("global_pose: not a rotation matrix",
                        f"the 3x3 block {M[i].round(6).tolist()} is not a rotation", f,
                        lines[i])
-        keep = ~bad
+        keep = ~not_rot
         if not np.any(keep):
             self.warn(f"{GLOBAL_POSE_CSV} holds no valid pose: no ground truth")
             return None
