@@ -450,6 +450,31 @@ def retract(
     return R, alignment.t + x[3:6], scale
 
 
+def _inverse_information(info: FloatArray) -> FloatArray:
+    """``info⁻¹`` of an alignment's normal matrix by Cholesky, after Jacobi scaling (so
+    metres and radians compare fairly when judging its rank).
+
+    Raises:
+        AlignmentError: the scaled matrix is (numerically) singular.
+    """
+    info = 0.5 * (info + info.T)
+    dinv = 1.0 / np.sqrt(np.clip(np.diag(info), 1e-300, None))
+    info_n = info * np.outer(dinv, dinv)
+    ev = np.linalg.eigvalsh(info_n)
+    singular = AlignmentError(
+        "alignment normal matrix is singular: the geometry does not constrain every "
+        f"parameter (scaled eigenvalues {np.array2string(ev, precision=2)})"
+    )
+    if ev[0] <= _SINGULAR_RTOL * ev[-1]:
+        raise singular
+    try:
+        factor = cho_factor(info_n, lower=True)
+    except np.linalg.LinAlgError as exc:
+        raise singular from exc
+    return np.asarray(cho_solve(factor, np.eye(info.shape[0])) * np.outer(dinv, dinv),
+                      dtype=np.float64)
+
+
 def alignment_covariance(
     src: ArrayLike,
     dst: ArrayLike,
@@ -494,22 +519,7 @@ def alignment_covariance(
     _, H = alignment_residuals(s, d, alignment.R, alignment.t, alignment.scale, m)
     Hw = H / sig[None, :, None]
     info = np.einsum("nij,nik->jk", Hw, Hw)
-    info = 0.5 * (info + info.T)
-    # Jacobi-scale before judging rank, so metres and radians compare fairly
-    dinv = 1.0 / np.sqrt(np.clip(np.diag(info), 1e-300, None))
-    info_n = info * np.outer(dinv, dinv)
-    ev = np.linalg.eigvalsh(info_n)
-    singular = AlignmentError(
-        "alignment normal matrix is singular: the geometry does not constrain every "
-        f"parameter (scaled eigenvalues {np.array2string(ev, precision=2)})"
-    )
-    if ev[0] <= _SINGULAR_RTOL * ev[-1]:
-        raise singular
-    try:
-        factor = cho_factor(info_n, lower=True)
-    except np.linalg.LinAlgError as exc:
-        raise singular from exc
-    P = cho_solve(factor, np.eye(info.shape[0])) * np.outer(dinv, dinv)
+    P = _inverse_information(info)
     return 0.5 * (P + P.T)
 
 
@@ -549,21 +559,7 @@ def alignment_gain(
     w = _check_weights(weights, s.shape[0])
     r, H = alignment_residuals(s, d, alignment.R, alignment.t, alignment.scale, m)
     info = np.einsum("n,nij,nik->jk", w, H, H)
-    info = 0.5 * (info + info.T)
-    dinv = 1.0 / np.sqrt(np.clip(np.diag(info), 1e-300, None))
-    info_n = info * np.outer(dinv, dinv)
-    ev = np.linalg.eigvalsh(info_n)
-    singular = AlignmentError(
-        "alignment normal matrix is singular: the geometry does not constrain every "
-        f"parameter (scaled eigenvalues {np.array2string(ev, precision=2)})"
-    )
-    if ev[0] <= _SINGULAR_RTOL * ev[-1]:
-        raise singular
-    try:
-        factor = cho_factor(info_n, lower=True)
-    except np.linalg.LinAlgError as exc:
-        raise singular from exc
-    Ninv = cho_solve(factor, np.eye(info.shape[0])) * np.outer(dinv, dinv)
+    Ninv = _inverse_information(info)
     # r_i(x_hat) = e_i - H_i delta, and the optimum has sum_i w_i H_i^T r_i = 0
     L = np.einsum("jk,n,nik->nji", Ninv, w, H)
     return L, r
