@@ -222,7 +222,10 @@ BIASED = SynthConfig(duration_s=90.0, seed=21, landmarks_per_m=0.5)
 
 def test_bias_model_stops_the_smoother_following_a_biased_gps():
     drive, st, b_true = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3)
-    cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0)
+    # the receiver here under-reports its error (white-noise sigma, 4.5 m bias): the cap by the
+    # reported sigma would hide the bias, so it is off (the cap's own test is below)
+    cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0,
+                         gps_bias_cap_by_fix=False)
     on, e_on, b_on = run_logged(drive, cfg)
     off, e_off, _ = run_logged(drive, replace(cfg, gps_bias_tau_s=0.0))
     raw_on, al_on = ate_E(drive, e_on)
@@ -318,3 +321,29 @@ def test_blow_up_is_undone():
     assert len(ests) == len(e_ref)
     assert all(np.all(np.isfinite(e.T_E_O)) for e in ests)
     assert ate_E(drive, ests)[0] < 1.5 * ate_E(drive, e_ref)[0] + 0.3
+
+
+def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
+    """White fixes reported honestly: the bias (and the alignment's yaw sigma) stay at their level.
+
+    Without the cap a 5 m bias prior on 1 m fixes makes the initial yaw sigma several times
+    larger, and the smoother then holds its GPS keyframes as "not converged" for the whole
+    drive (20-40x slower on camera-less real data).
+    """
+    drive = make_drive(SynthConfig(duration_s=40.0, seed=22, landmarks_per_m=0.5))
+    sig_fix = max(float(np.sqrt(np.max(np.diag(ev.fix.covariance_enu)))) for ev in drive.events
+                  if isinstance(ev, GpsEvent))
+    runs = {}
+    for cap in (True, False):
+        cfg = SmootherConfig(gps_bias_cap_by_fix=cap)
+        be = SmootherBackend(drive.calibration, cfg, origin=drive.origin)
+        for ev in drive.events:
+            be.process(ev)
+        d = be.diagnostics()
+        assert d["gps_used"] > 50 and not d["failures"]
+        runs[cap] = (d["init"]["sigma_deg"][2], max(d["gps_bias"]["final_sigma_m"]))
+    (yaw_cap, b_cap), (yaw_free, b_free) = runs[True], runs[False]
+    print(f"fix sigma {sig_fix:.2f} m; capped: yaw {yaw_cap:.2f} deg, bias {b_cap:.2f} m; "
+          f"free: yaw {yaw_free:.2f} deg, bias {b_free:.2f} m")
+    assert b_cap <= sig_fix + 1e-9 < b_free
+    assert yaw_cap < 0.5 * yaw_free

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import logging
 import math
 import time
@@ -193,13 +192,14 @@ class SmootherBackend:
             self._pixel_noise = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma_px)
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._frame = LocalFrame(origin) if origin is not None else None
-        kw: dict[str, Any] = {}
-        if cfg.models_gps_bias and "bias_sigma_m" in inspect.signature(GpsAligner).parameters:
-            # the shared initializer's covariance with the same GM bias (as the MSCKF)
-            kw = {"bias_sigma_m": cfg.gps_bias_sigma, "bias_tau_s": cfg.gps_bias_tau_s}
+        # the shared initializer's covariance with the same GM bias as the MSCKF's
+        bias_on = cfg.models_gps_bias
         self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
                                    cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
-                                   cfg.init_tilt_sigma_deg, **kw)
+                                   cfg.init_tilt_sigma_deg,
+                                   bias_sigma_m=cfg.gps_bias_sigma if bias_on else None,
+                                   bias_tau_s=cfg.gps_bias_tau_s if bias_on else None,
+                                   bias_cap_by_fix=cfg.gps_bias_cap_by_fix)
         if cfg.gps_chi2_prob < 1.0:
             from scipy.stats import chi2
 
@@ -245,7 +245,8 @@ class SmootherBackend:
         self._t_gps: list[float] = []
         # GPS bias (gps_bias_tau_s > 0): a Point3 per fused fix, chained by GM factors
         self._bias_on = cfg.models_gps_bias
-        self._bias_sigma = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
+        self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
+        self._bias_sigma = self._bias_sigma_cfg.copy()   # at the newest fix (capped)
         self._bias_next = 0
         self._bias_key: int | None = None          # newest bias (pending or in the smoother)
         self._bias_stamp: int | None = None        # its fix's stamp, ns
@@ -1025,6 +1026,12 @@ class SmootherBackend:
         e_pred = g.e
         S_extra = np.zeros((3, 3))
         if self._bias_on:
+            if cfg.gps_bias_cap_by_fix:
+                # a fix reported at 1 m cannot carry a 5 m bias (as the MSCKF's)
+                self._bias_sigma = np.minimum(self._bias_sigma_cfg, np.sqrt(np.diag(R_gps)))
+                if self._bias_key is None:        # a new chain starts at the capped level
+                    self._bias_cov_pred = np.diag(np.minimum(np.diag(self._bias_cov_pred),
+                                                             self._bias_sigma**2))
             # the bias at this fix: b = φ b_prev + w (GM), b_prev the newest bias variable
             if self._bias_key is None:
                 phi = 1.0

@@ -99,6 +99,10 @@ class SmootherConfig:
             ``z = h(x, yaw) + white noise``). With it, every fused fix gets a ``Point3``
             bias variable chained by the exact discretization ``b_k+1 = e^{-dt/τ} b_k + w``,
             ``Var(w) = σ² (1 - e^{-2 dt/τ})``, and the first one a prior ``N(0, σ²)``.
+        gps_bias_cap_by_fix: the bias sigma of each axis is the smaller of the configured
+            one and the fix's reported sigma (the MSCKF's option of the same name): a
+            receiver's accuracy estimate describes its total error, so a fix reported at 1 m
+            cannot carry a 5 m bias. The initial alignment's covariance uses the same cap.
         gps_reject_streak_s: divergence guard: when the fixes of this long a span (s) were
             all rejected by the gate or down-weighted by the robust loss (whitened residual
             above ``gps_robust_k``), with at least ``gps_reject_streak_min`` of them, the
@@ -170,6 +174,7 @@ class SmootherConfig:
     gps_bias_sigma_h_m: float = 5.0
     gps_bias_sigma_v_m: float = 8.0
     gps_bias_tau_s: float = 60.0
+    gps_bias_cap_by_fix: bool = True
     gps_reject_streak_s: float = 20.0
     gps_reject_streak_min: int = 10
     divergence_jump_m: float = 30.0
@@ -223,6 +228,8 @@ class SmootherConfig:
                    f"must be finite and >= 0, got {v!r}")
         _check(isinstance(self.gps_bias, bool), "gps_bias",
                f"must be true or false, got {self.gps_bias!r}")
+        _check(isinstance(self.gps_bias_cap_by_fix, bool), "gps_bias_cap_by_fix",
+               f"must be true or false, got {self.gps_bias_cap_by_fix!r}")
         if self.gps_bias and self.gps_bias_tau_s > 0:
             for k in ("gps_bias_sigma_h_m", "gps_bias_sigma_v_m"):
                 _check(getattr(self, k) > 0, k,
