@@ -317,6 +317,28 @@ def test_without_holding_the_gps_poses_a_short_lag_locks_the_yaw():
     assert abs(yaw_error_deg(be, drive)) > 5.0
 
 
+def test_a_levelled_off_yaw_sigma_releases_the_held_gps_poses():
+    """A yaw sigma that stops shrinking above the threshold ends the hold (the Husky case).
+
+    The threshold is set below what this camera-less drive can reach, so only the stall
+    test can call the yaw converged: with it the held keyframes are released and the
+    window stays small; without it (``converged_yaw_stall_s: 0``) up to ``hold_max_poses``
+    keyframes stay in the window to the end.
+    """
+    drive = make_drive(SynthConfig(duration_s=70.0, seed=12, camera=False))
+    cfg = SmootherConfig(converged_yaw_sigma_deg=0.01, converged_yaw_stall_s=20.0,
+                         hold_max_poses=120)
+    stall, _ = run(drive, cfg)
+    hold, _ = run(drive, replace(cfg, converged_yaw_stall_s=0.0))
+    ds, dh = stall.diagnostics(), hold.diagnostics()
+    assert ds["yaw_sigma_stalls"] >= 1 and dh["yaw_sigma_stalls"] == 0
+    assert dh["poses_in_window"] > 100 > 30 > ds["poses_in_window"]
+    # the released fixes cost the yaw nothing measurable
+    assert abs(yaw_error_deg(stall, drive)) < abs(yaw_error_deg(hold, drive)) + 0.2
+    with pytest.raises(ConfigError, match="converged_yaw_stall_ratio"):
+        SmootherConfig(converged_yaw_stall_ratio=1.0)
+
+
 def test_gps_jump_is_rejected_and_counted():
     jumpy = make_drive(SynthConfig(duration_s=30.0, seed=3, camera=False,
                                    gps_jump=(20.0, (100.0, 0.0, 0.0))))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -234,6 +234,8 @@ class SmootherBackend:
         self._degraded_now = False
         self._dead_reckoning = False
         self._yaw_step = 0.0
+        self._yaw_sigmas: deque[tuple[float, float]] = deque()   # (t_s, sigma) at keyframes
+        self._yaw_stalled = False
         self._yaw_in_graph = False
         self._c: Counter[str] = Counter()
         self._failures: Counter[str] = Counter()
@@ -307,6 +309,7 @@ class SmootherBackend:
             "gps_covariance_from_config": c["gps_cov_config"],
             "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
             "extra_iterations": c["extra_iterations"],
+            "yaw_sigma_stalls": c["yaw_sigma_stalls"],
             "orphan_keys_guarded": c["orphan_keys_guarded"],
             "failures": dict(self._failures),
             "recoveries": c["recoveries"],
@@ -391,8 +394,29 @@ class SmootherBackend:
         ext = self._ext
         cfg = self.config
         return (ext is not None and ext.estimated
-                and (ext.yaw_sigma > math.radians(cfg.converged_yaw_sigma_deg)
+                and ((ext.yaw_sigma > math.radians(cfg.converged_yaw_sigma_deg)
+                      and not self._yaw_stalled)
                      or self._yaw_step > math.radians(cfg.converged_yaw_step_deg)))
+
+    def _track_yaw_sigma(self, t_s: float) -> None:
+        """Whether the yaw sigma has levelled off (``converged_yaw_stall_s``); at a keyframe."""
+        ext = self._ext
+        cfg = self.config
+        if ext is None or not ext.estimated or cfg.converged_yaw_stall_s <= 0:
+            return
+        h = self._yaw_sigmas
+        s = float(ext.yaw_sigma)
+        if h and s > 1.01 * h[-1][1]:
+            h.clear()                              # a re-anchor or recovery: start again
+        h.append((t_s, s))
+        while len(h) > 1 and h[1][0] <= t_s - cfg.converged_yaw_stall_s:
+            h.popleft()
+        t_old, s_old = h[0]
+        stalled = (t_old <= t_s - cfg.converged_yaw_stall_s
+                   and s >= (1.0 - cfg.converged_yaw_stall_ratio) * s_old)
+        if stalled and not self._yaw_stalled and s > math.radians(cfg.converged_yaw_sigma_deg):
+            self._c["yaw_sigma_stalls"] += 1
+        self._yaw_stalled = stalled
 
     def _iterate(self, yaw0: float) -> None:
         """Extra iSAM2 iterations (relinearize, one Gauss-Newton step) while the yaw moves."""
@@ -792,6 +816,7 @@ class SmootherBackend:
             self._read_estimate(key, pose)
             if self._ext is not None and self._ext.estimated:
                 self._yaw_step = abs(self._ext.yaw - yaw0)
+            self._track_yaw_sigma(t_s)
             if self._ext is not None and self._cov_blown_up():
                 self._reanchor = "covariance_blow_up"     # at the next keyframe
         else:

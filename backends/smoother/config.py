@@ -46,6 +46,13 @@ class SmootherConfig:
             yaw is not converged; they stop when the yaw moves less than 0.01°.
         converged_yaw_sigma_deg: the yaw counts as converged below this sigma, deg ...
         converged_yaw_step_deg: ... and when the last keyframe moved it less than this, deg.
+        converged_yaw_stall_s: a yaw whose sigma stays above ``converged_yaw_sigma_deg`` also
+            counts as converged (when it has stopped moving) once its sigma has shrunk by less
+            than ``converged_yaw_stall_ratio`` over this many seconds: the fixes no longer
+            inform it, so holding their keyframes cannot help and only slows the smoother.
+            Without a camera the wheels' heading drift trades with the yaw and its sigma
+            levels off (the Husky bag: 5.7°). 0 disables, s.
+        converged_yaw_stall_ratio: that relative shrink, in (0, 1).
         batch_max_iterations: Levenberg-Marquardt iterations of the batch smoother.
         init_min_fixes: GPS fixes K collected before the V→E alignment (shared initializer).
         init_min_distance_m: distance D the antenna must have travelled in V before it, m.
@@ -145,6 +152,8 @@ class SmootherConfig:
     extra_iterations: int = 3
     converged_yaw_sigma_deg: float = 5.0
     converged_yaw_step_deg: float = 0.1
+    converged_yaw_stall_s: float = 30.0
+    converged_yaw_stall_ratio: float = 0.02
     batch_max_iterations: int = 10
     init_min_fixes: int = 10
     init_min_distance_m: float = 20.0
@@ -209,6 +218,13 @@ class SmootherConfig:
                f"must be one of ['fix', 'config'], got {self.gps_covariance!r}")
         _check(self.gps_robust in ("none", "huber", "cauchy"), "gps_robust",
                f"must be one of ['none', 'huber', 'cauchy'], got {self.gps_robust!r}")
+        _check(isinstance(self.converged_yaw_stall_s, int | float)
+               and math.isfinite(self.converged_yaw_stall_s) and self.converged_yaw_stall_s >= 0,
+               "converged_yaw_stall_s", f"must be >= 0, got {self.converged_yaw_stall_s!r}")
+        _check(isinstance(self.converged_yaw_stall_ratio, int | float)
+               and 0 < self.converged_yaw_stall_ratio < 1,
+               "converged_yaw_stall_ratio",
+               f"must be in (0, 1), got {self.converged_yaw_stall_ratio!r}")
         for k in ("lag_s", "relinearize_threshold", "converged_yaw_sigma_deg",
                   "converged_yaw_step_deg",
                   "init_max_tilt_sigma_deg", "init_tilt_sigma_deg", "init_perturbed_sigma_deg",
