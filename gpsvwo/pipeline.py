@@ -13,7 +13,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -72,7 +72,8 @@ class Result:
         metrics: the ``metrics.json`` content (accuracy when the data set has ground truth,
             counts, timings).
         diagnostics: the front-end's and back-end's counters (``frontend``, ``backend``,
-            ``dataset_skipped``, ``status_counts``, ``tracker``, ``poses_left_in_V``).
+            ``dataset_skipped``, ``status_counts``, ``tracker``, ``poses_left_in_V``,
+            ``camera_blind``).
         estimates: the number of estimates produced.
         timings: ``runtime_s`` (wall time), ``duration_s`` (data time),
             ``realtime_factor``, ``frames`` and the processing time per frame
@@ -202,6 +203,52 @@ def _merge(stream: Iterable[Measurement], extra: Iterable[Image]) -> Iterator[Me
     return heapq.merge(stream, extra, key=lambda m: m.stamp_ns)
 
 
+class BlindWatch:
+    """Camera health for the status: DEGRADED while the image keyframes carry no tracks.
+
+    A back-end keeps running on wheels and GPS through a camera blackout (black or
+    overexposed frames, a featureless scene, a dead camera) and does not see it as a fault.
+    This watch does: an image keyframe with fewer than ``min_tracks`` features is blind;
+    once the frames have been blind for ``blind_s`` (data time), estimates are reported
+    ``DEGRADED`` until a frame with enough tracks comes back. Keyframes without an image
+    (no camera) never count.
+    """
+
+    def __init__(self, min_tracks: int, blind_s: float) -> None:
+        self.min_tracks = int(min_tracks)
+        self.blind_ns = int(round(blind_s * 1e9))
+        self._blind_since: int | None = None
+        self.blind_frames = 0
+        self.episodes = 0
+        self.degraded_estimates = 0
+        self._counted = False
+
+    def keyframe(self, stamp_ns: int, n_tracks: int) -> None:
+        """An image keyframe with ``n_tracks`` features."""
+        if n_tracks >= self.min_tracks:
+            self._blind_since, self._counted = None, False
+            return
+        self.blind_frames += 1
+        if self._blind_since is None:
+            self._blind_since = int(stamp_ns)
+
+    def degraded(self, stamp_ns: int) -> bool:
+        """Whether an estimate at ``stamp_ns`` falls in a blind stretch."""
+        if self._blind_since is None or int(stamp_ns) - self._blind_since < self.blind_ns:
+            return False
+        if not self._counted:
+            self.episodes += 1
+            self._counted = True
+        self.degraded_estimates += 1
+        return True
+
+    def stats(self) -> dict[str, int]:
+        """``blind_frames``, ``episodes`` (stretches long enough to degrade) and
+        ``degraded_estimates``."""
+        return {"blind_frames": self.blind_frames, "episodes": self.episodes,
+                "degraded_estimates": self.degraded_estimates}
+
+
 class Estimator:
     """Runs one back-end on a data set, in batch (:meth:`run`) or streaming (:meth:`feed`).
 
@@ -229,6 +276,7 @@ class Estimator:
         self._calibration: Calibration | None = None
         self._reorder: ReorderBuffer | None = None
         self._vrs_ignored = 0
+        self._blind = self._new_blind_watch()
 
     # ------------------------------------------------------------------ building blocks
     def _tracker_kind(self, dataset_path: Path | None, has_images: bool) -> TrackerKind:
@@ -338,6 +386,11 @@ class Estimator:
         self._reorder = ReorderBuffer(self.config.run.reorder_window_s,
                                       self.config.run.reorder_max_items)
         self._vrs_ignored = 0
+        self._blind = self._new_blind_watch()
+
+    def _new_blind_watch(self) -> BlindWatch:
+        r = self.config.run
+        return BlindWatch(r.degraded_min_tracks, r.degraded_blind_s)
 
     def _live_tracker(self, calibration: Calibration) -> Any:
         kind = self.config.tracker
@@ -403,7 +456,7 @@ class Estimator:
         for ev in self._frontend.process(m):
             est = self._backend.process(ev)
             if est is not None:
-                newest = self._publish(est)
+                newest = self._publish(est, ev)
         return newest
 
     def finish(self) -> Estimate | None:
@@ -417,7 +470,7 @@ class Estimator:
         for ev in self._frontend.flush():
             est = self._backend.process(ev)
             if est is not None:
-                newest = self._publish(est)
+                newest = self._publish(est, ev)
         return newest
 
     def latest(self) -> Estimate | None:
@@ -430,13 +483,20 @@ class Estimator:
 
     def diagnostics(self) -> dict[str, Any]:
         """Counters of the running estimator: ``frontend``, ``backend``, ``reorder`` (see
-        :meth:`ReorderBuffer.stats`) and ``vrs_ignored``. JSON-serializable."""
+        :meth:`ReorderBuffer.stats`), ``vrs_ignored`` and ``camera_blind`` (see
+        :meth:`BlindWatch.stats`). JSON-serializable."""
         return {"frontend": dict(self._frontend.stats) if self._frontend else {},
                 "backend": self._backend.diagnostics() if self._backend else {},
                 "reorder": self._reorder.stats() if self._reorder is not None else {},
-                "vrs_ignored": self._vrs_ignored}
+                "vrs_ignored": self._vrs_ignored,
+                "camera_blind": self._blind.stats()}
 
-    def _publish(self, est: Estimate) -> Estimate:
+    def _publish(self, est: Estimate, ev: Any = None) -> Estimate:
+        if getattr(ev, "has_image", False):
+            self._blind.keyframe(ev.stamp_ns, len(ev.features))
+        if (est.status in (EstimateStatus.GPS_ALIGNED, EstimateStatus.VWO_ONLY)
+                and self._blind.degraded(est.stamp_ns)):
+            est = replace(est, status=EstimateStatus.DEGRADED)
         self._latest = est
         if self.on_estimate is not None:
             self.on_estimate(est)
@@ -549,7 +609,7 @@ class Estimator:
                                                            if hasattr(ev, "stamp_ns") else None))
                 est = self._backend.process(ev)
                 if est is not None:
-                    self._publish(est)
+                    est = self._publish(est, ev)
                     handle(est)
                     if getattr(ev, "has_image", False) or tracker is None:
                         frame_ms.append(acc_ms)
@@ -589,7 +649,7 @@ class Estimator:
                 "backend": self._backend.diagnostics() if self._backend else {},
                 "dataset_skipped": dataset.skips.as_dict(),
                 "status_counts": status_counts, "tracker": tracker_kind.value,
-                "poses_left_in_V": len(pending_V)}
+                "poses_left_in_V": len(pending_V), "camera_blind": self._blind.stats()}
         metrics = self._metrics(dataset, traj, ext, gt_E, origin, duration_s, runtime_s,
                                 frame_ms, diag, first_kf[0] if first_kf else None)
         if out_dir is not None:

@@ -55,12 +55,20 @@ class RunConfig:
         reorder_max_items: streaming only: the reorder buffer never holds more than this
             many measurements; beyond it the oldest is released early (counted as
             ``forced``).
+        degraded_min_tracks: with the camera on, an image keyframe with fewer tracked
+            features than this is a blind frame (a black, overexposed or featureless
+            image, a dead camera) ...
+        degraded_blind_s: ... and once the frames have been blind for this long, every
+            estimate is reported ``DEGRADED`` until a frame with enough tracks comes back
+            (the back-end runs on wheels and GPS meanwhile), s.
     """
 
     max_seconds: float | None = None
     flush_every_s: float = 2.0
     reorder_window_s: float = 0.1
     reorder_max_items: int = 2000
+    degraded_min_tracks: int = 10
+    degraded_blind_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.max_seconds is not None and not self.max_seconds > 0:
@@ -74,6 +82,14 @@ class RunConfig:
                 isinstance(self.reorder_max_items, int) and self.reorder_max_items >= 1):
             raise ConfigError("run.reorder_max_items: must be an integer >= 1, got "
                               f"{self.reorder_max_items!r}")
+        if isinstance(self.degraded_min_tracks, bool) or not (
+                isinstance(self.degraded_min_tracks, int) and self.degraded_min_tracks >= 0):
+            raise ConfigError("run.degraded_min_tracks: must be an integer >= 0, got "
+                              f"{self.degraded_min_tracks!r}")
+        if not (isinstance(self.degraded_blind_s, int | float)
+                and math.isfinite(self.degraded_blind_s) and self.degraded_blind_s >= 0):
+            raise ConfigError("run.degraded_blind_s: must be finite and >= 0, got "
+                              f"{self.degraded_blind_s!r}")
 
 
 BACKENDS = ("msckf", "smoother")

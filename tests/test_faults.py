@@ -121,3 +121,51 @@ def test_time_going_backwards_is_skipped_and_counted(drive, tmp_path) -> None:
     f = _run(folder, "msckf")
     assert f["t"][-1] >= f["end_s"] - 2.0
     assert f["skipped"].get("gps: stamp not increasing") == 15
+
+
+def test_blind_watch_counts_blind_stretches() -> None:
+    from gpsvwo.pipeline import BlindWatch
+
+    w = BlindWatch(min_tracks=10, blind_s=1.0)
+    s = 1_000_000_000
+    w.keyframe(0, 50)
+    assert not w.degraded(0)
+    for k in range(1, 31):                   # 3 s of blind frames at 10 Hz
+        w.keyframe(k * s // 10, 3)
+    assert not w.degraded(s // 10 + s // 2)  # 0.5 s into the stretch
+    assert w.degraded(30 * s // 10)          # 2.9 s into it
+    w.keyframe(31 * s // 10, 40)             # tracks are back
+    assert not w.degraded(31 * s // 10)
+    assert w.stats() == {"blind_frames": 30, "episodes": 1, "degraded_estimates": 1}
+
+
+@pytest.fixture(scope="module")
+def camera_drive(tmp_path_factory) -> Path:
+    cfg = scenario_config("city", {"trajectory": {"duration_s": 60.0},
+                                   "gps": {"model": "white"}}, seed=3)
+    out = tmp_path_factory.mktemp("faults_cam") / "base"
+    simulate(cfg, out, images=False)
+    return out
+
+
+def test_camera_blackout_is_reported_degraded(camera_drive, tmp_path) -> None:
+    """Frames without features for 10 s: DEGRADED from 1 s in until the tracks return."""
+    folder = inject.copy_sequence(camera_drive, tmp_path / "blind")
+    inject.camera_blackout(folder, start_s=35.0, duration_s=10.0)
+    truth = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())
+    o = truth["origin"]
+    cfg = load_config({"backend": "msckf", "tracker": "sim",
+                       "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
+                                                          o["alt_m"]]}})
+    rows: list[tuple[float, str]] = []
+    t0 = inject.t0_ns(folder)
+    res = Estimator(cfg, on_estimate=lambda e: rows.append(((e.stamp_ns - t0) * 1e-9,
+                                                            e.status.value))).run(folder)
+    t = np.array([r[0] for r in rows])
+    st = np.array([r[1] for r in rows])
+    assert t[-1] > 58.0                                            # finished
+    assert np.all(st[(t > 25.0) & (t < 35.0)] != "degraded")
+    assert np.all(st[(t > 36.2) & (t < 44.9)] == "degraded")
+    assert np.all(st[(t > 45.5)] != "degraded")
+    blind = res.diagnostics["camera_blind"]
+    assert blind["episodes"] == 1 and 95 <= blind["blind_frames"] <= 101
