@@ -130,10 +130,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--with-long", action="store_true", help="add the 11 km long-s1 drive")
     ap.add_argument("--backends", default="msckf,smoother")
-    ap.add_argument("--real-max-seconds", type=float, default=300.0,
+    ap.add_argument("--real-max-seconds", type=float, default=0.0,
                     help="the real rows run as a second bench on their first S seconds "
-                         "(0: whole; the smoother needs ~0.4 CPU s per data second on the "
-                         "camera-less Plaza1 and Husky, docs/smoother.md)")
+                         "(0, the default: whole; both back-ends need ~0.02-0.03 CPU s per "
+                         "data second on the camera-less Plaza1 and Husky)")
     ap.add_argument("--results", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     t0 = time.time()
