@@ -93,6 +93,11 @@ class KeyframeEvent:
         lost_track_ids: (L,) tracks seen before but not in this frame: their observation
             sequence is complete.
         has_image: whether a camera image belongs to this keyframe.
+        wheel_slip: the camera contradicted the wheel rotation over this interval (wheel
+            slip, :mod:`frontend.slip`): ``wheel`` then carries the camera's rotation and a
+            widened covariance.
+        wheel_degraded: a slip was detected at this keyframe or within the front-end's
+            ``slip_degraded_hold_s`` before it: the back-ends report status DEGRADED.
     """
 
     stamp_ns: int
@@ -100,6 +105,8 @@ class KeyframeEvent:
     features: FeatureObservations
     lost_track_ids: I64 = field(default_factory=lambda: np.zeros(0, np.int64))
     has_image: bool = False
+    wheel_slip: bool = False
+    wheel_degraded: bool = False
 
 
 @dataclass(frozen=True, eq=False)

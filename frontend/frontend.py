@@ -16,6 +16,7 @@ non-decreasing stamps (a keyframe before a fix of the same stamp).
 from __future__ import annotations
 
 import heapq
+import logging
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from gpsvwo.errors import ConfigError
+from gpsvwo.geometry import so3_exp
 from gpsvwo.types import (
     Calibration,
     GpsFix,
@@ -35,11 +37,13 @@ from gpsvwo.types import (
 )
 
 from .events import FeatureObservations, FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
+from .slip import check_rotation
 from .wheel import WheelModel, WheelNoise, WheelPreintegrator
 
 __all__ = ["FrontendConfig", "Frontend", "Tracker"]
 
 _IMAGE, _GPS = 0, 1  # priorities at equal stamps: keyframes first
+log = logging.getLogger(__name__)
 
 
 class Tracker(Protocol):
@@ -70,6 +74,23 @@ class FrontendConfig:
             oldest is dropped and counted (``images_pending_overflow``,
             ``gps_pending_overflow``). 300 is 20 s of 10 Hz images and 5 Hz fixes.
         wheel_noise: the wheel-model noise densities (paper Sec. V).
+        slip_check: camera mode only: check each image keyframe's wheel rotation against
+            the rotation the camera saw since the previous image keyframe (the tracks both
+            frames share) and, on a gross disagreement (wheel slip), replace the delta's
+            rotation by the camera's (:mod:`frontend.slip`, docs/frontend.md "Wheel slip").
+        slip_rotation_sigma_rad: 1-sigma per axis of the camera's relative rotation between
+            two keyframes, rad: the camera's share of the slip test's covariance and the
+            yaw sigma of a corrected delta.
+        slip_chi2_prob: gate probability of the slip test (chi², 3 dof): a wheel rotation
+            outside it is slip.
+        slip_min_tracks: tracks both keyframes must share for the check (fewer: unchecked).
+        slip_max_points: correspondences used by the fast check (a suspected slip is
+            confirmed with all of them).
+        slip_translation_sigma_frac: a corrected delta's translation gets an added isotropic
+            1-sigma of this fraction of the rolled distance (the slipping wheel also
+            overstates the distance).
+        slip_degraded_hold_s: keyframes within this long after the last slip carry
+            ``wheel_degraded`` (status DEGRADED), s.
     """
 
     use_camera: bool = True
@@ -81,6 +102,13 @@ class FrontendConfig:
     max_buffer_segments: int = 100_000
     max_pending: int = 300
     wheel_noise: WheelNoise = field(default_factory=WheelNoise)
+    slip_check: bool = True
+    slip_rotation_sigma_rad: float = 0.0075
+    slip_chi2_prob: float = 0.99999
+    slip_min_tracks: int = 30
+    slip_max_points: int = 100
+    slip_translation_sigma_frac: float = 0.2
+    slip_degraded_hold_s: float = 1.0
 
     def __post_init__(self) -> None:
         def pos(name: str) -> None:
@@ -103,6 +131,23 @@ class FrontendConfig:
                               f"{self.max_buffer_segments!r}")
         if not isinstance(self.wheel_noise, WheelNoise):
             raise ConfigError("frontend.wheel_noise: expected a WheelNoise")
+        if not isinstance(self.slip_check, bool):
+            raise ConfigError(f"frontend.slip_check: must be true or false, got "
+                              f"{self.slip_check!r}")
+        pos("slip_rotation_sigma_rad")
+        if not (isinstance(self.slip_chi2_prob, int | float)
+                and 0.0 < self.slip_chi2_prob < 1.0):
+            raise ConfigError(f"frontend.slip_chi2_prob: must be in (0, 1), got "
+                              f"{self.slip_chi2_prob!r}")
+        for name in ("slip_min_tracks", "slip_max_points"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 8:
+                raise ConfigError(f"frontend.{name}: must be an integer >= 8, got {v!r}")
+        for name in ("slip_translation_sigma_frac", "slip_degraded_hold_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (
+                    math.isfinite(v) and v >= 0):
+                raise ConfigError(f"frontend.{name}: must be finite and >= 0, got {v!r}")
 
 
 class Frontend:
@@ -160,6 +205,19 @@ class Frontend:
         self._last_kf: int | None = None
         self._last_emitted: int | None = None
         self._prev_ids = np.zeros(0, np.int64)
+        # wheel-slip check (camera mode)
+        self._R_O_C: np.ndarray | None = (np.asarray(calibration.R_O_C, dtype=np.float64)
+                                          if calibration.R_O_C is not None else None)
+        self._slip_on = bool(self.camera_mode and cfg.slip_check and self._R_O_C is not None)
+        self._prev_img: tuple[int, np.ndarray, np.ndarray] | None = None  # (stamp, ids, xn)
+        self._slip_gate = 0.0
+        if self._slip_on:
+            from scipy.stats import chi2
+
+            self._slip_gate = float(chi2.ppf(cfg.slip_chi2_prob, 3))
+        self._hold_ns = int(round(cfg.slip_degraded_hold_s * 1e9))
+        self._last_slip: int | None = None
+        self._slip_episode: dict[str, float] | None = None
 
     # ------------------------------------------------------------------- public
     @property
@@ -168,7 +226,10 @@ class Frontend:
         ``gps_events``, the drop reasons of the class docstring, and the wheel model's and
         preintegrator's counters prefixed ``wheel_`` (``wheel_samples``, ``wheel_resets``,
         ``wheel_gaps``, ``wheel_implausible_jumps``, ``wheel_stamp_not_increasing``,
-        ``wheel_other_kind_ignored``, ``wheel_overflow_dropped``, ...)."""
+        ``wheel_other_kind_ignored``, ``wheel_overflow_dropped``, ...) and, with the slip
+        check on, ``slip_checks`` (keyframes checked), ``slip_unchecked`` (too few shared
+        tracks or a degenerate geometry), ``slip_keyframes`` (deltas corrected) and
+        ``slip_episodes`` (runs of slip keyframes)."""
         out: dict[str, int] = {"keyframes": 0, "keyframes_image": 0,
                                "keyframes_wheel_only": 0, "gps_events": 0}
         out.update(self._counts)
@@ -179,6 +240,9 @@ class Frontend:
                 out[f"wheel_{k}"] = self.preintegrator.counters[k]
         for k in ("resets", "gaps", "implausible_jumps"):
             out.setdefault(f"wheel_{k}", 0)
+        if self._slip_on:
+            for k in ("slip_checks", "slip_unchecked", "slip_keyframes", "slip_episodes"):
+                out.setdefault(k, 0)
         return out
 
     def process(self, m: Measurement) -> list[FrontendEvent]:
@@ -306,6 +370,7 @@ class Frontend:
         else:
             wheel = self._delta(self._last_kf, s)
         lost = np.zeros(0, np.int64)
+        slip = False
         if image is not None:
             assert self.tracker is not None
             feats = self.tracker.process(s, image)
@@ -313,6 +378,11 @@ class Frontend:
             lost = np.setdiff1d(self._prev_ids, ids).astype(np.int64)
             self._prev_ids = ids
             self._counts["keyframes_image"] += 1
+            if self._slip_on:
+                prev = self._prev_img
+                if prev is not None and prev[0] == self._last_kf:
+                    wheel, slip = self._slip_check(wheel, prev, ids, np.asarray(feats.xn))
+                self._prev_img = (s, ids, np.asarray(feats.xn, dtype=np.float64))
         else:
             feats = FeatureObservations.empty(s)
             self._counts["keyframes_wheel_only"] += 1
@@ -320,7 +390,63 @@ class Frontend:
         self._last_kf = s
         self._last_emitted = s
         self.preintegrator.discard_before(s)
-        return KeyframeEvent(s, wheel, feats, lost, has_image=image is not None)
+        degraded = self._last_slip is not None and s - self._last_slip <= self._hold_ns
+        if not slip and self._slip_episode is not None and not degraded:
+            ep = self._slip_episode
+            log.info("frontend: wheel slip over at t=%.2f s (%d keyframes corrected, up to "
+                     "%.1f deg per keyframe)", s * 1e-9, int(ep["n"]), ep["max_deg"])
+            self._slip_episode = None
+        return KeyframeEvent(s, wheel, feats, lost, has_image=image is not None,
+                             wheel_slip=slip, wheel_degraded=degraded)
+
+    def _slip_check(self, wheel: WheelDelta, prev: tuple[int, np.ndarray, np.ndarray],
+                    ids: np.ndarray, xn: np.ndarray) -> tuple[WheelDelta, bool]:
+        """Check ``wheel`` against the camera's rotation since ``prev`` (stamp, ids, xn);
+        return the delta (corrected on a slip) and whether it was slip."""
+        cfg = self.config
+        assert self._R_O_C is not None
+        _, i0, i1 = np.intersect1d(prev[1], ids, assume_unique=True, return_indices=True)
+        if i0.size < cfg.slip_min_tracks:
+            self._counts["slip_unchecked"] += 1
+            return wheel, False
+        res = check_rotation(wheel.R_O0_O1, np.asarray(wheel.covariance)[:3, :3], self._R_O_C,
+                             prev[2][i0], xn[i1], camera_sigma_rad=cfg.slip_rotation_sigma_rad,
+                             gate_chi2=self._slip_gate, min_inliers=min(15, cfg.slip_min_tracks),
+                             max_points=cfg.slip_max_points)
+        if res is None:
+            self._counts["slip_unchecked"] += 1
+            return wheel, False
+        self._counts["slip_checks"] += 1
+        if not res.slip:
+            return wheel, False
+        # slip: the yaw (about O's z) becomes the camera's -- roll and pitch, which the
+        # wheel model gets from its zero-rate prior, are not what a slip corrupts; the
+        # chord of an arc of constant rate turns by half the rotation, so the translation
+        # is turned by half the correction; a widened covariance
+        dz = float(res.phi_O[2])
+        R = np.asarray(wheel.R_O0_O1, dtype=np.float64) @ so3_exp(np.array([0.0, 0.0, dz]))
+        p = so3_exp(np.array([0.0, 0.0, 0.5 * dz])) @ np.asarray(wheel.p_O0_O1,
+                                                                 dtype=np.float64)
+        C = np.array(wheel.covariance, dtype=np.float64)
+        C[2, :] = 0.0
+        C[:, 2] = 0.0
+        C[2, 2] = cfg.slip_rotation_sigma_rad**2
+        C[3:, 3:] += (cfg.slip_translation_sigma_frac * wheel.distance_m) ** 2 * np.eye(3)
+        out = WheelDelta(wheel.t0_ns, wheel.t1_ns, R, p, C, wheel.distance_m)
+        self._counts["slip_keyframes"] += 1
+        self._last_slip = wheel.t1_ns
+        deg = math.degrees(res.angle_rad)
+        if self._slip_episode is None:
+            self._counts["slip_episodes"] += 1
+            self._slip_episode = {"n": 0, "max_deg": 0.0}
+            dt = max((wheel.t1_ns - wheel.t0_ns) * 1e-9, 1e-9)
+            log.warning("frontend: wheel slip at t=%.2f s: the wheels' rotation disagrees with "
+                        "the camera's by %.1f deg over %.2f s (chi2 %.0f, %d tracks, %s); using "
+                        "the camera's yaw while it lasts", wheel.t1_ns * 1e-9, deg, dt,
+                        res.chi2, res.inliers, res.method)
+        self._slip_episode["n"] += 1
+        self._slip_episode["max_deg"] = max(self._slip_episode["max_deg"], deg)
+        return out, True
 
     def _delta(self, t0: int, t1: int) -> WheelDelta:
         begin = self.preintegrator.t_begin_ns

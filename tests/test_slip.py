@@ -1,0 +1,174 @@
+"""Wheel slip (issue 10, "a burst of wheel slip"): the front-end's wheel-vs-camera rotation
+check, the back-ends' GPS re-alignment after a divergence, and a short simulated drive with
+camera where a slip burst is injected (``benchmarks/faults/inject.py``).
+
+The no-camera case (only the GPS re-alignment can recover) is in ``tests/test_faults.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from backends.common.gps_init import realign_extrinsic
+from frontend.frontend import FrontendConfig
+from frontend.slip import camera_rotation, check_rotation, rotation_about
+from gpsvwo.errors import ConfigError
+from gpsvwo.geometry import rot_z, so3_log
+from gpsvwo.pipeline import Estimator
+from gpsvwo.run_config import load_config
+from gpsvwo.simulation.scenarios import scenario_config
+from gpsvwo.simulation.simulate import simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
+import inject  # noqa: E402
+
+# camera of the simulated car: x right, y down, z forward (R_O_C maps C into O)
+R_O_C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def _views(R_C0_C1: np.ndarray, t_C0_C1: np.ndarray, n: int = 400, noise: float = 6e-4,
+           seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Normalized coordinates of n points seen from C0 and from C1 (pose in C0)."""
+    rng = np.random.default_rng(seed)
+    P0 = np.column_stack([rng.uniform(-20, 20, n), rng.uniform(-4, 2, n), rng.uniform(6, 60, n)])
+    P1 = (P0 - t_C0_C1) @ R_C0_C1            # X_C1 = R_C0_C1ᵀ (X_C0 - t)
+    x0 = P0[:, :2] / P0[:, 2:] + rng.normal(0, noise, (n, 2))
+    x1 = P1[:, :2] / P1[:, 2:] + rng.normal(0, noise, (n, 2))
+    return x0, x1
+
+
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return math.degrees(float(np.linalg.norm(so3_log(Ra.T @ Rb))))
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_camera_rotation_forward_motion_and_pure_rotation(fast):
+    R = rotation_about([0.05, 1.0, 0.02], 0.06)          # mostly yaw (about C's y)
+    x0, x1 = _views(R, np.array([0.03, 0.0, 0.8]))
+    out = camera_rotation(x0, x1, max_points=None if not fast else 400, thorough=not fast)
+    assert out is not None
+    R_est, method, inliers = out
+    assert method == "essential" and inliers > 200
+    assert _angle_deg(R_est, R) < 0.2
+    # no translation: the rotation-only fit, exact up to the noise
+    x0, x1 = _views(R, np.zeros(3), noise=0.0)
+    R_est, method, _ = camera_rotation(x0, x1)
+    assert method == "rotation" and _angle_deg(R_est, R) < 1e-6
+    # too few points: no estimate
+    assert camera_rotation(x0[:5], x1[:5]) is None
+
+
+def test_check_rotation_flags_a_slipping_wheel_and_passes_a_rolling_one():
+    yaw = 0.03                                            # true yaw of O over the interval
+    R_O0_O1 = rot_z(yaw)
+    R_C = R_O_C.T @ R_O0_O1 @ R_O_C
+    t_C = R_O_C.T @ np.array([0.8, 0.0, 0.0])
+    x0, x1 = _views(R_C, t_C, seed=1)
+    cov = (0.003**2) * np.eye(3)
+    kw = dict(camera_sigma_rad=0.0075, gate_chi2=25.9)
+    ok = check_rotation(R_O0_O1, cov, R_O_C, x0, x1, **kw)
+    assert ok is not None and not ok.slip and math.degrees(ok.angle_rad) < 0.3
+    # the left wheel 15 % fast at 8 m/s for 0.1 s: ~0.08 rad of yaw that is not there
+    bad = check_rotation(rot_z(yaw - 0.08), cov, R_O_C, x0, x1, **kw)
+    assert bad is not None and bad.slip
+    assert abs(math.degrees(bad.angle_rad) - math.degrees(0.08)) < 0.3
+    assert _angle_deg(bad.R_C0_C1, R_C) < 0.2               # the camera's rotation is right
+
+
+def test_frontend_slip_config_is_checked():
+    with pytest.raises(ConfigError, match="slip_chi2_prob"):
+        FrontendConfig(slip_chi2_prob=1.0)
+    with pytest.raises(ConfigError, match="slip_min_tracks"):
+        FrontendConfig(slip_min_tracks=3)
+    with pytest.raises(ConfigError, match="slip_check"):
+        FrontendConfig(slip_check="yes")  # type: ignore[arg-type]
+
+
+def test_realign_extrinsic_turns_the_yaw_back():
+    """Odometry turned by 70 deg against E (a slip burst) is re-aligned from 50 fixes."""
+    rng = np.random.default_rng(2)
+    s = np.linspace(0.0, 100.0, 50)
+    p_V = np.column_stack([s, 5.0 * np.sin(s / 30.0), np.zeros_like(s)])   # odometry in V
+    R_E_V, p_E_V = rot_z(0.4), np.array([10.0, -5.0, 1.0])                # current (wrong)
+    turn = math.radians(-70.0)
+    R_true, p_true = rot_z(turn) @ R_E_V, np.array([30.0, 7.0, 1.0])
+    z = p_V @ R_true.T + p_true + rng.normal(0.0, 1.0, p_V.shape)
+    re = realign_extrinsic(R_E_V, p_E_V, p_V, z, np.ones_like(z))
+    assert re is not None
+    assert abs(math.degrees(re.dyaw_rad) + 70.0) < 1.5
+    assert _angle_deg(re.R_E_V, R_true) < 1.5
+    assert np.linalg.norm(re.p_E_V[:2] - p_true[:2]) < 2.0
+    assert 0.1 < math.degrees(re.yaw_sigma_rad) < 2.0 and re.rmse_m < 2.5
+    # too short a path, or an inconsistent odometry: no re-alignment
+    assert realign_extrinsic(R_E_V, p_E_V, p_V[:5] * 0.1, z[:5], np.ones((5, 3)),
+                             min_fixes=3) is None
+    z_bad = z.copy()
+    z_bad[25:] += np.array([60.0, 0.0, 0.0])
+    assert realign_extrinsic(R_E_V, p_E_V, p_V, z_bad, np.ones_like(z)) is None
+
+
+# --------------------------------------------------------------------------- a drive
+@pytest.fixture(scope="module")
+def slip_drive(tmp_path_factory) -> Path:
+    """A 60 s city drive with the feature-level camera; the left wheel slips 15 % over
+    40-42 s."""
+    cfg = scenario_config("city", {"trajectory": {"duration_s": 60.0},
+                                   "gps": {"model": "white"}}, seed=2)
+    out = tmp_path_factory.mktemp("slip") / "base"
+    simulate(cfg, out, images=False)
+    folder = inject.copy_sequence(out, out.parent / "slip")
+    inject.wheel_slip(folder, start_s=40.0, duration_s=2.0, fraction=0.15)
+    return folder
+
+
+def _run(folder: Path, backend: str, extra: dict | None = None) -> dict:
+    truth = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())
+    o = truth["origin"]
+    d = {"backend": backend, "tracker": "sim",
+         "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"], o["alt_m"]]}}
+    d.update(extra or {})
+    rows: list[tuple[int, str, np.ndarray]] = []
+
+    def on_estimate(e) -> None:
+        if e.frame == "E":
+            rows.append((e.stamp_ns, e.status.value, e.T_E_O[:3, 3].copy()))
+
+    res = Estimator(load_config(d), on_estimate=on_estimate).run(folder)
+    t0 = inject.t0_ns(folder)
+    g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",",
+                   usecols=(0, 1, 2, 3))
+    t_ns = np.array([r[0] for r in rows], dtype=np.int64)
+    p = np.array([r[2] for r in rows])
+    truth_p = np.column_stack([np.interp(t_ns.astype(float), g[:, 0], g[:, k])
+                               for k in (1, 2, 3)])
+    return {"t": (t_ns - t0) * 1e-9, "status": np.array([r[1] for r in rows]),
+            "err": np.linalg.norm(p - truth_p, axis=1), "diag": res.diagnostics}
+
+
+def test_slip_burst_with_camera_is_detected_and_bridged(slip_drive):
+    """With the camera the slip is seen at once: the estimate never diverges, the status is
+    DEGRADED while it lasts, and the slip is counted by the front-end and the back-end."""
+    r = _run(slip_drive, "msckf")
+    fe = r["diag"]["frontend"]
+    assert fe["slip_episodes"] == 1 and 15 <= fe["slip_keyframes"] <= 21
+    assert r["diag"]["backend"]["wheel_slip_keyframes"] == fe["slip_keyframes"]
+    assert r["diag"]["backend"]["recoveries"] == 0
+    during = (r["t"] >= 40.0) & (r["t"] < 42.0)
+    assert np.mean(r["status"][during] == "degraded") > 0.9
+    assert not np.any(r["status"][(r["t"] > 30.0) & (r["t"] < 39.9)] == "degraded")
+    after = r["t"] >= 40.0
+    assert np.max(r["err"][after]) < 4.0, np.max(r["err"][after])
+
+
+def test_slip_check_off_reproduces_the_divergence(slip_drive):
+    """The same drive with the check off: the heading error makes the position run away
+    (what the check prevents)."""
+    r = _run(slip_drive, "msckf", {"frontend": {"slip_check": False}})
+    assert "slip_keyframes" not in r["diag"]["frontend"]
+    assert np.max(r["err"][r["t"] >= 40.0]) > 20.0
