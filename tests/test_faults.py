@@ -121,3 +121,21 @@ def test_time_going_backwards_is_skipped_and_counted(drive, tmp_path) -> None:
     f = _run(folder, "msckf")
     assert f["t"][-1] >= f["end_s"] - 2.0
     assert f["skipped"].get("gps: stamp not increasing") == 15
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_wheel_slip_burst_without_camera_recovers_from_gps(drive, tmp_path, backend) -> None:
+    """A 2 s burst of 15 % left-wheel slip turns the heading by tens of degrees; without a
+    camera nothing sees it until the GPS fixes are rejected for the streak length. The
+    recovery then re-solves the extrinsic's yaw from the streak's fixes (one log line) and the
+    error comes back to the GPS level, instead of running away for the rest of the drive."""
+    folder = inject.copy_sequence(drive, tmp_path / "slip")
+    inject.wheel_slip(folder, start_s=100.0, duration_s=2.0, fraction=0.15)
+    f = _run(folder, backend, 150.0)
+    t, err, st = f["t"], f["err"], f["status"]
+    assert err[(t > 110.0) & (t < 118.0)].min() > 10.0     # it did diverge
+    late = t > 130.0
+    assert err[late].max() < 6.0, err[late].max()
+    # DEGRADED from the GPS timeout on until the recovery has settled, not afterwards
+    assert np.mean(st[(t > 114.0) & (t < 120.0)] == "degraded") > 0.95
+    assert np.mean(st[t > 135.0] == "degraded") < 0.05

@@ -38,13 +38,20 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gpsvwo.alignment import Alignment, AlignMode, align_4dof, align_se3, alignment_gain
+from gpsvwo.alignment import (
+    Alignment,
+    AlignMode,
+    align_4dof,
+    align_se3,
+    alignment_covariance,
+    alignment_gain,
+)
 from gpsvwo.errors import AlignmentError, ConfigError
 from gpsvwo.geometry import rot_x, rot_y, ypr_from_rot
 
 F64 = NDArray[np.float64]
 
-__all__ = ["AlignmentDeferred", "GpsAligner", "GpsAlignment"]
+__all__ = ["AlignmentDeferred", "GpsAligner", "GpsAlignment", "Realignment", "realign_extrinsic"]
 
 
 class AlignmentDeferred(AlignmentError):  # noqa: N818  (the smoother matches this name)
@@ -319,3 +326,80 @@ class GpsAligner:
             cross6[idx] = x4
         return GpsAlignment(al4.R, al4.t, cov, AlignMode.FOUR_DOF, al4.rmse_m, n, stamp, dist,
                             cross6, n_out, vf)
+
+
+@dataclass(frozen=True, eq=False)
+class Realignment:
+    """A re-solved V→E extrinsic after a divergence (:func:`realign_extrinsic`).
+
+    Attributes:
+        R_E_V: (3, 3) the new rotation of V into E (the old one turned about E's z).
+        p_E_V: (3,) the new origin of V in E, m.
+        dyaw_rad: the yaw turn applied to the old extrinsic, rad.
+        yaw_sigma_rad: 1-sigma of the new yaw (scaled by the a-posteriori variance factor).
+        rmse_m: RMS residual of the fit, m.
+        n: fixes used.
+        distance_m: antenna path length in V over them, m.
+    """
+
+    R_E_V: F64
+    p_E_V: F64
+    dyaw_rad: float
+    yaw_sigma_rad: float
+    rmse_m: float
+    n: int
+    distance_m: float
+
+
+def realign_extrinsic(R_E_V: F64, p_E_V: F64, p_V_G: ArrayLike, p_E_G: ArrayLike,
+                      sigma_m: ArrayLike, *, min_fixes: int = 10,
+                      min_distance_m: float = 20.0,
+                      max_rmse_m: float = 5.0) -> Realignment | None:
+    """Re-solve the yaw and translation of the V→E extrinsic from recent fixes.
+
+    After a divergence (a burst of wheel slip turns the heading by tens of degrees in
+    seconds; the GPS fixes are then rejected as outliers) the odometry since the fault is
+    still self-consistent, only turned and shifted against E. The 4-DoF fit
+    ``p_E_G ≈ Rz(ψ) (R_E_V p_V_G + p_E_V) + t`` of the antenna positions predicted by the
+    current extrinsic onto the fixes gives the turn ``ψ`` and shift ``t``; the new extrinsic is
+    ``Rz(ψ) R_E_V``, ``Rz(ψ) p_E_V + t`` (pitch and roll of the old one kept).
+
+    Args:
+        R_E_V: (3, 3) the current extrinsic rotation.
+        p_E_V: (3,) the current extrinsic translation, m.
+        p_V_G: (N, 3) the antenna positions in V at the fixes' stamps (the odometry's).
+        p_E_G: (N, 3) the fixes in E.
+        sigma_m: (N, 3) the fixes' (east, north, up) 1-sigma, m.
+        min_fixes: fewer fixes: no solution.
+        min_distance_m: a shorter antenna path: no solution (the yaw is not determined).
+        max_rmse_m: a worse fit (the odometry itself is not consistent over the fixes):
+            no solution.
+
+    Returns:
+        the :class:`Realignment`, or None when the fixes do not determine it.
+    """
+    pv = np.asarray(p_V_G, dtype=np.float64).reshape(-1, 3)
+    pe = np.asarray(p_E_G, dtype=np.float64).reshape(-1, 3)
+    sg = np.asarray(sigma_m, dtype=np.float64).reshape(-1, 3)
+    n = pv.shape[0]
+    if n < max(3, min_fixes) or pe.shape[0] != n or sg.shape[0] != n:
+        return None
+    dist = float(np.linalg.norm(np.diff(pv, axis=0), axis=1).sum())
+    if dist < min_distance_m:
+        return None
+    R0 = np.asarray(R_E_V, dtype=np.float64)
+    p0 = np.asarray(p_E_V, dtype=np.float64).reshape(3)
+    pred = pv @ R0.T + p0
+    w = 1.0 / np.mean(sg**2, axis=1)
+    try:
+        al = align_4dof(pred, pe, w)
+        s_rms = np.sqrt(np.mean(sg**2, axis=0))
+        cov = alignment_covariance(pred, pe, al, s_rms, AlignMode.FOUR_DOF)
+    except AlignmentError:
+        return None
+    if not (math.isfinite(al.rmse_m) and al.rmse_m <= max_rmse_m):
+        return None
+    vf = max(1.0, al.rmse_m**2 / float(np.mean(s_rms**2)))
+    yaw_sigma = math.sqrt(max(float(cov[0, 0]), 0.0) * vf)
+    dyaw = math.atan2(al.R[1, 0], al.R[0, 0])
+    return Realignment(al.R @ R0, al.R @ p0 + al.t, dyaw, yaw_sigma, float(al.rmse_m), n, dist)

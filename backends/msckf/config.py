@@ -91,6 +91,15 @@ class MsckfConfig:
         gps_recovery_yaw_sigma_deg: 1-sigma added to the estimated extrinsic angle(s) at a
             recovery (``gps-vwo`` only; ``gps-vwo-fixed`` keeps its extrinsic), deg.
         gps_recovery_settle_s: status stays DEGRADED this long after a recovery, s.
+        gps_recovery_realign: at a recovery, first re-solve the extrinsic's yaw and
+            translation from the newest half of the streak's fixes against the odometry
+            (a heading error of any size, e.g. after a burst of wheel slip, becomes a turn
+            of ``R_E_V``); the estimated angle(s) then restart from the fit's sigma instead
+            of getting ``gps_recovery_yaw_sigma_deg`` added.
+        gps_recovery_realign_max_rmse_m: a re-alignment whose RMS residual is larger is not
+            used (the odometry itself is inconsistent over the fixes), m.
+        gps_recovery_realign_min_sigma_deg: smallest 1-sigma of the re-solved extrinsic
+            angle(s), deg.
         init_outlier_rejection: drop fixes whose alignment residual is far beyond the
             residuals' robust scale (multipath jumps) and re-solve, before the covariance.
         pixel_sigma_px: 1-sigma of a feature observation, px (converted by the focal length
@@ -144,6 +153,9 @@ class MsckfConfig:
     gps_recovery_sigma_m: float = 10.0
     gps_recovery_yaw_sigma_deg: float = 10.0
     gps_recovery_settle_s: float = 5.0
+    gps_recovery_realign: bool = True
+    gps_recovery_realign_max_rmse_m: float = 5.0
+    gps_recovery_realign_min_sigma_deg: float = 1.0
     init_outlier_rejection: bool = True
     pixel_sigma_px: float = 1.0
     visual_chi2_prob: float = 0.95
@@ -184,7 +196,8 @@ class MsckfConfig:
                   "gps_recovery_settle_s"):
             v = getattr(self, k)
             _check(math.isfinite(v) and v >= 0, k, f"must be finite and >= 0, got {v}")
-        for k in ("gps_recovery_after_s", "gps_recovery_sigma_m", "gps_recovery_yaw_sigma_deg"):
+        for k in ("gps_recovery_after_s", "gps_recovery_sigma_m", "gps_recovery_yaw_sigma_deg",
+                  "gps_recovery_realign_max_rmse_m", "gps_recovery_realign_min_sigma_deg"):
             v = getattr(self, k)
             _check(math.isfinite(v) and v > 0, k, f"must be finite and > 0, got {v}")
         _check(0.0 < self.gps_nonlinear_chi2_prob <= 1.0, "gps_nonlinear_chi2_prob",

@@ -13,7 +13,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backends.base import register
-from backends.common.gps_init import AlignmentDeferred, GpsAligner, GpsAlignment
+from backends.common.gps_init import (
+    AlignmentDeferred,
+    GpsAligner,
+    GpsAlignment,
+    Realignment,
+    realign_extrinsic,
+)
 from backends.common.truth import checked_initial_extrinsic
 from backends.msckf import helper
 from backends.msckf.config import MsckfConfig
@@ -158,7 +164,9 @@ class MsckfBackend:
         self._streak_start: int | None = None
         self._streak_n = 0
         self._streak_r = np.zeros(3)
+        self._streak_pairs: list[tuple[int, F64, F64, F64]] = []  # (stamp, p_V_G, z_E, sigma)
         self._recovered_at: int | None = None
+        self._wheel_degraded = False
         self._recoveries: list[dict[str, Any]] = []
         self._state: MsckfState | None = None
         self._store = FeatureStore()
@@ -224,6 +232,8 @@ class MsckfBackend:
             "gps_numerical_skipped": c["gps_numerical_skipped"],
             "recoveries": len(self._recoveries),
             "recovery_events": list(self._recoveries),
+            "wheel_slip_keyframes": c["wheel_slip_keyframes"],
+            "wheel_degraded_keyframes": c["wheel_degraded_keyframes"],
             "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
             "gps_nis_per_dof_mean": (float(np.mean(self._gps_nis)) / 3.0 if self._gps_nis
                                      else float("nan")),
@@ -291,6 +301,9 @@ class MsckfBackend:
                 Phi = fej_transition(R0f, p0f, R1, p1)
             helper.propagate(st, ev.stamp_ns, R1, p1, Phi, G @ w.covariance @ G.T)
         self._c["keyframes"] += 1
+        self._wheel_degraded = bool(ev.wheel_degraded)
+        self._c["wheel_slip_keyframes"] += int(ev.wheel_slip)
+        self._c["wheel_degraded_keyframes"] += int(ev.wheel_degraded)
         helper.clone(st)
         stamp = st.stamp_ns
         if self._camera_on and len(ev.features):
@@ -458,8 +471,11 @@ class MsckfBackend:
             self._gps_nis.append(out.chi2)
             self._last_gps_ok = fix.stamp_ns
             self._streak_start, self._streak_n = None, 0
+            self._streak_pairs.clear()
         else:
             self._c["gps_rejected"] += 1
+            self._streak_pairs.append((int(fix.stamp_ns), np.asarray(g.p_V_G, dtype=np.float64),
+                                       z_E, np.sqrt(np.diag(R_gps))))
             self._on_rejected(fix.stamp_ns, g.r)
 
     # ------------------------------------------------------------------ bias, recovery
@@ -487,6 +503,7 @@ class MsckfBackend:
         cfg = self.config
         if self._streak_start is None:
             self._streak_start, self._streak_n, self._streak_r = int(stamp_ns), 0, np.zeros(3)
+            self._streak_pairs = self._streak_pairs[-1:]
         self._streak_n += 1
         self._streak_r = self._streak_r + r
         self._c["gps_reject_streak_max"] = max(self._c["gps_reject_streak_max"],
@@ -496,24 +513,60 @@ class MsckfBackend:
                 and span_s >= cfg.gps_recovery_after_s):
             self._recover(int(stamp_ns), self._streak_r / self._streak_n, span_s)
 
-    def _recover(self, stamp_ns: int, mean_r: F64, span_s: float) -> None:
-        """Re-inflate the covariance along the directions VWO cannot observe.
+    def _realign(self, span_s: float) -> Realignment | None:
+        """Re-solve the extrinsic's yaw and translation from the newest half of the streak's
+        rejected fixes (the odometry since the fault; the older half may straddle it)."""
+        cfg = self.config
+        st = self._state
+        assert st is not None and st.extrinsic is not None
+        pairs = self._streak_pairs
+        if not pairs:
+            return None
+        t_half = pairs[-1][0] - int(0.5 * span_s * 1e9)
+        use = [q for q in pairs if q[0] >= t_half]
+        return realign_extrinsic(st.extrinsic.R_E_V, st.extrinsic.p_E_V,
+                                 np.array([q[1] for q in use]), np.array([q[2] for q in use]),
+                                 np.array([q[3] for q in use]),
+                                 min_fixes=cfg.init_min_fixes,
+                                 min_distance_m=cfg.init_min_distance_m,
+                                 max_rmse_m=cfg.gps_recovery_realign_max_rmse_m)
 
-        Every position (the current pose and the clones) gets a common offset of 1-sigma
-        ``max(gps_recovery_sigma_m, |mean residual|)`` (a global translation of V: the
-        visual and wheel updates are blind to it, so their information is kept); the
-        estimated extrinsic angle(s) get ``gps_recovery_yaw_sigma_deg``; the GPS bias
-        restarts from its stationary covariance. The fixes that follow then pass the gate
-        and pull the filter back to GPS.
+    def _recover(self, stamp_ns: int, mean_r: F64, span_s: float) -> None:
+        """Re-initialize from GPS after a divergence (a long streak of rejected fixes).
+
+        First, when ``gps_recovery_realign``, the extrinsic's yaw and translation are
+        re-solved from the newest half of the streak's fixes against the odometry
+        (:func:`backends.common.gps_init.realign_extrinsic`): a heading error of any size
+        (a wheel-slip burst turns it by tens of degrees) becomes a turn of ``R_E_V``; the
+        estimated extrinsic angle(s) then restart, decorrelated, from the fit's yaw sigma
+        (at least ``gps_recovery_realign_min_sigma_deg``). Without a usable fit (too few
+        fixes, too short a path, a poor fit) the estimated angle(s) get
+        ``gps_recovery_yaw_sigma_deg`` added instead.
+
+        Then every position (the current pose and the clones) gets a common offset of
+        1-sigma ``max(gps_recovery_sigma_m, |mean residual|)`` (after a re-alignment: its
+        RMS residual instead of the mean residual), a global translation of V the visual and
+        wheel updates are blind to, so their information is kept; the GPS bias restarts from
+        its stationary covariance. The fixes that follow then pass the gate and pull the
+        filter back to GPS.
         """
         cfg = self.config
         st = self._state
         assert st is not None and st.extrinsic is not None
+        re = self._realign(span_s) if cfg.gps_recovery_realign else None
         if st.has(GPS_BIAS):
             helper.reset_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
             st.gps_bias = np.zeros(3)
-        sig = max(cfg.gps_recovery_sigma_m, float(np.linalg.norm(mean_r)))
-        cols = 3 + (st.block(EXTRINSIC).dim if st.has(EXTRINSIC) else 0)
+        resid = float(np.linalg.norm(mean_r))
+        if re is not None:
+            st.extrinsic = ExtrinsicState(re.R_E_V, re.p_E_V, cfg.extrinsic,
+                                          cfg.estimates_extrinsic)
+            if st.has(EXTRINSIC):
+                s_e = max(re.yaw_sigma_rad, math.radians(cfg.gps_recovery_realign_min_sigma_deg))
+                helper.reset_block(st, EXTRINSIC, s_e**2 * np.eye(st.block(EXTRINSIC).dim))
+            resid = re.rmse_m
+        sig = max(cfg.gps_recovery_sigma_m, resid)
+        cols = 3 + (st.block(EXTRINSIC).dim if st.has(EXTRINSIC) and re is None else 0)
         J = np.zeros((st.dim, cols))
         RT = st.extrinsic.R_E_V.T
         for b in st.blocks:
@@ -521,21 +574,35 @@ class MsckfBackend:
                 J[b.offset + 3:b.offset + 6, :3] = RT
         S = np.zeros((cols, cols))
         S[:3, :3] = sig**2 * np.eye(3)
-        if st.has(EXTRINSIC):
+        if cols > 3:
             e = st.block(EXTRINSIC)
             J[e.slice, 3:] = np.eye(e.dim)
             S[3:, 3:] = math.radians(cfg.gps_recovery_yaw_sigma_deg) ** 2 * np.eye(e.dim)
         helper.add_covariance(st, J, S, cfg.psd_tolerance)
-        ev = {"stamp_ns": int(stamp_ns), "rejected_fixes": int(self._streak_n),
-              "span_s": float(span_s), "mean_residual_m": float(np.linalg.norm(mean_r)),
-              "position_sigma_added_m": sig}
+        ev: dict[str, Any] = {"stamp_ns": int(stamp_ns), "rejected_fixes": int(self._streak_n),
+                              "span_s": float(span_s),
+                              "mean_residual_m": float(np.linalg.norm(mean_r)),
+                              "position_sigma_added_m": sig, "realigned": re is not None}
+        if re is not None:
+            ev.update(realign_yaw_turn_deg=math.degrees(re.dyaw_rad),
+                      realign_yaw_sigma_deg=math.degrees(re.yaw_sigma_rad),
+                      realign_fixes=re.n, realign_distance_m=re.distance_m,
+                      realign_rmse_m=re.rmse_m)
+            _log.warning("msckf: divergence: %d GPS fixes rejected over %.1f s (mean residual "
+                         "%.1f m); re-initializing from GPS: extrinsic yaw turned by %.1f deg "
+                         "(fit of the last %d fixes over %.0f m, rmse %.1f m), position "
+                         "re-inflated by %.1f m (1-sigma)", self._streak_n, span_s,
+                         ev["mean_residual_m"], ev["realign_yaw_turn_deg"], re.n,
+                         re.distance_m, re.rmse_m, sig)
+        else:
+            _log.warning("msckf: divergence: %d GPS fixes rejected over %.1f s (mean residual "
+                         "%.1f m); re-inflating the position by %.1f m (1-sigma)%s and "
+                         "recovering from GPS", self._streak_n, span_s, ev["mean_residual_m"],
+                         sig, " and the extrinsic" if st.has(EXTRINSIC) else "")
         self._recoveries.append(ev)
-        _log.warning("msckf: divergence: %d GPS fixes rejected over %.1f s (mean residual "
-                     "%.1f m); re-inflating the position by %.1f m (1-sigma)%s and recovering "
-                     "from GPS", self._streak_n, span_s, ev["mean_residual_m"], sig,
-                     " and the extrinsic" if st.has(EXTRINSIC) else "")
         self._recovered_at = int(stamp_ns)
         self._streak_start, self._streak_n = None, 0
+        self._streak_pairs = []
 
     # ------------------------------------------------------------------ initialization
     def _init_from_truth(self, stamp_ns: int) -> None:
@@ -669,5 +736,7 @@ class MsckfBackend:
             rec = self._recovered_at
             if rec is not None and (st.stamp_ns - rec) * 1e-9 < self.config.gps_recovery_settle_s:
                 status = EstimateStatus.DEGRADED
+        if self._wheel_degraded:
+            status = EstimateStatus.DEGRADED      # the front-end saw wheel slip
         return Estimate(st.stamp_ns, T, 0.5 * (cov + cov.T), yaw_E_V_rad=float(ext.ypr[0]),
                         yaw_sigma_rad=float(self._ext_sigmas()[0]), status=status, frame="E")

@@ -14,7 +14,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from backends.common.gps_init import GpsAligner, GpsAlignment
+from backends.common.gps_init import GpsAligner, GpsAlignment, Realignment, realign_extrinsic
 from backends.common.truth import checked_initial_extrinsic
 from backends.smoother.config import SmootherConfig
 from backends.smoother.factors import (
@@ -265,6 +265,11 @@ class SmootherBackend:
         self._streak_t0: int | None = None
         self._reanchor: str | None = None
         self._div: Counter[str] = Counter()
+        self._streak_pairs: list[tuple[int, F64, F64, F64]] = []  # (stamp, p_V_G, z_E, sigma)
+        self._realign_sigma: float | None = None   # yaw sigma of a re-alignment in progress
+        self._realigns: list[dict[str, Any]] = []
+        self._recovered_at: int | None = None
+        self._wheel_degraded = False
 
     # ------------------------------------------------------------------ protocol
     def process(self, event: FrontendEvent) -> Estimate | None:
@@ -310,6 +315,9 @@ class SmootherBackend:
             "failures": dict(self._failures),
             "recoveries": c["recoveries"],
             "divergence_recoveries": dict(self._div),
+            "divergence_realignments": list(self._realigns),
+            "wheel_slip_keyframes": c["wheel_slip_keyframes"],
+            "wheel_degraded_keyframes": c["wheel_degraded_keyframes"],
             "gps_bias": self._bias_diagnostics(),
             "dead_reckoning_keyframes": c["dead_reckoning"],
             "marginal_failures": c["marginal_failures"],
@@ -536,7 +544,10 @@ class SmootherBackend:
                 if YAW_KEY not in new_keys:
                     v.insert(YAW_KEY, np.array([ext.yaw]))
                     s = max(2.0 * ext.yaw_sigma, 1e-4)
-                    if loosen:
+                    if loosen and self._realign_sigma is not None:
+                        s = self._realign_sigma
+                        ext.yaw_sigma = s
+                    elif loosen:
                         s = max(s, math.radians(cfg.recovery_yaw_sigma_deg))
                         ext.yaw_sigma = s
                     g.add(gtsam.PriorFactorVector(YAW_KEY, np.array([ext.yaw]),
@@ -737,6 +748,9 @@ class SmootherBackend:
         if cfg.planar_sigma_rad is not None:
             self._add_planar_prior(graph, key, pose)
         self._c["keyframes"] += 1
+        self._wheel_degraded = bool(ev.wheel_degraded)
+        self._c["wheel_slip_keyframes"] += int(ev.wheel_slip)
+        self._c["wheel_degraded_keyframes"] += int(ev.wheel_degraded)
         if self._camera_on:
             self._add_visual(ev, key, stamp, graph)
         ext = self._ext
@@ -832,21 +846,69 @@ class SmootherBackend:
         return bool(np.max(np.linalg.eigvalsh(0.5 * (P + P.T)))
                     > self.config.divergence_sigma_m ** 2)
 
+    def _realign(self) -> Realignment | None:
+        """Re-solve the extrinsic's yaw and translation from the newest half of the streak's
+        fixes (the odometry since the fault; the older half may straddle it)."""
+        cfg = self.config
+        ext = self._ext
+        pairs = self._streak_pairs
+        if ext is None or len(pairs) < 3:
+            return None
+        t_half = pairs[-1][0] - (pairs[-1][0] - pairs[0][0]) // 2
+        use = [q for q in pairs if q[0] >= t_half]
+        return realign_extrinsic(ext.R_E_V, ext.p_E_V, np.array([q[1] for q in use]),
+                                 np.array([q[2] for q in use]), np.array([q[3] for q in use]),
+                                 min_fixes=cfg.init_min_fixes,
+                                 min_distance_m=cfg.init_min_distance_m,
+                                 max_rmse_m=cfg.recovery_realign_max_rmse_m)
+
     def _divergence_recovery(self, reason: str, graph: Any, values: Any,
                              stamps: dict[int, float]) -> bool:
-        """Re-anchor the smoother at the newest pose with loosened priors (one log line)."""
+        """Re-anchor the smoother at the newest pose with loosened priors (one log line).
+
+        After a streak of rejected fixes (``gps_reject_streak``) with ``recovery_realign``,
+        the extrinsic's yaw and translation are first re-solved from the streak's newest
+        fixes (:func:`backends.common.gps_init.realign_extrinsic`): the poses in V are kept
+        and the yaw restarts at the fit with the fit's sigma.
+        """
         cfg = self.config
         self._div[reason] += 1
-        ys = math.degrees(self._ext.yaw_sigma) if self._ext is not None and \
-            self._ext.estimated else float("nan")
-        log.warning("smoother: divergence (%s) at t=%.1f s; re-anchoring at the last pose "
-                    "with position sigma >= %.1f m, yaw sigma >= %.1f deg (was %.2f), bias "
-                    "back to its stationary sigma [%d so far]", reason,
-                    max(stamps.values()) if stamps else float("nan"),
-                    cfg.recovery_pose_sigma_m, cfg.recovery_yaw_sigma_deg, ys,
-                    sum(self._div.values()))
+        ext = self._ext
+        ys = math.degrees(ext.yaw_sigma) if ext is not None and ext.estimated else float("nan")
+        t_now = max(stamps.values()) if stamps else float("nan")
+        re = (self._realign() if reason == "gps_reject_streak" and cfg.recovery_realign
+              else None)
         self._streak_n, self._streak_t0 = 0, None
-        return self._recover(graph, values, stamps, loosen=True, drop_gps=reason == "blow_up")
+        self._streak_pairs = []
+        if re is not None and ext is not None:
+            dyaw = re.dyaw_rad
+            ext.yaw = ext.yaw + dyaw
+            ext.p_E_V = np.asarray(re.p_E_V, dtype=np.float64)
+            self._realign_sigma = max(re.yaw_sigma_rad,
+                                      math.radians(cfg.recovery_realign_min_sigma_deg))
+            self._realigns.append({"t_s": t_now, "yaw_turn_deg": math.degrees(dyaw),
+                                   "yaw_sigma_deg": math.degrees(self._realign_sigma),
+                                   "fixes": re.n, "distance_m": re.distance_m,
+                                   "rmse_m": re.rmse_m})
+            log.warning("smoother: divergence (%s) at t=%.1f s; re-initializing from GPS: "
+                        "extrinsic yaw turned by %.1f deg (fit of the last %d fixes over %.0f "
+                        "m, rmse %.1f m), re-anchoring at the last pose with position sigma >= "
+                        "%.1f m [%d so far]", reason, t_now, math.degrees(dyaw), re.n,
+                        re.distance_m, re.rmse_m, cfg.recovery_pose_sigma_m,
+                        sum(self._div.values()))
+        else:
+            log.warning("smoother: divergence (%s) at t=%.1f s; re-anchoring at the last pose "
+                        "with position sigma >= %.1f m, yaw sigma >= %.1f deg (was %.2f), bias "
+                        "back to its stationary sigma [%d so far]", reason, t_now,
+                        cfg.recovery_pose_sigma_m, cfg.recovery_yaw_sigma_deg, ys,
+                        sum(self._div.values()))
+        if self._latest is not None:
+            self._recovered_at = self._latest[0]
+        try:
+            return self._recover(graph, values, stamps, loosen=True,
+                                 drop_gps=reason == "blow_up")
+        finally:
+            self._realign_sigma = None
 
     def _read_estimate(self, key: int, fallback: Any) -> None:
         try:
@@ -1051,12 +1113,13 @@ class SmootherBackend:
             nis = float(e_pred @ np.linalg.solve(S, e_pred))
         except np.linalg.LinAlgError:
             nis = math.inf
+        pair = (int(fix.stamp_ns), p_V_O + R_V_O @ v, z_E, np.sqrt(np.diag(R_gps)))
         if not nis <= gate:
             self._c["gps_rejected"] += 1
-            self._gps_streak(fix.stamp_ns, bad=True)
+            self._gps_streak(fix.stamp_ns, bad=True, pair=pair)
             return
         self._gps_streak(fix.stamp_ns,
-                         bad=math.isfinite(gate) and nis > cfg.gps_robust_k ** 2)
+                         bad=math.isfinite(gate) and nis > cfg.gps_robust_k ** 2, pair=pair)
         noise = floor_covariance(noise, 1e-6)
         bk: int | None = None
         if self._bias_on:
@@ -1108,16 +1171,24 @@ class SmootherBackend:
             self._gps_nis.append(nis)
         self._last_gps_ok = fix.stamp_ns
 
-    def _gps_streak(self, stamp_ns: int, bad: bool) -> None:
-        """Track a streak of rejected / down-weighted fixes; flag a re-anchor when too long."""
+    def _gps_streak(self, stamp_ns: int, bad: bool,
+                    pair: tuple[int, F64, F64, F64] | None = None) -> None:
+        """Track a streak of rejected / down-weighted fixes; flag a re-anchor when too long.
+
+        ``pair``: (stamp, antenna in V, fix in E, fix sigma), kept for a re-alignment."""
         cfg = self.config
         if not bad:
             self._streak_n, self._streak_t0 = 0, None
+            self._streak_pairs = []
             return
         if cfg.gps_reject_streak_s <= 0:
             return
         if self._streak_t0 is None:
             self._streak_t0 = stamp_ns
+            if self._reanchor is None:          # else: kept for the pending re-anchor
+                self._streak_pairs = []
+        if pair is not None:
+            self._streak_pairs.append(pair)
         self._streak_n += 1
         if (self._streak_n >= cfg.gps_reject_streak_min
                 and (stamp_ns - self._streak_t0) * 1e-9 >= cfg.gps_reject_streak_s):
@@ -1197,7 +1268,9 @@ class SmootherBackend:
         T, J = pose_in_E(R_V_O, p_V_O, ext.R_E_V, ext.p_E_V)
         cov = J @ self._cov @ J.T if self._cov.shape[0] == 7 else self._cov[:6, :6]
         status = EstimateStatus.GPS_ALIGNED
-        if self._degraded_now:
+        rec = self._recovered_at
+        if self._degraded_now or self._wheel_degraded or (
+                rec is not None and (stamp - rec) * 1e-9 < self.config.recovery_settle_s):
             status = EstimateStatus.DEGRADED
         elif self.config.fuses_gps:
             ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp

@@ -114,6 +114,15 @@ class SmootherConfig:
             re-anchors, m.
         recovery_pose_sigma_m: position 1-sigma (at least) of the re-anchored pose, m.
         recovery_yaw_sigma_deg: yaw 1-sigma (at least) after a re-anchor, deg.
+        recovery_realign: at a ``gps_reject_streak`` re-anchor, first re-solve the
+            extrinsic's yaw and translation from the newest half of the streak's fixes
+            against the odometry (a heading error of any size, e.g. after a burst of wheel
+            slip, becomes a turn of ``R_E_V``); the yaw prior then has the fit's sigma (at
+            least ``recovery_realign_min_sigma_deg``) instead of ``recovery_yaw_sigma_deg``.
+        recovery_realign_max_rmse_m: a re-alignment whose RMS residual is larger is not used
+            (the odometry itself is inconsistent over the fixes), m.
+        recovery_realign_min_sigma_deg: smallest yaw 1-sigma after a re-alignment, deg.
+        recovery_settle_s: status stays DEGRADED this long after a divergence re-anchor, s.
         pixel_sigma_px: 1-sigma of a feature observation on the undistorted image, px.
         smart_min_observations: fewest keyframes a track must be seen in to become a factor.
         smart_rank_tolerance: ``SmartProjectionParams.setRankTolerance`` (triangulation).
@@ -176,6 +185,10 @@ class SmootherConfig:
     divergence_sigma_m: float = 1000.0
     recovery_pose_sigma_m: float = 5.0
     recovery_yaw_sigma_deg: float = 10.0
+    recovery_realign: bool = True
+    recovery_realign_max_rmse_m: float = 5.0
+    recovery_realign_min_sigma_deg: float = 1.0
+    recovery_settle_s: float = 5.0
     pixel_sigma_px: float = 1.0
     smart_min_observations: int = 3
     smart_rank_tolerance: float = 1.0
@@ -212,12 +225,13 @@ class SmootherConfig:
                   "gps_gate_nonlinearity", "gps_degraded_after_s", "pixel_sigma_px",
                   "smart_rank_tolerance", "smart_outlier_px", "smart_max_distance_m",
                   "divergence_jump_m", "divergence_sigma_m", "recovery_pose_sigma_m",
-                  "recovery_yaw_sigma_deg"):
+                  "recovery_yaw_sigma_deg", "recovery_realign_max_rmse_m",
+                  "recovery_realign_min_sigma_deg"):
             v = getattr(self, k)
             _check(isinstance(v, int | float) and math.isfinite(v) and v > 0, k,
                    f"must be finite and > 0, got {v!r}")
         for k in ("gps_bias_tau_s", "gps_reject_streak_s", "gps_bias_sigma_h_m",
-                  "gps_bias_sigma_v_m"):
+                  "gps_bias_sigma_v_m", "recovery_settle_s"):
             v = getattr(self, k)
             _check(isinstance(v, int | float) and math.isfinite(v) and v >= 0, k,
                    f"must be finite and >= 0, got {v!r}")

@@ -173,7 +173,7 @@ def analyze_run(folder: Path, run_dir: Path, fault: dict | None) -> dict:
     bd = res.get("backend_diagnostics") or {}
     row["backend_notes"] = {k: v for k, v in bd.items()
                             if any(w in k for w in ("diverg", "reinit", "recover", "guard",
-                                                    "reset", "zupt", "stand"))}
+                                                    "reset", "zupt", "stand", "slip"))}
     est_file = run_dir / "estimates.csv"
     if not est_file.exists():
         return row
