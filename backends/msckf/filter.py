@@ -52,6 +52,7 @@ F64 = NDArray[np.float64]
 __all__ = ["ExtrinsicSample", "MsckfBackend", "NeesInputs"]
 
 _TMP_P_E_V = "p_E_V(init)"
+_MAX_STREAK_PAIRS = 2000   # rejected fixes kept for a re-alignment (400 s of 5 Hz fixes)
 _log = logging.getLogger(__name__)
 
 
@@ -474,8 +475,12 @@ class MsckfBackend:
             self._streak_pairs.clear()
         else:
             self._c["gps_rejected"] += 1
-            self._streak_pairs.append((int(fix.stamp_ns), np.asarray(g.p_V_G, dtype=np.float64),
-                                       z_E, np.sqrt(np.diag(R_gps))))
+            if cfg.gps_recovery and cfg.gps_recovery_realign:
+                if len(self._streak_pairs) >= _MAX_STREAK_PAIRS:   # bounded (newest kept)
+                    del self._streak_pairs[:len(self._streak_pairs) // 2]
+                self._streak_pairs.append((int(fix.stamp_ns),
+                                           np.asarray(g.p_V_G, dtype=np.float64), z_E,
+                                           np.sqrt(np.diag(R_gps))))
             self._on_rejected(fix.stamp_ns, g.r)
 
     # ------------------------------------------------------------------ bias, recovery

@@ -1187,7 +1187,9 @@ class SmootherBackend:
             self._streak_t0 = stamp_ns
             if self._reanchor is None:          # else: kept for the pending re-anchor
                 self._streak_pairs = []
-        if pair is not None:
+        if pair is not None and cfg.recovery_realign:
+            if len(self._streak_pairs) >= 2000:         # bounded (the newest are kept)
+                del self._streak_pairs[:1000]
             self._streak_pairs.append(pair)
         self._streak_n += 1
         if (self._streak_n >= cfg.gps_reject_streak_min
