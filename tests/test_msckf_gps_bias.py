@@ -211,6 +211,40 @@ def test_alignment_drops_a_multipath_jump(seeded_rng):
     assert np.sqrt(np.mean(z**2)) < 1.5
 
 
+def test_alignment_waits_for_a_small_yaw_sigma(seeded_rng):
+    """``max_yaw_sigma_deg``: deferred while the yaw sigma is large, solved once the track
+    is long enough, and solved anyway past ``max_distance_m``."""
+    sig_b, tau, white = np.array([4.0, 4.0, 5.0]), 40.0, np.array([1.0, 1.0, 2.0])
+    t = np.arange(400) * 0.2                                      # 80 s at 5 Hz, 2.2 m/s
+    s = 2.2 * t
+    src = np.column_stack([s, 0.002 * s**2, np.zeros_like(s)])
+    e = gauss_markov(seeded_rng, t, sig_b, tau) + seeded_rng.normal(0.0, white, (t.size, 3))
+
+    def first_solution(**kw):
+        al = GpsAligner(10, 20.0, "4dof", bias_sigma_m=sig_b, bias_tau_s=tau, **kw)
+        for i in range(t.size):
+            al.add(int(t[i] * 1e9), src[i], src[i] + e[i], np.sqrt(sig_b**2 + white**2))
+            if al.ready():
+                try:
+                    return al.solve()
+                except AlignmentDeferred:
+                    continue
+        raise AssertionError("never solved")
+
+    early = first_solution()
+    late = first_solution(max_yaw_sigma_deg=3.0)
+    capped = first_solution(max_yaw_sigma_deg=0.01, max_distance_m=60.0)
+    sy = [math.degrees(math.sqrt(x.covariance[2, 2])) for x in (early, late, capped)]
+    print("distance", early.distance_m, late.distance_m, capped.distance_m, "yaw sigma", sy)
+    assert early.distance_m < 25.0 and sy[0] > 3.0
+    assert late.distance_m > early.distance_m and sy[1] <= 3.0
+    assert 60.0 <= capped.distance_m < 63.0
+    with pytest.raises(ConfigError, match="max_yaw_sigma_deg"):
+        GpsAligner(max_yaw_sigma_deg=0.0)
+    with pytest.raises(ConfigError, match="init_max_distance_m"):
+        MsckfConfig(init_min_distance_m=50.0, init_max_distance_m=40.0)
+
+
 # --------------------------------------------------------------------------- filter
 @pytest.fixture(scope="module")
 def biased() -> tuple[SynthDrive, SynthDrive]:
@@ -274,3 +308,44 @@ def test_persistent_disagreement_is_recovered_and_short_jumps_are_not(biased, ca
     be_n, _ = run(drive, replace(cfg, gps_recovery=False))
     assert be_n.diagnostics()["recoveries"] == 0
     assert be_n.diagnostics()["gps_rejected"] > 200
+
+
+def test_bias_cap_follows_the_reported_level_not_a_brief_optimism(biased):
+    """An optimistic report (sigma ×0.3 for 20 s) collapses a cap by the latest fix; the
+    windowed cap (the largest sigma reported over ``gps_bias_cap_window_s``) keeps the
+    bias at the level the receiver reported before, and a receiver that always reports a
+    small sigma still gets a small bias."""
+    base, drive = biased
+    t = (base.gps_stamps - base.gps_stamps[0]) * 1e-9
+    opt = (t >= 60.0) & (t < 80.0)
+    sig = np.tile([4.1, 4.1, 5.4], (t.size, 1))
+    sig[opt] *= 0.3
+    events, k = [], 0
+    for ev in drive.events:
+        if isinstance(ev, GpsEvent):
+            ev = replace(ev, fix=replace(ev.fix, covariance_enu=np.diag(sig[k] ** 2)))
+            k += 1
+        events.append(ev)
+    optimistic = replace(drive, events=events)
+    stop = base.gps_stamps[np.nonzero(t >= 79.0)[0][0]]
+
+    def bias_sigma(cfg: MsckfConfig, d: SynthDrive) -> np.ndarray:
+        be = MsckfBackend(d.calibration, cfg, origin=d.origin)
+        for ev in d.events:
+            if getattr(ev, "stamp_ns", 0) > stop:
+                break
+            be.process(ev)
+        assert be.state is not None and be.state.has(GPS_BIAS)
+        return np.sqrt(np.diag(be.state.cov([GPS_BIAS])))
+
+    latest = bias_sigma(MsckfConfig(gps_bias_cap_window_s=0.0), optimistic)
+    windowed = bias_sigma(MsckfConfig(gps_bias_cap_window_s=120.0), optimistic)
+    honest = bias_sigma(MsckfConfig(gps_bias_cap_window_s=0.0), drive)   # no optimism
+    print("bias sigma at the end of the optimistic window: latest fix", latest,
+          "windowed", windowed, "honest report", honest)
+    assert np.all(latest[:2] < 0.8 * honest[:2])    # relaxing towards 0.3 × 4.1 m
+    assert np.allclose(windowed, honest, rtol=0.1)
+    # an honest small report (1 m throughout, white-like fixes) keeps a small bias
+    small = replace(drive, events=[replace(ev, fix=replace(ev.fix, covariance_enu=np.diag(
+        [1.0, 1.0, 4.0]))) if isinstance(ev, GpsEvent) else ev for ev in drive.events])
+    assert np.all(bias_sigma(MsckfConfig(gps_bias_cap_window_s=120.0), small)[:2] <= 1.0 + 1e-9)

@@ -24,7 +24,9 @@ The covariance is honest about consumer GPS (docs/msckf.md, "Alignment covarianc
   over a short baseline its slow variation tilts and turns the fit, which white noise
   would average away;
 * :attr:`GpsAlignment.bias_cross` is the covariance between the alignment error and the
-  bias at the last fix, so a filter with a bias state starts correlated with it.
+  bias at the last fix, so a filter with a bias state starts correlated with it;
+* with ``max_yaw_sigma_deg`` the solution is only handed over once its yaw sigma is below
+  it (or after ``max_distance_m``): :class:`AlignmentDeferred` until then.
 """
 
 from __future__ import annotations
@@ -48,7 +50,8 @@ __all__ = ["AlignmentDeferred", "GpsAligner", "GpsAlignment"]
 
 
 class AlignmentDeferred(AlignmentError):  # noqa: N818  (the smoother matches this name)
-    """The latest fix is an outlier of the fit (a multipath jump in progress): try later.
+    """Not yet: the latest fix is an outlier of the fit (a multipath jump in progress), or
+    the yaw is still too uncertain (``max_yaw_sigma_deg``): try at the next fix.
 
     Initializing then would hand the filter a loosely known extrinsic and, right after
     it, fixes that disagree with it by tens of metres, which a yaw of ~10° sigma can still
@@ -94,14 +97,22 @@ class GpsAlignment:
         return iter((self.R_E_V, self.p_E_V, self.covariance))
 
 
-def _tilt_sigma_deg(R: F64, cov_theta: F64) -> tuple[float, float]:
-    """1-sigma of pitch and roll of ``R = Rz Ry Rx`` from the right-perturbation covariance."""
+def _ypr_sigma_deg(R: F64, cov_theta: F64) -> tuple[float, float, float]:
+    """1-sigma of yaw, pitch and roll of ``R = Rz Ry Rx`` from the right-perturbation
+    covariance, deg."""
     _, pitch, roll = ypr_from_rot(R)
     Rx = rot_x(roll)
     A = np.column_stack(((rot_y(pitch) @ Rx).T[:, 2], Rx.T[:, 1], [1.0, 0.0, 0.0]))
     J = np.linalg.solve(A, np.eye(3))
     C = J @ cov_theta @ J.T
-    return math.degrees(math.sqrt(max(C[1, 1], 0.0))), math.degrees(math.sqrt(max(C[2, 2], 0.0)))
+    y, p, r = (math.degrees(math.sqrt(max(C[i, i], 0.0))) for i in range(3))
+    return y, p, r
+
+
+def _tilt_sigma_deg(R: F64, cov_theta: F64) -> tuple[float, float]:
+    """1-sigma of pitch and roll of ``R = Rz Ry Rx`` from the right-perturbation covariance."""
+    _, sp, sr = _ypr_sigma_deg(R, cov_theta)
+    return sp, sr
 
 
 class GpsAligner:
@@ -118,9 +129,18 @@ class GpsAligner:
             (None: white fixes only).
         bias_tau_s: its correlation time, s (None or 0: no bias).
         bias_cap_by_fix: the bias sigma of each fix and axis is the smaller of
-            ``bias_sigma_m`` and the fix's own sigma.
+            ``bias_sigma_m`` and the fix's sigma (the largest one reported over the last
+            ``bias_cap_window_s``).
+        bias_cap_window_s: the cap's window, s (0: the fix's own sigma). A bias correlated
+            over τ cannot shrink within seconds, and a receiver's reported sigma does:
+            consumer receivers are briefly optimistic (a few times too small), so the cap
+            follows the level reported over the window, not the latest value.
         outlier_rejection: drop multipath-like outliers before solving.
         variance_factor: scale the reported covariance up when the residuals exceed it.
+        max_yaw_sigma_deg: the alignment is deferred (:class:`AlignmentDeferred`; the pairs
+            are kept and the next fix retries) while its yaw sigma exceeds this, deg; None:
+            never.
+        max_distance_m: ... but not once the antenna has travelled this far, m.
     """
 
     def __init__(self, min_fixes: int = 10, min_distance_m: float = 20.0,
@@ -128,8 +148,9 @@ class GpsAligner:
                  max_tilt_sigma_deg: float = 3.0, tilt_sigma_deg: float = 2.0,
                  max_pairs: int = 2000, *, bias_sigma_m: ArrayLike | None = None,
                  bias_tau_s: float | None = None, bias_cap_by_fix: bool = False,
-                 outlier_rejection: bool = True,
-                 variance_factor: bool = True) -> None:
+                 bias_cap_window_s: float = 0.0, outlier_rejection: bool = True,
+                 variance_factor: bool = True, max_yaw_sigma_deg: float | None = None,
+                 max_distance_m: float = math.inf) -> None:
         if min_fixes < 3:
             raise ConfigError(f"GpsAligner: min_fixes must be >= 3, got {min_fixes}")
         if mode not in ("se3", "4dof", "auto"):
@@ -148,7 +169,16 @@ class GpsAligner:
             self.bias_sigma_m = b
         self.outlier_rejection = bool(outlier_rejection)
         self.bias_cap_by_fix = bool(bias_cap_by_fix)
+        if not (math.isfinite(bias_cap_window_s) and bias_cap_window_s >= 0):
+            raise ConfigError(f"GpsAligner: bias_cap_window_s must be >= 0, got "
+                              f"{bias_cap_window_s}")
+        self.bias_cap_window_s = float(bias_cap_window_s)
         self.variance_factor = bool(variance_factor)
+        if max_yaw_sigma_deg is not None and not max_yaw_sigma_deg > 0:
+            raise ConfigError(f"GpsAligner: max_yaw_sigma_deg must be > 0 or None, got "
+                              f"{max_yaw_sigma_deg}")
+        self.max_yaw_sigma_deg = max_yaw_sigma_deg
+        self.max_distance_m = float(max_distance_m)
         self._stamps: deque[int] = deque(maxlen=max_pairs)
         self._p_V: deque[F64] = deque(maxlen=max_pairs)
         self._p_E: deque[F64] = deque(maxlen=max_pairs)
@@ -229,21 +259,35 @@ class GpsAligner:
             keep = best_res <= np.sort(best_res)[k_min - 1]
         return keep
 
+    def _cap_sigma(self) -> F64:
+        """(n, 3) the cap of every collected fix: the largest sigma reported over the
+        ``bias_cap_window_s`` up to it (its own sigma when the window is 0)."""
+        sig = np.asarray(self._sigma, dtype=np.float64)
+        if self.bias_cap_window_s <= 0 or sig.shape[0] < 2:
+            return sig
+        t = np.asarray(self._stamps, dtype=np.int64)
+        w = int(self.bias_cap_window_s * 1e9)
+        first = np.searchsorted(t, t - w, side="left")
+        return np.stack([sig[f:i + 1].max(axis=0) for i, f in enumerate(first)])
+
     def bias_sigma_at_end(self) -> F64 | None:
-        """(3,) bias sigma at the latest fix (capped by its sigma), m; None without a bias."""
+        """(3,) bias sigma at the latest fix (capped, see ``bias_cap_by_fix``), m; None
+        without a bias."""
         if self.bias_sigma_m is None or not len(self):
             return None
         if self.bias_cap_by_fix:
-            return np.asarray(np.minimum(self.bias_sigma_m, self._sigma[-1]), dtype=np.float64)
+            return np.asarray(np.minimum(self.bias_sigma_m, self._cap_sigma()[-1]),
+                              dtype=np.float64)
         return self.bias_sigma_m.copy()
 
     def _covariance(self, src: F64, dst: F64, al: Alignment, mode: AlignMode, w: F64,
-                    sig: F64, t_s: F64, t_end_s: float
+                    sig: F64, t_s: F64, t_end_s: float, cap: F64 | None = None
                     ) -> tuple[F64, F64 | None, float]:
         """Sandwich covariance (k, k), bias cross-covariance (k, 3) and variance factor.
 
         The bias: ``Cov(e_i, e_j) = s_i s_j exp(-|t_i - t_j| / τ)`` per axis, ``s_i`` the
-        bias sigma at fix i; the cross term is with the bias at the LATEST fix (t = 0).
+        bias sigma at fix i (capped by ``cap`` (n, 3), default ``sig``); the cross term is
+        with the bias at the LATEST fix (t = 0).
         """
         sb_end = self.bias_sigma_at_end()
         L, r = alignment_gain(src, dst, al, w, mode)
@@ -263,7 +307,7 @@ class GpsAligner:
             for a in range(3):
                 sb = np.full(n, float(self.bias_sigma_m[a]))
                 if self.bias_cap_by_fix:
-                    sb = np.minimum(sb, sig[:, a])
+                    sb = np.minimum(sb, (sig if cap is None else cap)[:, a])
                 La = L[:, :, a]                                  # (n, k)
                 C += La.T @ (np.outer(sb, sb) * K) @ La
                 cross[:, a] = La.T @ (sb * sb_end[a] * c_end)
@@ -276,9 +320,20 @@ class GpsAligner:
             the :class:`GpsAlignment` (unpacks as ``R_E_V, p_E_V, covariance``).
 
         Raises:
-            AlignmentDeferred: the latest fix is an outlier (outlier rejection on).
+            AlignmentDeferred: the latest fix is an outlier (outlier rejection on), or the
+                yaw sigma exceeds ``max_yaw_sigma_deg`` before ``max_distance_m``.
             AlignmentError: too few pairs or degenerate geometry (``se3``: collinear track).
         """
+        sol = self._solve()
+        if self.max_yaw_sigma_deg is not None and sol.distance_m < self.max_distance_m:
+            sy = _ypr_sigma_deg(sol.R_E_V, sol.covariance[:3, :3])[0]
+            if sy > self.max_yaw_sigma_deg:
+                raise AlignmentDeferred(
+                    f"GPS alignment deferred: yaw sigma {sy:.1f} deg > "
+                    f"{self.max_yaw_sigma_deg:g} deg after {sol.distance_m:.0f} m")
+        return sol
+
+    def _solve(self) -> GpsAlignment:
         if len(self) < 3:
             raise AlignmentError(f"GPS alignment needs >= 3 fixes, got {len(self)}")
         src_all = np.asarray(self._p_V)
@@ -293,12 +348,14 @@ class GpsAligner:
                 f"GPS alignment deferred: the latest fix is an outlier of the fit "
                 f"({int((~keep).sum())} of {keep.size} fixes rejected)")
         src, dst, sig, w = src_all[keep], dst_all[keep], sig_all[keep], w_all[keep]
+        cap = self._cap_sigma()[keep]
         t_s = (st_all[keep] - st_all[-1]) * 1e-9
         n, n_out = int(keep.sum()), int((~keep).sum())
         if self.mode in ("se3", "auto"):
             try:
                 al = align_se3(src, dst, w)
-                cov, cross, vf = self._covariance(src, dst, al, AlignMode.SE3, w, sig, t_s, 0.0)
+                cov, cross, vf = self._covariance(src, dst, al, AlignMode.SE3, w, sig, t_s, 0.0,
+                                                  cap)
                 sp, sr = _tilt_sigma_deg(al.R, cov[:3, :3])
                 if self.mode == "se3" or max(sp, sr) <= self.max_tilt_sigma_deg:
                     return GpsAlignment(al.R, al.t, cov, AlignMode.SE3, al.rmse_m, n, stamp,
@@ -307,7 +364,8 @@ class GpsAligner:
                 if self.mode == "se3":
                     raise
         al4 = align_4dof(src, dst, w)
-        c4, x4, vf = self._covariance(src, dst, al4, AlignMode.FOUR_DOF, w, sig, t_s, 0.0)
+        c4, x4, vf = self._covariance(src, dst, al4, AlignMode.FOUR_DOF, w, sig, t_s, 0.0,
+                                      cap)
         cov = np.zeros((6, 6))
         st = math.radians(self.tilt_sigma_deg)
         cov[0, 0] = cov[1, 1] = st**2

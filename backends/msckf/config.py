@@ -30,6 +30,16 @@ class MsckfConfig:
         init_min_distance_m: distance D the antenna must have travelled (in V) before it, m.
             With consumer GPS 20 m leave a yaw of ~10° (1-sigma) and 40 m ~5°
             (``benchmarks/msckf/alignment_consistency.py``); the covariance says so.
+        init_max_yaw_sigma_deg: the alignment waits (counted in
+            ``warnings.alignment_deferred``) until its yaw sigma is below this, deg; ``None``:
+            it starts after ``init_min_fixes`` and ``init_min_distance_m``. A consumer GPS
+            error of a few metres correlated over a minute leaves a yaw sigma of ~10° after
+            20 m; the fixes that follow such a start are outside the filter's linear regime
+            (``gps_gate_nonlinearity``), and a multipath jump among them can turn the yaw,
+            which ``gps-vwo-fixed`` then keeps for the whole run. Below 3° the linearization
+            error ``½ (3σ)² |p|`` is about a metre at 100 m.
+        init_max_distance_m: ... but the alignment starts anyway once the antenna has
+            travelled this far in V, m (a track or a receiver that never gets there).
         init_alignment: ``se3`` (the paper), ``4dof`` (yaw + translation; pitch = roll = 0)
             or ``auto``: SE(3), unless the alignment's pitch or roll sigma exceeds
             ``init_max_tilt_sigma_deg`` (or SE(3) is degenerate), then 4-DoF.
@@ -68,18 +78,25 @@ class MsckfConfig:
         gps_degraded_after_s: status DEGRADED after this long without an accepted fix, s.
         gps_bias: model the GPS error's slowly varying part as a state ``b_E_G`` (3-D
             first-order Gauss-Markov in E, ``z = h(x) + b + n``) in the fused variants, and
-            in the alignment's covariance. The defaults below are generic values for a
-            single-frequency consumer receiver in a city (docs/msckf.md, "GPS bias"): a few
-            metres horizontally, more vertically (VDOP > HDOP), correlated over about a
-            minute (satellite geometry, atmosphere and multipath change on that scale).
-        gps_bias_sigma_h_m: stationary 1-sigma of each horizontal bias axis, m.
-        gps_bias_sigma_v_m: stationary 1-sigma of the vertical bias, m.
+            in the alignment's covariance. The defaults below bound a poor single-frequency
+            consumer receiver in an urban canyon (docs/msckf.md, "GPS bias"): up to ~10 m
+            horizontally, more vertically (VDOP > HDOP), correlated over about a minute
+            (satellite geometry, atmosphere and multipath change on that scale); with
+            ``gps_bias_cap_by_fix`` the level itself comes from the receiver's reports.
+        gps_bias_sigma_h_m: stationary 1-sigma of each horizontal bias axis (the upper bound
+            with ``gps_bias_cap_by_fix``), m.
+        gps_bias_sigma_v_m: stationary 1-sigma of the vertical bias (likewise), m.
         gps_bias_tau_s: correlation time of the bias, s. 0 (or ``gps_bias = False``)
             disables the bias (fixes are white noise, as in the paper).
         gps_bias_cap_by_fix: the bias sigma of each axis is the smaller of the configured
             one and the fix's reported sigma: a receiver's accuracy estimate describes its
             total error, so a fix reported at 1 m cannot carry a 5 m bias (simulated white
             fixes, RTK-grade receivers keep a small bias).
+        gps_bias_cap_window_s: the cap uses the largest sigma the receiver reported over
+            this window, s (0: the fix's own sigma; default 2 ``gps_bias_tau_s``). A bias correlated over ``gps_bias_tau_s``
+            cannot shrink within seconds, but a consumer receiver's reported sigma does: it
+            is optimistic (a few times too small) for tens of seconds at a time, and a cap
+            that followed it would collapse the bias there and hand the bias to the position.
         gps_recovery: detect divergence (a long streak of chi²-rejected fixes) and recover by
             re-inflating the position (and the estimated extrinsic) along the directions VWO
             cannot observe, then let GPS pull the filter back (docs/msckf.md, "Recovery").
@@ -116,6 +133,8 @@ class MsckfConfig:
     max_clones: int = 11
     init_min_fixes: int = 10
     init_min_distance_m: float = 20.0
+    init_max_yaw_sigma_deg: float | None = 3.0
+    init_max_distance_m: float = 300.0
     init_alignment: Literal["se3", "4dof", "auto"] = "auto"
     init_max_tilt_sigma_deg: float = 3.0
     init_tilt_sigma_deg: float = 2.0
@@ -134,10 +153,11 @@ class MsckfConfig:
     gps_nonlinear_chi2_prob: float = 0.9999
     gps_degraded_after_s: float = 10.0
     gps_bias: bool = True
-    gps_bias_sigma_h_m: float = 5.0
-    gps_bias_sigma_v_m: float = 8.0
+    gps_bias_sigma_h_m: float = 10.0
+    gps_bias_sigma_v_m: float = 12.0
     gps_bias_tau_s: float = 60.0
     gps_bias_cap_by_fix: bool = True
+    gps_bias_cap_window_s: float = 120.0
     gps_recovery: bool = True
     gps_recovery_after_s: float = 20.0
     gps_recovery_min_rejects: int = 10
@@ -169,6 +189,13 @@ class MsckfConfig:
                f"must be >= 3 (an alignment needs 3 points), got {self.init_min_fixes}")
         _check(self.init_min_distance_m >= 0, "init_min_distance_m",
                f"must be >= 0, got {self.init_min_distance_m}")
+        _check(self.init_max_yaw_sigma_deg is None or (
+            math.isfinite(self.init_max_yaw_sigma_deg) and self.init_max_yaw_sigma_deg > 0),
+            "init_max_yaw_sigma_deg",
+            f"must be None or finite and > 0, got {self.init_max_yaw_sigma_deg}")
+        _check(self.init_max_distance_m >= self.init_min_distance_m, "init_max_distance_m",
+               f"must be >= init_min_distance_m = {self.init_min_distance_m}, got "
+               f"{self.init_max_distance_m}")
         _check(self.init_alignment in ("se3", "4dof", "auto"), "init_alignment",
                f"must be one of ['se3', '4dof', 'auto'], got {self.init_alignment!r}")
         _check(self.gps_covariance in ("fix", "config"), "gps_covariance",
@@ -181,7 +208,7 @@ class MsckfConfig:
             v = getattr(self, k)
             _check(math.isfinite(v) and v > 0, k, f"must be finite and > 0, got {v}")
         for k in ("gps_bias_sigma_h_m", "gps_bias_sigma_v_m", "gps_bias_tau_s",
-                  "gps_recovery_settle_s"):
+                  "gps_bias_cap_window_s", "gps_recovery_settle_s"):
             v = getattr(self, k)
             _check(math.isfinite(v) and v >= 0, k, f"must be finite and >= 0, got {v}")
         for k in ("gps_recovery_after_s", "gps_recovery_sigma_m", "gps_recovery_yaw_sigma_deg"):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -151,9 +151,13 @@ class MsckfBackend:
                                    bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
                                    bias_tau_s=cfg.gps_bias_tau_s if cfg.bias_enabled else None,
                                    bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
-                                   outlier_rejection=cfg.init_outlier_rejection)
+                                   bias_cap_window_s=cfg.gps_bias_cap_window_s,
+                                   outlier_rejection=cfg.init_outlier_rejection,
+                                   max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
+                                   max_distance_m=cfg.init_max_distance_m)
         self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
         self._bias_sigma = self._bias_sigma_cfg.copy()     # at the latest fix (capped)
+        self._fix_sigmas: deque[tuple[int, F64]] = deque()   # (stamp, sigma) in the cap window
         # reject streak (divergence detection) and recoveries
         self._streak_start: int | None = None
         self._streak_n = 0
@@ -372,6 +376,8 @@ class MsckfBackend:
         z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
                          dtype=np.float64).reshape(3)
         R_gps = self._gps_covariance(fix)
+        if cfg.gps_bias_cap_window_s > 0 and cfg.gps_bias_cap_by_fix and cfg.bias_enabled:
+            self._windowed_sigma(fix.stamp_ns, np.sqrt(np.diag(R_gps)), keep=True)
         d = ev.wheel_from_keyframe
         if st.extrinsic is None:
             if self._truth is not None:
@@ -468,12 +474,14 @@ class MsckfBackend:
 
         The stationary sigma is the configured one, capped by the fix's reported sigma when
         ``gps_bias_cap_by_fix`` (``P ← φ² P + (1 - φ²) Σ``: it relaxes towards the level of
-        the current fixes).
+        the current fixes): the largest sigma reported over the last
+        ``gps_bias_cap_window_s``.
         """
         st = self._state
         assert st is not None and st.gps_bias_stamp_ns is not None
         if self.config.gps_bias_cap_by_fix:
-            self._bias_sigma = np.minimum(self._bias_sigma_cfg, sigma_fix)
+            self._bias_sigma = np.minimum(self._bias_sigma_cfg,
+                                          self._windowed_sigma(stamp_ns, sigma_fix))
         dt = (int(stamp_ns) - st.gps_bias_stamp_ns) * 1e-9
         if dt <= 0.0:
             return
@@ -481,6 +489,23 @@ class MsckfBackend:
         helper.propagate_block(st, GPS_BIAS, Phi, Q)
         st.gps_bias = Phi @ st.gps_bias
         st.gps_bias_stamp_ns = int(stamp_ns)
+
+    def _windowed_sigma(self, stamp_ns: int, sigma_fix: F64, keep: bool = False) -> F64:
+        """The largest reported sigma (per axis) over ``gps_bias_cap_window_s`` up to now
+        (``keep``: remember ``sigma_fix`` for the later fixes)."""
+        sigma_fix = np.asarray(sigma_fix, dtype=np.float64)
+        w_ns = int(self.config.gps_bias_cap_window_s * 1e9)
+        if w_ns <= 0:
+            return sigma_fix
+        q = self._fix_sigmas
+        while q and q[0][0] < int(stamp_ns) - w_ns:
+            q.popleft()
+        if keep:
+            q.append((int(stamp_ns), sigma_fix))
+        out = sigma_fix
+        for _, s in q:
+            out = np.maximum(out, s)
+        return out
 
     def _on_rejected(self, stamp_ns: int, r: F64) -> None:
         """Track the streak of rejected fixes; recover once it looks like divergence."""

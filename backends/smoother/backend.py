@@ -199,7 +199,9 @@ class SmootherBackend:
             kw = {"bias_sigma_m": cfg.gps_bias_sigma, "bias_tau_s": cfg.gps_bias_tau_s}
         self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
                                    cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
-                                   cfg.init_tilt_sigma_deg, **kw)
+                                   cfg.init_tilt_sigma_deg, **kw,
+                                   max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
+                                   max_distance_m=cfg.init_max_distance_m)
         if cfg.gps_chi2_prob < 1.0:
             from scipy.stats import chi2
 

@@ -49,6 +49,16 @@ class SmootherConfig:
         batch_max_iterations: Levenberg-Marquardt iterations of the batch smoother.
         init_min_fixes: GPS fixes K collected before the V→E alignment (shared initializer).
         init_min_distance_m: distance D the antenna must have travelled in V before it, m.
+        init_max_yaw_sigma_deg: the alignment waits (counted in
+            ``warnings.alignment_deferred``) until its yaw sigma is below this, deg; ``None``:
+            it starts after ``init_min_fixes`` and ``init_min_distance_m``. A consumer GPS
+            error of a few metres correlated over a minute leaves a yaw sigma of ~10° after
+            20 m; the fixes that follow such a start are outside the smoother's linear regime
+            (``gps_gate_nonlinearity``), and a multipath jump among them can turn the yaw,
+            which ``gps-vwo-fixed`` then keeps for the whole run. Below 3° the linearization
+            error ``½ (3σ)² |p|`` is about a metre at 100 m.
+        init_max_distance_m: ... but the alignment starts anyway once the antenna has
+            travelled this far in V, m (a track or a receiver that never gets there).
         init_alignment: ``se3``, ``4dof`` or ``auto`` (see ``backends.common.gps_init``).
         init_max_tilt_sigma_deg: ``auto`` keeps the SE(3) tilt only below this sigma, deg.
         init_tilt_sigma_deg: pitch/roll sigma after a 4-DoF alignment (reported only), deg.
@@ -144,6 +154,8 @@ class SmootherConfig:
     batch_max_iterations: int = 10
     init_min_fixes: int = 10
     init_min_distance_m: float = 20.0
+    init_max_yaw_sigma_deg: float | None = 3.0
+    init_max_distance_m: float = 300.0
     init_alignment: Literal["se3", "4dof", "auto"] = "auto"
     init_max_tilt_sigma_deg: float = 3.0
     init_tilt_sigma_deg: float = 2.0
@@ -198,6 +210,13 @@ class SmootherConfig:
                f"must be 'incremental' or 'batch', got {self.smoother!r}")
         _check(self.factorization in ("QR", "CHOLESKY"), "factorization",
                f"must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
+        _check(self.init_max_yaw_sigma_deg is None or (
+            math.isfinite(self.init_max_yaw_sigma_deg) and self.init_max_yaw_sigma_deg > 0),
+            "init_max_yaw_sigma_deg",
+            f"must be None or finite and > 0, got {self.init_max_yaw_sigma_deg}")
+        _check(self.init_max_distance_m >= self.init_min_distance_m, "init_max_distance_m",
+               f"must be >= init_min_distance_m = {self.init_min_distance_m}, got "
+               f"{self.init_max_distance_m}")
         _check(self.init_alignment in ("se3", "4dof", "auto"), "init_alignment",
                f"must be one of ['se3', '4dof', 'auto'], got {self.init_alignment!r}")
         _check(self.gps_covariance in ("fix", "config"), "gps_covariance",
