@@ -326,9 +326,9 @@ def test_blow_up_is_undone():
 def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
     """White fixes reported honestly: the bias (and the alignment's yaw sigma) stay at their level.
 
-    Without the cap a 5 m bias prior on 1 m fixes makes the initial yaw sigma several times
-    larger, and the smoother then holds its GPS keyframes as "not converged" for the whole
-    drive (20-40x slower on camera-less real data).
+    Without the cap a 10 m bias prior on 2 m fixes makes the alignment's yaw sigma several
+    times larger (the alignment then waits for a longer baseline), and the smoother holds its
+    GPS keyframes as "not converged" much longer (20-40x slower on camera-less real data).
     """
     drive = make_drive(SynthConfig(duration_s=40.0, seed=22, landmarks_per_m=0.5))
     sig_fix = max(float(np.sqrt(np.max(np.diag(ev.fix.covariance_enu)))) for ev in drive.events
@@ -341,9 +341,13 @@ def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
             be.process(ev)
         d = be.diagnostics()
         assert d["gps_used"] > 50 and not d["failures"]
-        runs[cap] = (d["init"]["sigma_deg"][2], max(d["gps_bias"]["final_sigma_m"]))
-    (yaw_cap, b_cap), (yaw_free, b_free) = runs[True], runs[False]
+        runs[cap] = (d["init"]["sigma_deg"][2], max(d["gps_bias"]["final_sigma_m"]),
+                     d["init"]["distance_m"])
+    (yaw_cap, b_cap, d_cap), (yaw_free, b_free, d_free) = runs[True], runs[False]
+    print(f"alignment after {d_cap:.0f} m (capped) and {d_free:.0f} m (free)")
     print(f"fix sigma {sig_fix:.2f} m; capped: yaw {yaw_cap:.2f} deg, bias {b_cap:.2f} m; "
           f"free: yaw {yaw_free:.2f} deg, bias {b_free:.2f} m")
     assert b_cap <= sig_fix + 1e-9 < b_free
-    assert yaw_cap < 0.5 * yaw_free
+    # the alignment waits for a yaw sigma below init_max_yaw_sigma_deg (3°): uncapped, the
+    # fixes look biased and it needs a longer baseline for a worse yaw
+    assert yaw_cap < yaw_free and d_cap < 0.7 * d_free

@@ -18,6 +18,7 @@ from backends.common.gps_init import (
     GpsAligner,
     GpsAlignment,
     Realignment,
+    SigmaWindow,
     realign_extrinsic,
 )
 from backends.common.truth import checked_initial_extrinsic
@@ -158,9 +159,13 @@ class MsckfBackend:
                                    bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
                                    bias_tau_s=cfg.gps_bias_tau_s if cfg.bias_enabled else None,
                                    bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
-                                   outlier_rejection=cfg.init_outlier_rejection)
+                                   bias_cap_window_s=cfg.gps_bias_cap_window_s,
+                                   outlier_rejection=cfg.init_outlier_rejection,
+                                   max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
+                                   max_distance_m=cfg.init_max_distance_m)
         self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
         self._bias_sigma = self._bias_sigma_cfg.copy()     # at the latest fix (capped)
+        self._fix_sigmas = SigmaWindow(cfg.gps_bias_cap_window_s)   # reports in the cap window
         # reject streak (divergence detection) and recoveries
         self._streak_start: int | None = None
         self._streak_n = 0
@@ -386,6 +391,8 @@ class MsckfBackend:
         z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
                          dtype=np.float64).reshape(3)
         R_gps = self._gps_covariance(fix)
+        if cfg.gps_bias_cap_window_s > 0 and cfg.gps_bias_cap_by_fix and cfg.bias_enabled:
+            self._fix_sigmas.max(fix.stamp_ns, np.sqrt(np.diag(R_gps)), add=True)
         d = ev.wheel_from_keyframe
         if st.extrinsic is None:
             if self._truth is not None:
@@ -489,12 +496,14 @@ class MsckfBackend:
 
         The stationary sigma is the configured one, capped by the fix's reported sigma when
         ``gps_bias_cap_by_fix`` (``P ← φ² P + (1 - φ²) Σ``: it relaxes towards the level of
-        the current fixes).
+        the current fixes): the largest sigma reported over the last
+        ``gps_bias_cap_window_s``.
         """
         st = self._state
         assert st is not None and st.gps_bias_stamp_ns is not None
         if self.config.gps_bias_cap_by_fix:
-            self._bias_sigma = np.minimum(self._bias_sigma_cfg, sigma_fix)
+            self._bias_sigma = np.minimum(self._bias_sigma_cfg,
+                                          self._fix_sigmas.max(stamp_ns, sigma_fix))
         dt = (int(stamp_ns) - st.gps_bias_stamp_ns) * 1e-9
         if dt <= 0.0:
             return

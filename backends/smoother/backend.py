@@ -13,7 +13,13 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from backends.common.gps_init import GpsAligner, GpsAlignment, Realignment, realign_extrinsic
+from backends.common.gps_init import (
+    GpsAligner,
+    GpsAlignment,
+    Realignment,
+    SigmaWindow,
+    realign_extrinsic,
+)
 from backends.common.truth import checked_initial_extrinsic
 from backends.smoother.config import SmootherConfig
 from backends.smoother.factors import (
@@ -199,7 +205,10 @@ class SmootherBackend:
                                    cfg.init_tilt_sigma_deg,
                                    bias_sigma_m=cfg.gps_bias_sigma if bias_on else None,
                                    bias_tau_s=cfg.gps_bias_tau_s if bias_on else None,
-                                   bias_cap_by_fix=cfg.gps_bias_cap_by_fix)
+                                   bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
+                                   bias_cap_window_s=cfg.gps_bias_cap_window_s,
+                                   max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
+                                   max_distance_m=cfg.init_max_distance_m)
         if cfg.gps_chi2_prob < 1.0:
             from scipy.stats import chi2
 
@@ -249,6 +258,7 @@ class SmootherBackend:
         self._bias_on = cfg.models_gps_bias
         self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
         self._bias_sigma = self._bias_sigma_cfg.copy()   # at the newest fix (capped)
+        self._fix_sigmas = SigmaWindow(cfg.gps_bias_cap_window_s)   # reports in the cap window
         self._bias_next = 0
         self._bias_key: int | None = None          # newest bias (pending or in the smoother)
         self._bias_stamp: int | None = None        # its fix's stamp, ns
@@ -1059,6 +1069,8 @@ class SmootherBackend:
         z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
                          dtype=np.float64).reshape(3)
         R_gps = self._gps_covariance(fix)
+        if self._bias_on and cfg.gps_bias_cap_by_fix:
+            self._fix_sigmas.max(fix.stamp_ns, np.sqrt(np.diag(R_gps)), add=True)
         d = ev.wheel_from_keyframe
         v, H_v_D = antenna_in_keyframe(np.asarray(d.R_O0_O1), np.asarray(d.p_O0_O1),
                                        self._p_O_G)
@@ -1116,7 +1128,8 @@ class SmootherBackend:
         if self._bias_on:
             if cfg.gps_bias_cap_by_fix:
                 # a fix reported at 1 m cannot carry a 5 m bias (as the MSCKF's)
-                self._bias_sigma = np.minimum(self._bias_sigma_cfg, np.sqrt(np.diag(R_gps)))
+                self._bias_sigma = np.minimum(self._bias_sigma_cfg, self._fix_sigmas.max(
+                    fix.stamp_ns, np.sqrt(np.diag(R_gps))))
                 if self._bias_key is None:        # a new chain starts at the capped level
                     self._bias_cov_pred = np.diag(np.minimum(np.diag(self._bias_cov_pred),
                                                              self._bias_sigma**2))

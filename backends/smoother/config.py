@@ -56,6 +56,16 @@ class SmootherConfig:
         batch_max_iterations: Levenberg-Marquardt iterations of the batch smoother.
         init_min_fixes: GPS fixes K collected before the V→E alignment (shared initializer).
         init_min_distance_m: distance D the antenna must have travelled in V before it, m.
+        init_max_yaw_sigma_deg: the alignment waits (counted in
+            ``warnings.alignment_deferred``) until its yaw sigma is below this, deg; ``None``:
+            it starts after ``init_min_fixes`` and ``init_min_distance_m``. A consumer GPS
+            error of a few metres correlated over a minute leaves a yaw sigma of ~10° after
+            20 m; the fixes that follow such a start are outside the smoother's linear regime
+            (``gps_gate_nonlinearity``), and a multipath jump among them can turn the yaw,
+            which ``gps-vwo-fixed`` then keeps for the whole run. Below 3° the linearization
+            error ``½ (3σ)² |p|`` is about a metre at 100 m.
+        init_max_distance_m: ... but the alignment starts anyway once the antenna has
+            travelled this far in V, m (a track or a receiver that never gets there).
         init_alignment: ``se3``, ``4dof`` or ``auto`` (see ``backends.common.gps_init``).
         init_max_tilt_sigma_deg: ``auto`` keeps the SE(3) tilt only below this sigma, deg.
         init_tilt_sigma_deg: pitch/roll sigma after a 4-DoF alignment (reported only), deg.
@@ -99,8 +109,8 @@ class SmootherConfig:
             (the MSCKF's switch of the same name).
         gps_bias_sigma_h_m: stationary 1-sigma of the GPS bias ``b_E_G`` (in E), east and
             north, m: a first-order Gauss-Markov process per axis (the same fields and
-            meaning as the MSCKF's). Generic consumer-GPS defaults: a few metres, about a
-            minute.
+            meaning as the MSCKF's); with ``gps_bias_cap_by_fix`` the upper bound for a poor
+            urban receiver, the level coming from the receiver's reports.
         gps_bias_sigma_v_m: the same for up, m.
         gps_bias_tau_s: its time constant, s; 0 disables the bias (the fix is then
             ``z = h(x, yaw) + white noise``). With it, every fused fix gets a ``Point3``
@@ -110,6 +120,10 @@ class SmootherConfig:
             one and the fix's reported sigma (the MSCKF's option of the same name): a
             receiver's accuracy estimate describes its total error, so a fix reported at 1 m
             cannot carry a 5 m bias. The initial alignment's covariance uses the same cap.
+        gps_bias_cap_window_s: the cap uses the largest sigma the receiver reported over
+            this window (the MSCKF's option of the same name), s; 0: the fix's own sigma.
+            A consumer receiver's report is optimistic for tens of seconds at a time; a cap
+            that followed it would collapse the bias there.
         gps_reject_streak_s: divergence guard: when the fixes of this long a span (s) were
             all rejected by the gate or down-weighted by the robust loss (whitened residual
             above ``gps_robust_k``), with at least ``gps_reject_streak_min`` of them, the
@@ -167,6 +181,8 @@ class SmootherConfig:
     batch_max_iterations: int = 10
     init_min_fixes: int = 10
     init_min_distance_m: float = 20.0
+    init_max_yaw_sigma_deg: float | None = 3.0
+    init_max_distance_m: float = 300.0
     init_alignment: Literal["se3", "4dof", "auto"] = "auto"
     init_max_tilt_sigma_deg: float = 3.0
     init_tilt_sigma_deg: float = 2.0
@@ -190,10 +206,11 @@ class SmootherConfig:
     gps_second_order: bool = True
     gps_degraded_after_s: float = 10.0
     gps_bias: bool = True
-    gps_bias_sigma_h_m: float = 5.0
-    gps_bias_sigma_v_m: float = 8.0
+    gps_bias_sigma_h_m: float = 10.0
+    gps_bias_sigma_v_m: float = 12.0
     gps_bias_tau_s: float = 60.0
     gps_bias_cap_by_fix: bool = True
+    gps_bias_cap_window_s: float = 120.0
     gps_reject_streak_s: float = 20.0
     gps_reject_streak_min: int = 10
     divergence_jump_m: float = 30.0
@@ -226,6 +243,13 @@ class SmootherConfig:
                f"must be 'incremental' or 'batch', got {self.smoother!r}")
         _check(self.factorization in ("QR", "CHOLESKY"), "factorization",
                f"must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
+        _check(self.init_max_yaw_sigma_deg is None or (
+            math.isfinite(self.init_max_yaw_sigma_deg) and self.init_max_yaw_sigma_deg > 0),
+            "init_max_yaw_sigma_deg",
+            f"must be None or finite and > 0, got {self.init_max_yaw_sigma_deg}")
+        _check(self.init_max_distance_m >= self.init_min_distance_m, "init_max_distance_m",
+               f"must be >= init_min_distance_m = {self.init_min_distance_m}, got "
+               f"{self.init_max_distance_m}")
         _check(self.init_alignment in ("se3", "4dof", "auto"), "init_alignment",
                f"must be one of ['se3', '4dof', 'auto'], got {self.init_alignment!r}")
         _check(self.gps_covariance in ("fix", "config"), "gps_covariance",
@@ -253,7 +277,7 @@ class SmootherConfig:
             _check(isinstance(v, int | float) and math.isfinite(v) and v > 0, k,
                    f"must be finite and > 0, got {v!r}")
         for k in ("gps_bias_tau_s", "gps_reject_streak_s", "gps_bias_sigma_h_m",
-                  "gps_bias_sigma_v_m", "recovery_settle_s"):
+                  "gps_bias_sigma_v_m", "recovery_settle_s", "gps_bias_cap_window_s"):
             v = getattr(self, k)
             _check(isinstance(v, int | float) and math.isfinite(v) and v >= 0, k,
                    f"must be finite and >= 0, got {v!r}")
