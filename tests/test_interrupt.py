@@ -2,8 +2,10 @@
 up to that point (flushed every ``run.flush_every_s``), in whole lines; a new run never
 overwrites an earlier output folder without ``--force``.
 
-Each test runs ``gpsvwo run`` in a subprocess on the shipped Plaza1 sample (no camera) and
-stops it with SIGKILL, SIGINT or SIGTERM once poses have been written.
+Each test runs ``gpsvwo run`` in a subprocess (no camera) and stops it with SIGKILL, SIGINT
+or SIGTERM once poses have been written. The interrupted runs use a simulated 400 s drive:
+on the shipped 120 s Plaza1 sample the run after its late GPS alignment took well under a
+second, so the run could end before the signal arrived.
 """
 
 from __future__ import annotations
@@ -25,8 +27,10 @@ from gpsvwo.evaluation.trajectory_io import read_tum
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
 
 
-def _cmd(out: Path, config: Path | None = None, *extra: str) -> list[str]:
-    cmd = [sys.executable, "-m", "gpsvwo", "run", str(sample_dataset_path()), "--no-camera",
+def _cmd(out: Path, config: Path | None = None, *extra: str,
+         dataset: Path | None = None) -> list[str]:
+    data = dataset if dataset is not None else sample_dataset_path()
+    cmd = [sys.executable, "-m", "gpsvwo", "run", str(data), "--no-camera",
            "--out", str(out), "--no-progress", *extra]
     if config is not None:
         cmd += ["--config", str(config)]
@@ -43,13 +47,26 @@ def flush_config(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory, flush_config) -> np.ndarray:
-    """Poses of an uninterrupted run over the first 75 s (the same code path). The sample's
-    robot stands still for ~45 s, so its GPS alignment (and the first pose in E) comes at
-    ~50-60 s; the reference must reach beyond it or it would hold no pose at all."""
+def drive(tmp_path_factory) -> Path:
+    """A 400 s simulated city drive without camera (white GPS): a few seconds of run time."""
+    from gpsvwo.simulation.scenarios import scenario_config
+    from gpsvwo.simulation.simulate import simulate
+
+    cfg = scenario_config("city", {"trajectory": {"duration_s": 400.0},
+                                   "gps": {"model": "white"}, "camera": {"enabled": False}},
+                          seed=5)
+    out = tmp_path_factory.mktemp("interrupt") / "drive"
+    simulate(cfg, out, images=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, flush_config, drive) -> np.ndarray:
+    """Poses of an uninterrupted run over the first 75 s (the same code path); the GPS
+    alignment comes well inside it."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    r = subprocess.run(_cmd(out, flush_config, "--max-seconds", "75"), capture_output=True,
-                       text=True, timeout=300, env=ENV)
+    r = subprocess.run(_cmd(out, flush_config, "--max-seconds", "75", dataset=drive),
+                       capture_output=True, text=True, timeout=300, env=ENV)
     assert r.returncode == 0, r.stderr
     t = read_tum(out / "trajectory.tum", strict=True)
     assert len(t) > 20, "the reference holds too few poses to compare against"
@@ -63,10 +80,10 @@ def _pose_lines(path: Path) -> int:
         return 0
 
 
-def _start_and_wait(out: Path, config: Path, min_poses: int = 3,
+def _start_and_wait(out: Path, config: Path, drive: Path, min_poses: int = 3,
                     timeout_s: float = 120) -> subprocess.Popen:
-    proc = subprocess.Popen(_cmd(out, config), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=ENV)
+    proc = subprocess.Popen(_cmd(out, config, dataset=drive), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ENV)
     t0 = time.monotonic()
     while _pose_lines(out / "trajectory.tum") < min_poses:
         if proc.poll() is not None:
@@ -90,9 +107,10 @@ def _check_partial(out: Path, reference: np.ndarray, at_least: int) -> int:
     return len(traj)
 
 
-def test_sigkill_leaves_the_flushed_trajectory(tmp_path, flush_config, reference) -> None:
+def test_sigkill_leaves_the_flushed_trajectory(tmp_path, flush_config, reference,
+                                               drive) -> None:
     out = tmp_path / "run"
-    proc = _start_and_wait(out, flush_config)
+    proc = _start_and_wait(out, flush_config, drive)
     seen = _pose_lines(out / "trajectory.tum")
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
@@ -102,9 +120,10 @@ def test_sigkill_leaves_the_flushed_trajectory(tmp_path, flush_config, reference
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_ctrl_c_and_sigterm_stop_cleanly(tmp_path, flush_config, reference, sig) -> None:
+def test_ctrl_c_and_sigterm_stop_cleanly(tmp_path, flush_config, reference, drive,
+                                         sig) -> None:
     out = tmp_path / "run"
-    proc = _start_and_wait(out, flush_config)
+    proc = _start_and_wait(out, flush_config, drive)
     seen = _pose_lines(out / "trajectory.tum")
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
