@@ -3,9 +3,12 @@ up to that point (flushed every ``run.flush_every_s``), in whole lines; a new ru
 overwrites an earlier output folder without ``--force``.
 
 Each test runs ``gpsvwo run`` in a subprocess (no camera) and stops it with SIGKILL, SIGINT
-or SIGTERM once poses have been written. The interrupted runs use a simulated 400 s drive:
-on the shipped 120 s Plaza1 sample the run after its late GPS alignment took well under a
-second, so the run could end before the signal arrived.
+or SIGTERM once poses have been written. The interrupted runs use a simulated 400 s drive
+(several seconds of run time after the first pose, a margin the 120 s Plaza1 sample lacks).
+
+The child gets SIGINT's default disposition back: a process started in the background of
+a non-interactive shell (``cmd &``, as CI jobs often are) inherits SIGINT *ignored*, and
+Python then installs no KeyboardInterrupt handler, so Ctrl-C could not be tested there.
 """
 
 from __future__ import annotations
@@ -25,6 +28,11 @@ from gpsvwo.data import sample_dataset_path
 from gpsvwo.evaluation.trajectory_io import read_tum
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+
+
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default (see the module docstring)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _cmd(out: Path, config: Path | None = None, *extra: str,
@@ -83,7 +91,8 @@ def _pose_lines(path: Path) -> int:
 def _start_and_wait(out: Path, config: Path, drive: Path, min_poses: int = 3,
                     timeout_s: float = 120) -> subprocess.Popen:
     proc = subprocess.Popen(_cmd(out, config, dataset=drive), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=ENV)
+                            stderr=subprocess.PIPE, text=True, env=ENV,
+                            preexec_fn=_default_sigint)
     t0 = time.monotonic()
     while _pose_lines(out / "trajectory.tum") < min_poses:
         if proc.poll() is not None:
