@@ -13,17 +13,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from gpsvwo.datasets.kaist import KaistDataset
 from gpsvwo.errors import DataFormatError
-from gpsvwo.pipeline import Estimator
-from gpsvwo.run_config import load_config
 from gpsvwo.simulation.scenarios import scenario_config
 from gpsvwo.simulation.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
 import inject  # noqa: E402
+from fault_runs import run_against_truth  # noqa: E402
 
 BACKENDS = ["msckf", "smoother"]
 
@@ -39,29 +37,9 @@ def drive(tmp_path_factory) -> Path:
 
 
 def _run(folder: Path, backend: str, max_seconds: float | None = None) -> dict:
-    truth = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())
-    o = truth["origin"]
-    cfg = load_config({"backend": backend, "tracker": "none",
-                       "frontend": {"use_camera": False}, "run": {"max_seconds": max_seconds},
-                       "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
-                                                          o["alt_m"]]}})
-    rows: list[tuple[int, str, np.ndarray]] = []
-
-    def on_estimate(e) -> None:
-        if e.frame == "E":
-            rows.append((e.stamp_ns, e.status.value, e.T_E_O[:3, 3].copy()))
-
-    res = Estimator(cfg, on_estimate=on_estimate).run(folder)
-    t0 = inject.t0_ns(folder)
-    g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",",
-                   usecols=(0, 1, 2, 3))
-    t_ns = np.array([r[0] for r in rows], dtype=np.int64)
-    p = np.array([r[2] for r in rows])
-    truth_p = np.column_stack([np.interp(t_ns.astype(float), g[:, 0], g[:, k])
-                               for k in (1, 2, 3)])
-    return {"t": (t_ns - t0) * 1e-9, "t_ns": t_ns, "status": np.array([r[1] for r in rows]),
-            "p": p, "err": np.linalg.norm(p - truth_p, axis=1), "metrics": res.metrics,
-            "skipped": res.diagnostics["dataset_skipped"], "end_s": (g[-1, 0] - t0) * 1e-9}
+    return run_against_truth(folder, {"backend": backend, "tracker": "none",
+                                      "frontend": {"use_camera": False},
+                                      "run": {"max_seconds": max_seconds}})
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -170,20 +148,11 @@ def test_camera_blackout_is_reported_degraded(camera_drive, tmp_path) -> None:
     """Frames without features for 10 s: DEGRADED from 1 s in until the tracks return."""
     folder = inject.copy_sequence(camera_drive, tmp_path / "blind")
     inject.camera_blackout(folder, start_s=35.0, duration_s=10.0)
-    truth = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())
-    o = truth["origin"]
-    cfg = load_config({"backend": "msckf", "tracker": "sim",
-                       "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
-                                                          o["alt_m"]]}})
-    rows: list[tuple[float, str]] = []
-    t0 = inject.t0_ns(folder)
-    res = Estimator(cfg, on_estimate=lambda e: rows.append(((e.stamp_ns - t0) * 1e-9,
-                                                            e.status.value))).run(folder)
-    t = np.array([r[0] for r in rows])
-    st = np.array([r[1] for r in rows])
+    r = run_against_truth(folder, {"backend": "msckf", "tracker": "sim"})
+    t, st = r["t"], r["status"]
     assert t[-1] > 58.0                                            # finished
     assert np.all(st[(t > 25.0) & (t < 35.0)] != "degraded")
     assert np.all(st[(t > 36.2) & (t < 44.9)] == "degraded")
     assert np.all(st[(t > 45.5)] != "degraded")
-    blind = res.diagnostics["camera_blind"]
+    blind = r["diag"]["camera_blind"]
     assert blind["episodes"] == 1 and 95 <= blind["blind_frames"] <= 101

@@ -13,20 +13,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from backends.common.gps_init import realign_extrinsic
 from frontend.frontend import FrontendConfig
 from frontend.slip import camera_rotation, check_rotation, rotation_about
 from gpsvwo.errors import ConfigError
 from gpsvwo.geometry import rot_z, so3_log
-from gpsvwo.pipeline import Estimator
-from gpsvwo.run_config import load_config
 from gpsvwo.simulation.scenarios import scenario_config
 from gpsvwo.simulation.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
 import inject  # noqa: E402
+from fault_runs import run_against_truth  # noqa: E402
 
 # camera of the simulated car: x right, y down, z forward (R_O_C maps C into O)
 R_O_C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -128,27 +126,7 @@ def slip_drive(tmp_path_factory) -> Path:
 
 
 def _run(folder: Path, backend: str, extra: dict | None = None) -> dict:
-    truth = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())
-    o = truth["origin"]
-    d = {"backend": backend, "tracker": "sim",
-         "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"], o["alt_m"]]}}
-    d.update(extra or {})
-    rows: list[tuple[int, str, np.ndarray]] = []
-
-    def on_estimate(e) -> None:
-        if e.frame == "E":
-            rows.append((e.stamp_ns, e.status.value, e.T_E_O[:3, 3].copy()))
-
-    res = Estimator(load_config(d), on_estimate=on_estimate).run(folder)
-    t0 = inject.t0_ns(folder)
-    g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",",
-                   usecols=(0, 1, 2, 3))
-    t_ns = np.array([r[0] for r in rows], dtype=np.int64)
-    p = np.array([r[2] for r in rows])
-    truth_p = np.column_stack([np.interp(t_ns.astype(float), g[:, 0], g[:, k])
-                               for k in (1, 2, 3)])
-    return {"t": (t_ns - t0) * 1e-9, "status": np.array([r[1] for r in rows]),
-            "err": np.linalg.norm(p - truth_p, axis=1), "diag": res.diagnostics}
+    return run_against_truth(folder, {"backend": backend, "tracker": "sim", **(extra or {})})
 
 
 def test_slip_burst_with_camera_is_detected_and_bridged(slip_drive):

@@ -58,14 +58,10 @@ class SmootherConfig:
         init_min_distance_m: distance D the antenna must have travelled in V before it, m.
         init_max_yaw_sigma_deg: the alignment waits (counted in
             ``warnings.alignment_deferred``) until its yaw sigma is below this, deg; ``None``:
-            it starts after ``init_min_fixes`` and ``init_min_distance_m``. A consumer GPS
-            error of a few metres correlated over a minute leaves a yaw sigma of ~10° after
-            20 m; the fixes that follow such a start are outside the smoother's linear regime
-            (``gps_gate_nonlinearity``), and a multipath jump among them can turn the yaw,
-            which ``gps-vwo-fixed`` then keeps for the whole run. Below 3° the linearization
-            error ``½ (3σ)² |p|`` is about a metre at 100 m.
+            it starts after ``init_min_fixes`` and ``init_min_distance_m`` (the shared
+            initializer's option; why 3°: the MSCKF's option of the same name).
         init_max_distance_m: ... but the alignment starts anyway once the antenna has
-            travelled this far in V, m (a track or a receiver that never gets there).
+            travelled this far in V, m.
         init_alignment: ``se3``, ``4dof`` or ``auto`` (see ``backends.common.gps_init``).
         init_max_tilt_sigma_deg: ``auto`` keeps the SE(3) tilt only below this sigma, deg.
         init_tilt_sigma_deg: pitch/roll sigma after a 4-DoF alignment (reported only), deg.
