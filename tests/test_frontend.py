@@ -328,6 +328,7 @@ def test_pending_queue_is_bounded_when_the_wheel_data_stop():
     ev = fe.process(ticks(T0 + 200 * 100 * MS))
     kfs, gps = split(ev)
     img = [e.stamp_ns for e in kfs if e.has_image]
-    assert len(img) + len(gps) == 20 and min(img + [g.fix.stamp_ns for g in gps]) >= T0 + 189 * 100 * MS
+    assert len(img) + len(gps) == 20
+    assert min(img + [g.fix.stamp_ns for g in gps]) >= T0 + 189 * 100 * MS
     with pytest.raises(ConfigError, match="max_pending"):
         FrontendConfig(max_pending=0)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from backends.base import ExtrinsicParam, Variant
+from backends.common.init_options import check_alignment_wait
 from gpsvwo.errors import ConfigError
 
 __all__ = ["MsckfConfig"]
@@ -93,7 +94,8 @@ class MsckfConfig:
             total error, so a fix reported at 1 m cannot carry a 5 m bias (simulated white
             fixes, RTK-grade receivers keep a small bias).
         gps_bias_cap_window_s: the cap uses the largest sigma the receiver reported over
-            this window, s (0: the fix's own sigma; default 2 ``gps_bias_tau_s``). A bias correlated over ``gps_bias_tau_s``
+            this window, s (0: the fix's own sigma; default 2 ``gps_bias_tau_s``). A bias
+            correlated over ``gps_bias_tau_s``
             cannot shrink within seconds, but a consumer receiver's reported sigma does: it
             is optimistic (a few times too small) for tens of seconds at a time, and a cap
             that followed it would collapse the bias there and hand the bias to the position.
@@ -202,13 +204,7 @@ class MsckfConfig:
                f"must be >= 3 (an alignment needs 3 points), got {self.init_min_fixes}")
         _check(self.init_min_distance_m >= 0, "init_min_distance_m",
                f"must be >= 0, got {self.init_min_distance_m}")
-        _check(self.init_max_yaw_sigma_deg is None or (
-            math.isfinite(self.init_max_yaw_sigma_deg) and self.init_max_yaw_sigma_deg > 0),
-            "init_max_yaw_sigma_deg",
-            f"must be None or finite and > 0, got {self.init_max_yaw_sigma_deg}")
-        _check(self.init_max_distance_m >= self.init_min_distance_m, "init_max_distance_m",
-               f"must be >= init_min_distance_m = {self.init_min_distance_m}, got "
-               f"{self.init_max_distance_m}")
+        check_alignment_wait(self, _check)
         _check(self.init_alignment in ("se3", "4dof", "auto"), "init_alignment",
                f"must be one of ['se3', '4dof', 'auto'], got {self.init_alignment!r}")
         _check(self.gps_covariance in ("fix", "config"), "gps_covariance",

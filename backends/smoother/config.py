@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from backends.base import ExtrinsicParam, Variant
+from backends.common.init_options import check_alignment_wait
 from gpsvwo.errors import ConfigError
 
 __all__ = ["SmootherConfig"]
@@ -139,7 +140,8 @@ class SmootherConfig:
             extrinsic's yaw and translation from the newest half of the streak's fixes
             against the odometry (a heading error of any size, e.g. after a burst of wheel
             slip, becomes a turn of ``R_E_V``); the yaw prior then has the fit's sigma (at
-            least ``recovery_realign_min_sigma_deg``) instead of ``recovery_yaw_sigma_deg``. Only when the extrinsic
+            least ``recovery_realign_min_sigma_deg``) instead of ``recovery_yaw_sigma_deg``.
+            Only when the extrinsic
             is estimated (``gps-vwo``): ``gps-vwo-fixed`` keeps the one of its initialization.
         recovery_realign_max_rmse_m: a re-alignment whose RMS residual is larger is not used
             (the odometry itself is inconsistent over the fixes), m.
@@ -239,13 +241,7 @@ class SmootherConfig:
                f"must be 'incremental' or 'batch', got {self.smoother!r}")
         _check(self.factorization in ("QR", "CHOLESKY"), "factorization",
                f"must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
-        _check(self.init_max_yaw_sigma_deg is None or (
-            math.isfinite(self.init_max_yaw_sigma_deg) and self.init_max_yaw_sigma_deg > 0),
-            "init_max_yaw_sigma_deg",
-            f"must be None or finite and > 0, got {self.init_max_yaw_sigma_deg}")
-        _check(self.init_max_distance_m >= self.init_min_distance_m, "init_max_distance_m",
-               f"must be >= init_min_distance_m = {self.init_min_distance_m}, got "
-               f"{self.init_max_distance_m}")
+        check_alignment_wait(self, _check)
         _check(self.init_alignment in ("se3", "4dof", "auto"), "init_alignment",
                f"must be one of ['se3', '4dof', 'auto'], got {self.init_alignment!r}")
         _check(self.gps_covariance in ("fix", "config"), "gps_covariance",
