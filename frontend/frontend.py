@@ -18,7 +18,7 @@ from __future__ import annotations
 import heapq
 import logging
 import math
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -37,7 +37,7 @@ from gpsvwo.types import (
 )
 
 from .events import FeatureObservations, FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
-from .slip import check_rotation
+from .slip import check_rotation, window_chi2
 from .wheel import WheelModel, WheelNoise, WheelPreintegrator
 
 __all__ = ["FrontendConfig", "Frontend", "Tracker"]
@@ -82,7 +82,16 @@ class FrontendConfig:
             two keyframes, rad: the camera's share of the slip test's covariance and the
             yaw sigma of a corrected delta.
         slip_chi2_prob: gate probability of the slip test (chi², 3 dof): a wheel rotation
-            outside it is slip.
+            outside it is slip. The test is made on the discrepancy of the keyframe alone and
+            on its sums over the last 2 .. ``slip_window`` checked keyframes.
+        slip_window: the longest run of consecutive checked keyframes whose summed
+            discrepancy is tested (1: each keyframe alone). A slip of a few percent on one
+            wheel turns the heading by a degree or two per keyframe -- tens of degrees per
+            second, but under the single-keyframe gate, which the camera's occasional
+            one-frame error of that size sets; summed over a few keyframes it stands out.
+        slip_keyframe_chi2_prob: a keyframe is slip only when its own discrepancy is also
+            outside this (lower) gate (chi², 3 dof): a clean keyframe after a slip, whose
+            window still holds the slip's discrepancy, stays clean.
         slip_min_tracks: tracks both keyframes must share for the check (fewer: unchecked).
         slip_max_points: correspondences used by the fast check (a suspected slip is
             confirmed with all of them).
@@ -105,6 +114,8 @@ class FrontendConfig:
     slip_check: bool = True
     slip_rotation_sigma_rad: float = 0.0075
     slip_chi2_prob: float = 0.99999
+    slip_window: int = 5
+    slip_keyframe_chi2_prob: float = 0.9
     slip_min_tracks: int = 30
     slip_max_points: int = 100
     slip_translation_sigma_frac: float = 0.2
@@ -135,10 +146,17 @@ class FrontendConfig:
             raise ConfigError(f"frontend.slip_check: must be true or false, got "
                               f"{self.slip_check!r}")
         pos("slip_rotation_sigma_rad")
-        if not (isinstance(self.slip_chi2_prob, int | float)
-                and 0.0 < self.slip_chi2_prob < 1.0):
-            raise ConfigError(f"frontend.slip_chi2_prob: must be in (0, 1), got "
-                              f"{self.slip_chi2_prob!r}")
+        for name in ("slip_chi2_prob", "slip_keyframe_chi2_prob"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 < v < 1.0:
+                raise ConfigError(f"frontend.{name}: must be in (0, 1), got {v!r}")
+        if self.slip_keyframe_chi2_prob > self.slip_chi2_prob:
+            raise ConfigError(f"frontend.slip_keyframe_chi2_prob ({self.slip_keyframe_chi2_prob})"
+                              f" must not exceed frontend.slip_chi2_prob ({self.slip_chi2_prob})")
+        if (isinstance(self.slip_window, bool) or not isinstance(self.slip_window, int)
+                or not 1 <= self.slip_window <= 100):
+            raise ConfigError(f"frontend.slip_window: must be an integer in [1, 100], got "
+                              f"{self.slip_window!r}")
         for name in ("slip_min_tracks", "slip_max_points"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 8:
@@ -211,10 +229,14 @@ class Frontend:
         self._slip_on = bool(self.camera_mode and cfg.slip_check and self._R_O_C is not None)
         self._prev_img: tuple[int, np.ndarray, np.ndarray] | None = None  # (stamp, ids, xn)
         self._slip_gate = 0.0
+        self._slip_kf_gate = 0.0
+        # (phi_O, S_O) of the latest consecutive checked keyframes, newest last
+        self._slip_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.slip_window)
         if self._slip_on:
             from scipy.stats import chi2
 
             self._slip_gate = float(chi2.ppf(cfg.slip_chi2_prob, 3))
+            self._slip_kf_gate = float(chi2.ppf(cfg.slip_keyframe_chi2_prob, 3))
         self._hold_ns = int(round(cfg.slip_degraded_hold_s * 1e9))
         self._last_slip: int | None = None
         self._slip_episode: dict[str, float] | None = None
@@ -382,6 +404,8 @@ class Frontend:
                 prev = self._prev_img
                 if prev is not None and prev[0] == self._last_kf:
                     wheel, slip = self._slip_check(wheel, prev, ids, np.asarray(feats.xn))
+                else:
+                    self._slip_window.clear()   # the window holds consecutive keyframes
                 self._prev_img = (s, ids, np.asarray(feats.xn, dtype=np.float64))
         else:
             feats = FeatureObservations.empty(s)
@@ -408,16 +432,25 @@ class Frontend:
         _, i0, i1 = np.intersect1d(prev[1], ids, assume_unique=True, return_indices=True)
         if i0.size < cfg.slip_min_tracks:
             self._counts["slip_unchecked"] += 1
+            self._slip_window.clear()
             return wheel, False
-        res = check_rotation(wheel.R_O0_O1, np.asarray(wheel.covariance)[:3, :3], self._R_O_C,
+        cov_rot_O = np.asarray(wheel.covariance, dtype=np.float64)[:3, :3]
+        res = check_rotation(wheel.R_O0_O1, cov_rot_O, self._R_O_C,
                              prev[2][i0], xn[i1], camera_sigma_rad=cfg.slip_rotation_sigma_rad,
-                             gate_chi2=self._slip_gate, min_inliers=min(15, cfg.slip_min_tracks),
+                             gate_chi2=self._slip_kf_gate, min_inliers=min(15, cfg.slip_min_tracks),
                              max_points=cfg.slip_max_points)
         if res is None:
             self._counts["slip_unchecked"] += 1
+            self._slip_window.clear()
             return wheel, False
         self._counts["slip_checks"] += 1
-        if not res.slip:
+        # chi² is frame-invariant: phi_O = R_O_C phi_C, S_O = cov_rot_O + sigma_c² I
+        S_O = cov_rot_O + cfg.slip_rotation_sigma_rad**2 * np.eye(3)
+        self._slip_window.append((np.asarray(res.phi_O, dtype=np.float64), S_O))
+        if not res.slip:   # inside the keyframe's own (lower) gate
+            return wheel, False
+        chi2_max = window_chi2(self._slip_window)
+        if chi2_max <= self._slip_gate:
             return wheel, False
         # slip: the yaw (about O's z) becomes the camera's -- roll and pitch, which the
         # wheel model gets from its zero-rate prior, are not what a slip corrupts; the
@@ -443,7 +476,7 @@ class Frontend:
             log.warning("frontend: wheel slip at t=%.2f s: the wheels' rotation disagrees with "
                         "the camera's by %.1f deg over %.2f s (chi2 %.0f, %d tracks, %s); using "
                         "the camera's yaw while it lasts", wheel.t1_ns * 1e-9, deg, dt,
-                        res.chi2, res.inliers, res.method)
+                        chi2_max, res.inliers, res.method)
         self._slip_episode["n"] += 1
         self._slip_episode["max_deg"] = max(self._slip_episode["max_deg"], deg)
         return out, True

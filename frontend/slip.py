@@ -16,7 +16,10 @@ the rotation the camera saw between the two frames:
    ``cv2.recoverPose``);
 3. the wheel's ``R_O0_O1`` is taken into the camera, ``R_O_Cᵀ R_O0_O1 R_O_C``, and the
    discrepancy ``φ = Log(R_wheelᵀ R_camera)`` is chi²-tested (3 dof) against the wheel's own
-   rotation covariance plus ``slip_rotation_sigma_rad²`` for the camera.
+   rotation covariance plus ``slip_rotation_sigma_rad²`` for the camera;
+4. the front-end also tests the discrepancy summed over the last few consecutive checked
+   keyframes (:func:`window_chi2`): a slip of a few percent turns the heading by a degree
+   or two per keyframe, under the one-keyframe gate but not under the summed one.
 
 A keyframe that fails the test is *slip*: the front-end replaces the yaw of the delta's
 rotation (about O's z, the only rotation the differential-drive model measures and so the
@@ -35,6 +38,7 @@ GPS divergence recovery has to catch a slip.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +48,7 @@ from gpsvwo.geometry import so3_exp, so3_log
 
 F64 = NDArray[np.float64]
 
-__all__ = ["RotationCheck", "camera_rotation", "check_rotation"]
+__all__ = ["RotationCheck", "camera_rotation", "check_rotation", "window_chi2"]
 
 
 @dataclass(frozen=True)
@@ -181,6 +185,33 @@ def check_rotation(R_O0_O1: F64, cov_rot_O: F64, R_O_C: F64, xn0: F64, xn1: F64,
     if first is None or not first.slip or first.method == "rotation":
         return first
     return test(True)
+
+
+def window_chi2(window: Iterable[tuple[F64, F64]]) -> float:
+    """The largest chi² of the summed discrepancy over the trailing runs of a window.
+
+    Args:
+        window: ``(phi, S)`` of consecutive keyframes, oldest first: each discrepancy
+            ``phi`` (3,) and its covariance ``S`` (3, 3), in one frame.
+
+    Returns:
+        ``max_k (Σ phi)ᵀ (Σ S)⁻¹ (Σ phi)`` over the runs of the newest ``k = 1 .. len``
+        keyframes (the discrepancies of separate keyframe pairs taken as independent); 0
+        for an empty window.
+    """
+    best = 0.0
+    phi_sum = np.zeros(3)
+    S_sum = np.zeros((3, 3))
+    for phi, S in reversed(list(window)):
+        phi_sum = phi_sum + phi
+        S_sum = S_sum + S
+        try:
+            c = float(phi_sum @ np.linalg.solve(S_sum, phi_sum))
+        except np.linalg.LinAlgError:
+            continue
+        if math.isfinite(c):
+            best = max(best, c)
+    return best
 
 
 def rotation_about(axis: F64, angle: float) -> F64:

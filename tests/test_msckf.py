@@ -29,6 +29,7 @@ from backends.msckf.models import (
     fej_transition,
     gps_residual,
     inverse_depth_residuals,
+    nonlinear_regime,
     pose_in_E,
     propagate_pose,
 )
@@ -316,6 +317,22 @@ def test_pose_in_E_jacobian(seeded_rng):
         x0 = np.zeros(6 + ext.dim)
         J_num = numerical_jacobian(f, x0, local=lambda a, b: se3_local(a, b))
         np.testing.assert_allclose(J, J_num, atol=1e-6)
+
+
+def test_nonlinear_regime_is_judged_against_the_innovation_without_the_extrinsic():
+    """outage-s1 at 218 s: a 1 deg yaw sigma 800 m from V's origin has a 3-sigma chord of
+    1.1 m. Against the receiver's optimistic 0.9 m alone that was the nonlinear regime (and
+    its iterated update turned the heading by 15 deg); against the innovation's 3.6 m spread
+    with the pose's and the bias's uncertainty it is linear. A 100 deg start is not."""
+    s_e, p = math.radians(1.0), 800.0
+    chord = 0.5 * (3.0 * s_e) ** 2 * p
+    assert chord == pytest.approx(1.1, abs=0.05)
+    assert nonlinear_regime(s_e, p, 0.9, 1.0)
+    assert not nonlinear_regime(s_e, p, 3.6, 1.0)
+    assert nonlinear_regime(math.radians(100.0), 50.0, 3.6, 1.0)
+    # the boundary is the chord itself
+    assert nonlinear_regime(s_e, p, chord * 0.99, 1.0)
+    assert not nonlinear_regime(s_e, p, chord * 1.01, 1.0)
 
 
 def test_second_order_term_matches_the_hessian(seeded_rng):

@@ -16,7 +16,7 @@ import pytest
 
 from backends.common.gps_init import realign_extrinsic
 from frontend.frontend import FrontendConfig
-from frontend.slip import camera_rotation, check_rotation, rotation_about
+from frontend.slip import camera_rotation, check_rotation, rotation_about, window_chi2
 from gpsvwo.errors import ConfigError
 from gpsvwo.geometry import rot_z, so3_log
 from gpsvwo.simulation.scenarios import scenario_config
@@ -79,6 +79,25 @@ def test_check_rotation_flags_a_slipping_wheel_and_passes_a_rolling_one():
     assert _angle_deg(bad.R_C0_C1, R_C) < 0.2               # the camera's rotation is right
 
 
+def test_window_chi2_sums_a_sustained_discrepancy_not_a_lone_one():
+    """A slip of -1.5 deg per keyframe (under the one-keyframe gate) stands out over 3
+    keyframes; one 1.4 deg error among clean keyframes does not (city-slip-s3, 260 s)."""
+    S = (0.0075**2 + 0.003**2) * np.eye(3)
+    gate = 25.9
+    yaw = lambda deg: np.array([0.0, 0.0, math.radians(deg)])  # noqa: E731
+    sustained = [(yaw(d), S) for d in (0.18, -0.94, -1.77, -1.69)]
+    assert max(float(p @ np.linalg.solve(S, p)) for p, _ in sustained) < gate
+    assert window_chi2(sustained[:3]) < gate < window_chi2(sustained)
+    # the newest run of 3 is what trips: -0.94 - 1.77 - 1.69 deg over 3 keyframes
+    p3 = sum(p for p, _ in sustained[1:])
+    assert window_chi2(sustained) == pytest.approx(float(p3 @ np.linalg.solve(3 * S, p3)))
+    lone = [(yaw(d), S) for d in (0.15, 0.12, 1.39, 0.15, 0.46)]
+    assert window_chi2(lone) < gate
+    # a sum that cancels is not slip, and an empty window is 0
+    assert window_chi2([(yaw(-1.7), S), (yaw(1.7), S)]) < gate
+    assert window_chi2([]) == 0.0
+
+
 def test_frontend_slip_config_is_checked():
     with pytest.raises(ConfigError, match="slip_chi2_prob"):
         FrontendConfig(slip_chi2_prob=1.0)
@@ -86,6 +105,10 @@ def test_frontend_slip_config_is_checked():
         FrontendConfig(slip_min_tracks=3)
     with pytest.raises(ConfigError, match="slip_check"):
         FrontendConfig(slip_check="yes")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="slip_window"):
+        FrontendConfig(slip_window=0)
+    with pytest.raises(ConfigError, match="slip_keyframe_chi2_prob"):
+        FrontendConfig(slip_keyframe_chi2_prob=0.999999)   # above slip_chi2_prob
 
 
 def test_realign_extrinsic_turns_the_yaw_back():

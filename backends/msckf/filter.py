@@ -26,6 +26,7 @@ from backends.msckf import helper
 from backends.msckf.config import MsckfConfig
 from backends.msckf.models import (
     extrinsic_second_order_cov,
+    nonlinear_regime,
     fej_transition,
     gauss_markov_transition,
     gps_residual,
@@ -431,9 +432,14 @@ class MsckfBackend:
         P_e = st.cov([EXTRINSIC]) if ext.estimated else np.zeros((0, 0))
         if ext.estimated:
             s_e = float(np.sqrt(np.max(np.linalg.eigvalsh(P_e))))
-            s_gps = float(np.sqrt(np.min(np.linalg.eigvalsh(R_gps))))
-            if 0.5 * (3.0 * s_e) ** 2 * float(np.linalg.norm(g.p_V_G)) > (
-                    cfg.gps_gate_nonlinearity * s_gps):
+            # the innovation's spread without the extrinsic's share: the fix's noise, the
+            # base pose's and the bias's uncertainty (the scale a chord error is judged by)
+            o_names = [name] + ([GPS_BIAS] if has_b else [])
+            H_o = np.hstack([g.H_r_D_pose] + ([g.H_r_D_bias] if has_b else []))
+            S_o = H_o @ st.cov(o_names) @ H_o.T + R_gps
+            s_ref = float(np.sqrt(max(float(np.min(np.linalg.eigvalsh(S_o))), 0.0)))
+            if nonlinear_regime(s_e, float(np.linalg.norm(g.p_V_G)), s_ref,
+                                cfg.gps_gate_nonlinearity):
                 # nonlinear regime: the gate is loosened (S includes the second-order
                 # term), or suspended when gps_nonlinear_chi2_prob is 1
                 nonlinear = True
