@@ -26,10 +26,10 @@ from backends.msckf import helper
 from backends.msckf.config import MsckfConfig
 from backends.msckf.models import (
     extrinsic_second_order_cov,
-    nonlinear_regime,
     fej_transition,
     gauss_markov_transition,
     gps_residual,
+    nonlinear_regime,
     pose_in_E,
     propagate_pose,
 )
