@@ -21,7 +21,7 @@ from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_bla
 from scipy.stats import chi2
 
 from backends.base import Backend, ExtrinsicParam, Variant, get_backend
-from backends.common.gps_init import GpsAligner
+from backends.common.gps_init import GpsAligner, nonlinear_regime
 from backends.msckf import MsckfBackend, MsckfConfig, helper
 from backends.msckf.models import (
     camera_residuals,
@@ -29,7 +29,6 @@ from backends.msckf.models import (
     fej_transition,
     gps_residual,
     inverse_depth_residuals,
-    nonlinear_regime,
     pose_in_E,
     propagate_pose,
 )

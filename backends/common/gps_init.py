@@ -54,7 +54,7 @@ from gpsvwo.geometry import rot_x, rot_y, ypr_from_rot
 F64 = NDArray[np.float64]
 
 __all__ = ["AlignmentDeferred", "GpsAligner", "GpsAlignment", "Realignment", "SigmaWindow",
-           "realign_extrinsic"]
+           "nonlinear_regime", "realign_extrinsic"]
 
 
 class SigmaWindow:
@@ -445,6 +445,25 @@ class Realignment:
     rmse_m: float
     n: int
     distance_m: float
+
+
+def nonlinear_regime(sigma_e_rad: float, p_norm_m: float, sigma_ref_m: float,
+                     k: float) -> bool:
+    """Whether a GPS update is in the extrinsic rotation's nonlinear regime.
+
+    The second-order term of ``R_E_V Exp(Aδ) p_V_G`` at 3 sigma, ``½ (3 σ_e)² |p_V_G|``, is
+    compared with ``k`` times ``sigma_ref_m``: the smallest 1-sigma of the innovation without
+    the extrinsic's share (the fix's noise, the base pose's and the GPS bias's
+    uncertainty). A chord error well inside that spread is not worth a loosened gate or an
+    iterated update; one beyond it is the linearization's, not an outlier.
+
+    Args:
+        sigma_e_rad: the largest 1-sigma of the estimated extrinsic angles, rad.
+        p_norm_m: ``|p_V_G|``, the antenna's distance from V's origin, m.
+        sigma_ref_m: the innovation's smallest 1-sigma without the extrinsic, m.
+        k: ``gps_gate_nonlinearity`` (both back-ends; the smoother's ``|p|`` is horizontal).
+    """
+    return 0.5 * (3.0 * sigma_e_rad) ** 2 * p_norm_m > k * sigma_ref_m
 
 
 def realign_extrinsic(R_E_V: F64, p_E_V: F64, p_V_G: ArrayLike, p_E_G: ArrayLike,

@@ -70,7 +70,7 @@ class MsckfConfig:
             loose gate ``gps_nonlinear_chi2_prob``) while the second-order term of the
             extrinsic rotation at 3 sigma, ``½ (3 σ_e)² |p_V_G|``, exceeds this many
             sigmas of the innovation without the extrinsic's share (fix noise, pose and bias
-            uncertainty; :func:`backends.msckf.models.nonlinear_regime`): a residual that
+            uncertainty; :func:`backends.common.gps_init.nonlinear_regime`): a residual that
             large is the linearization's error, not an outlier, and the 95% linearized gate
             would reject every fix of a large-error start (Sec. V-A).
         gps_nonlinear_chi2_prob: gate probability in that nonlinear regime. The chi² uses

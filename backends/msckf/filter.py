@@ -19,6 +19,7 @@ from backends.common.gps_init import (
     GpsAlignment,
     Realignment,
     SigmaWindow,
+    nonlinear_regime,
     realign_extrinsic,
 )
 from backends.common.truth import checked_initial_extrinsic
@@ -29,7 +30,6 @@ from backends.msckf.models import (
     fej_transition,
     gauss_markov_transition,
     gps_residual,
-    nonlinear_regime,
     pose_in_E,
     propagate_pose,
 )

@@ -19,8 +19,7 @@ from gpsvwo.geometry import skew
 F64 = NDArray[np.float64]
 
 __all__ = ["GpsResidual", "camera_residuals", "extrinsic_second_order_cov", "fej_transition",
-           "gauss_markov_transition", "gps_residual", "inverse_depth_residuals",
-           "nonlinear_regime", "pose_in_E",
+           "gauss_markov_transition", "gps_residual", "inverse_depth_residuals", "pose_in_E",
            "propagate_pose", "skew_batch"]
 
 
@@ -176,25 +175,6 @@ def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
     H_delta[:, :3] = R_E_Og @ skew(p_O_G)
     H_delta[:, 3:] = -R_E_Og
     return GpsResidual(z_E - h, p_V_G, H_pose, H_ext, H_delta, -np.eye(3))
-
-
-def nonlinear_regime(sigma_e_rad: float, p_norm_m: float, sigma_ref_m: float,
-                     k: float) -> bool:
-    """Whether a GPS update is in the extrinsic rotation's nonlinear regime.
-
-    The second-order term of ``R_E_V Exp(Aδ) p_V_G`` at 3 sigma, ``½ (3 σ_e)² |p_V_G|``, is
-    compared with ``k`` times ``sigma_ref_m``: the smallest 1-sigma of the innovation without
-    the extrinsic's share (the fix's noise, the base pose's and the GPS bias's
-    uncertainty). A chord error well inside that spread is not worth a loosened gate or an
-    iterated update; one beyond it is the linearization's, not an outlier.
-
-    Args:
-        sigma_e_rad: the largest 1-sigma of the estimated extrinsic angles, rad.
-        p_norm_m: ``|p_V_G|``, the antenna's distance from V's origin, m.
-        sigma_ref_m: the innovation's smallest 1-sigma without the extrinsic, m.
-        k: ``gps_gate_nonlinearity``.
-    """
-    return 0.5 * (3.0 * sigma_e_rad) ** 2 * p_norm_m > k * sigma_ref_m
 
 
 def extrinsic_second_order_cov(R_E_V: F64, p_V_G: F64, A_ext: F64, P_ext: F64) -> F64:

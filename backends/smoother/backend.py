@@ -18,6 +18,7 @@ from backends.common.gps_init import (
     GpsAlignment,
     Realignment,
     SigmaWindow,
+    nonlinear_regime,
     realign_extrinsic,
 )
 from backends.common.truth import checked_initial_extrinsic
@@ -1111,20 +1112,12 @@ class SmootherBackend:
         H_d = g.H_e_D_v @ H_v_D
         noise = R_gps + H_d @ np.asarray(d.covariance) @ H_d.T
         gate = self._gate
-        if ext.estimated:
-            s_y = ext.yaw_sigma
-            s_gps = float(np.sqrt(np.min(np.linalg.eigvalsh(R_gps))))
-            if 0.5 * (3.0 * s_y) ** 2 * float(np.linalg.norm(g.p_V_G[:2])) > (
-                    cfg.gps_gate_nonlinearity * s_gps):
-                gate = self._gate_nonlinear
-                self._c["gps_ungated"] += 1
-            if cfg.gps_second_order:
-                noise = noise + yaw_second_order_cov(ext.R_E_V, g.p_V_G, s_y)
         H = np.hstack([g.H_e_D_pose, g.H_e_D_yaw]) if ext.estimated else g.H_e_D_pose
         n = H.shape[1]
         Cx = C[:n, :n] if C.shape[0] >= n else np.pad(C, ((0, n - C.shape[0]),) * 2)
         e_pred = g.e
         S_extra = np.zeros((3, 3))
+        S_bias = np.zeros((3, 3))       # the bias's share of the innovation
         if self._bias_on:
             if cfg.gps_bias_cap_by_fix:
                 # a fix reported at 1 m cannot carry a 5 m bias (as the MSCKF's)
@@ -1151,9 +1144,25 @@ class SmootherBackend:
                     H = np.hstack([H, phi_t * np.eye(3)])
                     Cx = C[:n + 3, :n + 3]
                     S_extra = np.diag(q_t)
+                    S_bias = phi_t * phi_t * C[n:n + 3, n:n + 3] + S_extra
                 else:
                     S_extra = phi * phi * self._bias_cov_pred + np.diag(q)
+                    S_bias = S_extra
             e_pred = g.e + b_pred
+        if ext.estimated:
+            s_y = ext.yaw_sigma
+            # the nonlinear regime is judged against the innovation's spread without the
+            # yaw's share (the MSCKF's rule): fix noise, pose and bias uncertainty
+            Hp = g.H_e_D_pose
+            S_o = Hp @ C[:6, :6] @ Hp.T + noise + S_bias
+            s_ref = float(np.sqrt(max(float(np.min(np.linalg.eigvalsh(0.5 * (S_o + S_o.T)))),
+                                      0.0)))
+            if nonlinear_regime(s_y, float(np.linalg.norm(g.p_V_G[:2])), s_ref,
+                                cfg.gps_gate_nonlinearity):
+                gate = self._gate_nonlinear
+                self._c["gps_ungated"] += 1
+            if cfg.gps_second_order:
+                noise = noise + yaw_second_order_cov(ext.R_E_V, g.p_V_G, s_y)
         S = H @ Cx @ H.T + noise + S_extra
         try:
             nis = float(e_pred @ np.linalg.solve(S, e_pred))

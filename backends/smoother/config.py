@@ -93,7 +93,8 @@ class SmootherConfig:
             marginal of the pose and the yaw; a rejected fix is not added. 1.0 disables it.
         gps_gate_nonlinearity: the loose gate ``gps_nonlinear_chi2_prob`` is used while the
             yaw's second-order term at 3 sigma, ``½ (3 σ_yaw)² |p_V_G|``, exceeds this many
-            GPS sigmas (as the MSCKF).
+            sigmas of the innovation without the yaw's share (fix noise, pose and bias
+            uncertainty; :func:`backends.common.gps_init.nonlinear_regime`, as the MSCKF).
         gps_nonlinear_chi2_prob: gate probability in that nonlinear regime (as the MSCKF's).
             The chi² uses ``S`` with the yaw's second-order term, so a large-yaw-error start
             still converges while a jump of tens or hundreds of metres is rejected. 1
