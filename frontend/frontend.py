@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from gpsvwo.errors import ConfigError
-from gpsvwo.geometry import so3_exp
+from gpsvwo.geometry import so3_exp, so3_log
 from gpsvwo.types import (
     Calibration,
     GpsFix,
@@ -37,7 +37,7 @@ from gpsvwo.types import (
 )
 
 from .events import FeatureObservations, FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
-from .slip import check_rotation, window_chi2
+from .slip import camera_jumped, check_rotation, window_chi2
 from .wheel import WheelModel, WheelNoise, WheelPreintegrator
 
 __all__ = ["FrontendConfig", "Frontend", "Tracker"]
@@ -98,6 +98,10 @@ class FrontendConfig:
         slip_translation_sigma_frac: a corrected delta's translation gets an added isotropic
             1-sigma of this fraction of the rolled distance (the slipping wheel also
             overstates the distance).
+        slip_camera_jump_check: a disagreement that starts at a keyframe (the previous one
+            agreed) where the camera's yaw rate jumped more than the wheels' is the camera's
+            (a one-frame error), not slip (:func:`frontend.slip.camera_jumped`; counted in
+            ``slip_camera_outliers``).
         slip_degraded_hold_s: keyframes within this long after the last slip carry
             ``wheel_degraded`` (status DEGRADED), s.
     """
@@ -119,6 +123,7 @@ class FrontendConfig:
     slip_min_tracks: int = 30
     slip_max_points: int = 100
     slip_translation_sigma_frac: float = 0.2
+    slip_camera_jump_check: bool = True
     slip_degraded_hold_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -142,9 +147,10 @@ class FrontendConfig:
                               f"{self.max_buffer_segments!r}")
         if not isinstance(self.wheel_noise, WheelNoise):
             raise ConfigError("frontend.wheel_noise: expected a WheelNoise")
-        if not isinstance(self.slip_check, bool):
-            raise ConfigError(f"frontend.slip_check: must be true or false, got "
-                              f"{self.slip_check!r}")
+        for name in ("slip_check", "slip_camera_jump_check"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"frontend.{name}: must be true or false, got "
+                                  f"{getattr(self, name)!r}")
         pos("slip_rotation_sigma_rad")
         for name in ("slip_chi2_prob", "slip_keyframe_chi2_prob"):
             v = getattr(self, name)
@@ -232,6 +238,9 @@ class Frontend:
         self._slip_kf_gate = 0.0
         # (phi_O, S_O) of the latest consecutive checked keyframes, newest last
         self._slip_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.slip_window)
+        # (wheel, camera) yaw rates of the previous checked keyframe and whether its own
+        # discrepancy was outside the keyframe gate (a disagreement already under way)
+        self._slip_rates: tuple[float, float, bool] | None = None
         if self._slip_on:
             from scipy.stats import chi2
 
@@ -250,8 +259,9 @@ class Frontend:
         ``wheel_gaps``, ``wheel_implausible_jumps``, ``wheel_stamp_not_increasing``,
         ``wheel_other_kind_ignored``, ``wheel_overflow_dropped``, ...) and, with the slip
         check on, ``slip_checks`` (keyframes checked), ``slip_unchecked`` (too few shared
-        tracks or a degenerate geometry), ``slip_keyframes`` (deltas corrected) and
-        ``slip_episodes`` (runs of slip keyframes)."""
+        tracks or a degenerate geometry), ``slip_keyframes`` (deltas corrected),
+        ``slip_episodes`` (runs of slip keyframes) and ``slip_camera_outliers`` (one-frame
+        camera errors, not taken as slip)."""
         out: dict[str, int] = {"keyframes": 0, "keyframes_image": 0,
                                "keyframes_wheel_only": 0, "gps_events": 0}
         out.update(self._counts)
@@ -263,7 +273,8 @@ class Frontend:
         for k in ("resets", "gaps", "implausible_jumps"):
             out.setdefault(f"wheel_{k}", 0)
         if self._slip_on:
-            for k in ("slip_checks", "slip_unchecked", "slip_keyframes", "slip_episodes"):
+            for k in ("slip_checks", "slip_unchecked", "slip_keyframes", "slip_episodes",
+                      "slip_camera_outliers"):
                 out.setdefault(k, 0)
         return out
 
@@ -406,6 +417,7 @@ class Frontend:
                     wheel, slip = self._slip_check(wheel, prev, ids, np.asarray(feats.xn))
                 else:
                     self._slip_window.clear()   # the window holds consecutive keyframes
+                    self._slip_rates = None
                 self._prev_img = (s, ids, np.asarray(feats.xn, dtype=np.float64))
         else:
             feats = FeatureObservations.empty(s)
@@ -433,6 +445,7 @@ class Frontend:
         if i0.size < cfg.slip_min_tracks:
             self._counts["slip_unchecked"] += 1
             self._slip_window.clear()
+            self._slip_rates = None
             return wheel, False
         cov_rot_O = np.asarray(wheel.covariance, dtype=np.float64)[:3, :3]
         res = check_rotation(wheel.R_O0_O1, cov_rot_O, self._R_O_C,
@@ -442,15 +455,27 @@ class Frontend:
         if res is None:
             self._counts["slip_unchecked"] += 1
             self._slip_window.clear()
+            self._slip_rates = None
             return wheel, False
         self._counts["slip_checks"] += 1
         # chi² is frame-invariant: phi_O = R_O_C phi_C, S_O = cov_rot_O + sigma_c² I
         S_O = cov_rot_O + cfg.slip_rotation_sigma_rad**2 * np.eye(3)
         self._slip_window.append((np.asarray(res.phi_O, dtype=np.float64), S_O))
+        dt = max((wheel.t1_ns - wheel.t0_ns) * 1e-9, 1e-9)
+        w_rate = float(so3_log(np.asarray(wheel.R_O0_O1, dtype=np.float64))[2]) / dt
+        rates = (w_rate, w_rate + float(res.phi_O[2]) / dt)
+        prev_rates, self._slip_rates = self._slip_rates, (rates[0], rates[1], bool(res.slip))
         if not res.slip:   # inside the keyframe's own (lower) gate
             return wheel, False
         chi2_max = window_chi2(self._slip_window)
         if chi2_max <= self._slip_gate:
+            return wheel, False
+        if (cfg.slip_camera_jump_check and prev_rates is not None and not prev_rates[2]
+                and camera_jumped(prev_rates[:2], rates)):
+            # the disagreement starts here (the previous keyframe agreed) and it is the
+            # camera's rate that jumped: a one-frame camera error, not slip -- the wheel
+            # delta stands
+            self._counts["slip_camera_outliers"] += 1
             return wheel, False
         # slip: the yaw (about O's z) becomes the camera's -- roll and pitch, which the
         # wheel model gets from its zero-rate prior, are not what a slip corrupts; the

@@ -19,7 +19,9 @@ the rotation the camera saw between the two frames:
    rotation covariance plus ``slip_rotation_sigma_rad²`` for the camera;
 4. the front-end also tests the discrepancy summed over the last few consecutive checked
    keyframes (:func:`window_chi2`): a slip of a few percent turns the heading by a degree
-   or two per keyframe, under the one-keyframe gate but not under the summed one.
+   or two per keyframe, under the one-keyframe gate but not under the summed one;
+5. a disagreement that starts where the camera's own yaw rate jumped more than the wheels'
+   is the camera's error, not slip (:func:`camera_jumped`).
 
 A keyframe that fails the test is *slip*: the front-end replaces the yaw of the delta's
 rotation (about O's z, the only rotation the differential-drive model measures and so the
@@ -48,7 +50,7 @@ from gpsvwo.geometry import so3_exp, so3_log
 
 F64 = NDArray[np.float64]
 
-__all__ = ["RotationCheck", "camera_rotation", "check_rotation", "window_chi2"]
+__all__ = ["RotationCheck", "camera_jumped", "camera_rotation", "check_rotation", "window_chi2"]
 
 
 @dataclass(frozen=True)
@@ -212,6 +214,26 @@ def window_chi2(window: Iterable[tuple[F64, F64]]) -> float:
         if math.isfinite(c):
             best = max(best, c)
     return best
+
+
+def camera_jumped(prev_rates: tuple[float, float], rates: tuple[float, float]) -> bool:
+    """Whether a wheel-camera disagreement that starts at this keyframe is the camera's.
+
+    A car's yaw rate cannot jump between two keyframes 0.1 s apart. When a disagreement
+    starts, the sensor whose own yaw rate jumped is the faulty one: a wheel that starts to
+    slip reads a rate the camera does not see; a one-frame camera error (a wrong essential
+    matrix, seen on clean drives about once in 3000 keyframes) shows a rate the wheels and
+    the camera's previous frame do not.
+
+    Args:
+        prev_rates: ``(wheel, camera)`` yaw rates about O's z at the previous checked
+            keyframe, rad/s.
+        rates: the same at this keyframe.
+
+    Returns:
+        True when the camera's rate changed more than the wheels'.
+    """
+    return abs(rates[1] - prev_rates[1]) > abs(rates[0] - prev_rates[0])
 
 
 def rotation_about(axis: F64, angle: float) -> F64:

@@ -16,7 +16,13 @@ import pytest
 
 from backends.common.gps_init import realign_extrinsic
 from frontend.frontend import FrontendConfig
-from frontend.slip import camera_rotation, check_rotation, rotation_about, window_chi2
+from frontend.slip import (
+    camera_jumped,
+    camera_rotation,
+    check_rotation,
+    rotation_about,
+    window_chi2,
+)
 from gpsvwo.errors import ConfigError
 from gpsvwo.geometry import rot_z, so3_log
 from gpsvwo.simulation.scenarios import scenario_config
@@ -98,6 +104,17 @@ def test_window_chi2_sums_a_sustained_discrepancy_not_a_lone_one():
     assert window_chi2([]) == 0.0
 
 
+def test_camera_jump_tells_a_camera_error_from_a_slip_onset():
+    """Fig. 3's clean drive at 158.9 s: the camera reads 3.3 deg in 0.1 s on a straight road
+    (0.58 rad/s) after 0: its rate jumped, the wheels' did not -- a camera error. A wheel
+    starting to slip reads 0.8 rad/s the camera does not see: slip."""
+    straight = (0.0, 0.0)
+    assert camera_jumped(straight, (0.0, 0.58))
+    assert not camera_jumped(straight, (0.8, 0.0))
+    # in a turn both rates move together: the wheels' change is the larger one here
+    assert not camera_jumped((0.3, 0.3), (0.5, 0.45))
+
+
 def test_frontend_slip_config_is_checked():
     with pytest.raises(ConfigError, match="slip_chi2_prob"):
         FrontendConfig(slip_chi2_prob=1.0)
@@ -105,6 +122,8 @@ def test_frontend_slip_config_is_checked():
         FrontendConfig(slip_min_tracks=3)
     with pytest.raises(ConfigError, match="slip_check"):
         FrontendConfig(slip_check="yes")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="slip_camera_jump_check"):
+        FrontendConfig(slip_camera_jump_check=1)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="slip_window"):
         FrontendConfig(slip_window=0)
     with pytest.raises(ConfigError, match="slip_keyframe_chi2_prob"):
