@@ -102,6 +102,9 @@ class FrontendConfig:
             agreed) where the camera's yaw rate jumped more than the wheels' is the camera's
             (a one-frame error), not slip (:func:`frontend.slip.camera_jumped`; counted in
             ``slip_camera_outliers``).
+        slip_max_yaw_accel_radps2: ... provided the camera's rate changed by more than this
+            yaw acceleration allows over the keyframe interval, rad/s² (a car turns into a
+            bend at well under 1 rad/s²).
         slip_degraded_hold_s: keyframes within this long after the last slip carry
             ``wheel_degraded`` (status DEGRADED), s.
     """
@@ -124,6 +127,7 @@ class FrontendConfig:
     slip_max_points: int = 100
     slip_translation_sigma_frac: float = 0.2
     slip_camera_jump_check: bool = True
+    slip_max_yaw_accel_radps2: float = 2.0
     slip_degraded_hold_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -167,7 +171,8 @@ class FrontendConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 8:
                 raise ConfigError(f"frontend.{name}: must be an integer >= 8, got {v!r}")
-        for name in ("slip_translation_sigma_frac", "slip_degraded_hold_s"):
+        for name in ("slip_translation_sigma_frac", "slip_degraded_hold_s",
+                     "slip_max_yaw_accel_radps2"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not (
                     math.isfinite(v) and v >= 0):
@@ -471,7 +476,8 @@ class Frontend:
         if chi2_max <= self._slip_gate:
             return wheel, False
         if (cfg.slip_camera_jump_check and prev_rates is not None and not prev_rates[2]
-                and camera_jumped(prev_rates[:2], rates)):
+                and camera_jumped(prev_rates[:2], rates,
+                                  cfg.slip_max_yaw_accel_radps2 * dt)):
             # the disagreement starts here (the previous keyframe agreed) and it is the
             # camera's rate that jumped: a one-frame camera error, not slip -- the wheel
             # delta stands

@@ -216,7 +216,8 @@ def window_chi2(window: Iterable[tuple[F64, F64]]) -> float:
     return best
 
 
-def camera_jumped(prev_rates: tuple[float, float], rates: tuple[float, float]) -> bool:
+def camera_jumped(prev_rates: tuple[float, float], rates: tuple[float, float],
+                  min_jump_radps: float = 0.0) -> bool:
     """Whether a wheel-camera disagreement that starts at this keyframe is the camera's.
 
     A car's yaw rate cannot jump between two keyframes 0.1 s apart. When a disagreement
@@ -229,11 +230,17 @@ def camera_jumped(prev_rates: tuple[float, float], rates: tuple[float, float]) -
         prev_rates: ``(wheel, camera)`` yaw rates about O's z at the previous checked
             keyframe, rad/s.
         rates: the same at this keyframe.
+        min_jump_radps: the camera's change must also exceed this (a car's largest yaw
+            acceleration times the keyframe interval): a slip that starts while the car
+            enters or leaves a turn changes the camera's rate by the real yaw acceleration,
+            and the wheels' by that plus the slip, which can be smaller.
 
     Returns:
-        True when the camera's rate changed more than the wheels'.
+        True when the camera's rate changed by more than ``min_jump_radps`` and more than
+        the wheels'.
     """
-    return abs(rates[1] - prev_rates[1]) > abs(rates[0] - prev_rates[0])
+    jc = abs(rates[1] - prev_rates[1])
+    return jc > min_jump_radps and jc > abs(rates[0] - prev_rates[0])
 
 
 def rotation_about(axis: F64, angle: float) -> F64:

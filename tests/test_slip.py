@@ -113,6 +113,11 @@ def test_camera_jump_tells_a_camera_error_from_a_slip_onset():
     assert not camera_jumped(straight, (0.8, 0.0))
     # in a turn both rates move together: the wheels' change is the larger one here
     assert not camera_jumped((0.3, 0.3), (0.5, 0.45))
+    # a slip against the turn's yaw acceleration: the camera's change (0.15 rad/s, the real
+    # turn) is larger than the wheels' (0.05) but within what a car does in 0.1 s
+    assert camera_jumped((0.3, 0.3), (0.35, 0.45))
+    assert not camera_jumped((0.3, 0.3), (0.35, 0.45), min_jump_radps=2.0 * 0.1)
+    assert camera_jumped(straight, (0.0, 0.58), min_jump_radps=2.0 * 0.1)
 
 
 def test_frontend_slip_config_is_checked():
