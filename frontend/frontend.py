@@ -421,8 +421,7 @@ class Frontend:
                 if prev is not None and prev[0] == self._last_kf:
                     wheel, slip = self._slip_check(wheel, prev, ids, np.asarray(feats.xn))
                 else:
-                    self._slip_window.clear()   # the window holds consecutive keyframes
-                    self._slip_rates = None
+                    self._break_slip_history()   # it holds consecutive keyframes only
                 self._prev_img = (s, ids, np.asarray(feats.xn, dtype=np.float64))
         else:
             feats = FeatureObservations.empty(s)
@@ -440,6 +439,11 @@ class Frontend:
         return KeyframeEvent(s, wheel, feats, lost, has_image=image is not None,
                              wheel_slip=slip, wheel_degraded=degraded)
 
+    def _break_slip_history(self) -> None:
+        """An unchecked keyframe: the summed test and the camera-jump rule start afresh."""
+        self._slip_window.clear()
+        self._slip_rates = None
+
     def _slip_check(self, wheel: WheelDelta, prev: tuple[int, np.ndarray, np.ndarray],
                     ids: np.ndarray, xn: np.ndarray) -> tuple[WheelDelta, bool]:
         """Check ``wheel`` against the camera's rotation since ``prev`` (stamp, ids, xn);
@@ -449,8 +453,7 @@ class Frontend:
         _, i0, i1 = np.intersect1d(prev[1], ids, assume_unique=True, return_indices=True)
         if i0.size < cfg.slip_min_tracks:
             self._counts["slip_unchecked"] += 1
-            self._slip_window.clear()
-            self._slip_rates = None
+            self._break_slip_history()
             return wheel, False
         cov_rot_O = np.asarray(wheel.covariance, dtype=np.float64)[:3, :3]
         res = check_rotation(wheel.R_O0_O1, cov_rot_O, self._R_O_C,
@@ -459,8 +462,7 @@ class Frontend:
                              max_points=cfg.slip_max_points)
         if res is None:
             self._counts["slip_unchecked"] += 1
-            self._slip_window.clear()
-            self._slip_rates = None
+            self._break_slip_history()
             return wheel, False
         self._counts["slip_checks"] += 1
         # chi² is frame-invariant: phi_O = R_O_C phi_C, S_O = cov_rot_O + sigma_c² I
