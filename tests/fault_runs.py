@@ -1,5 +1,6 @@
-"""Helper of the fault tests: run the pipeline on a simulated folder and compare its live
-estimates with the simulator's exact ground truth (``test_faults.py``, ``test_slip.py``)."""
+"""Helpers of the fault tests: simulate a drive, run the pipeline on a simulated folder and
+compare its live estimates with the simulator's exact ground truth (``test_faults.py``,
+``test_slip.py``, ``test_interrupt.py``)."""
 
 from __future__ import annotations
 
@@ -12,9 +13,21 @@ import yaml
 
 from gpsvwo.pipeline import Estimator
 from gpsvwo.run_config import load_config
+from gpsvwo.simulation.scenarios import scenario_config
+from gpsvwo.simulation.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
 import inject  # noqa: E402
+
+
+def white_city_drive(out: Path, duration_s: float, seed: int, *, camera: bool = True) -> Path:
+    """Simulate a ``city`` drive with white GPS (the paper's Sec. V-A fixes) into ``out``;
+    ``camera=False`` writes no feature file (wheel + GPS only). Returns ``out``."""
+    over: dict[str, Any] = {"trajectory": {"duration_s": duration_s}, "gps": {"model": "white"}}
+    if not camera:
+        over["camera"] = {"enabled": False}
+    simulate(scenario_config("city", over, seed=seed), out, images=False)
+    return out
 
 
 def run_against_truth(folder: Path, settings: dict[str, Any]) -> dict[str, Any]:

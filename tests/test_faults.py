@@ -16,24 +16,17 @@ import pytest
 
 from gpsvwo.datasets.kaist import KaistDataset
 from gpsvwo.errors import DataFormatError
-from gpsvwo.simulation.scenarios import scenario_config
-from gpsvwo.simulation.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
 import inject  # noqa: E402
-from fault_runs import run_against_truth  # noqa: E402
+from fault_runs import run_against_truth, white_city_drive  # noqa: E402
 
 BACKENDS = ["msckf", "smoother"]
 
 
 @pytest.fixture(scope="module")
 def drive(tmp_path_factory) -> Path:
-    cfg = scenario_config("city", {"trajectory": {"duration_s": 200.0},
-                                   "gps": {"model": "white"}, "camera": {"enabled": False}},
-                          seed=3)
-    out = tmp_path_factory.mktemp("faults") / "base"
-    simulate(cfg, out, images=False)
-    return out
+    return white_city_drive(tmp_path_factory.mktemp("faults") / "base", 200.0, 3, camera=False)
 
 
 def _run(folder: Path, backend: str, max_seconds: float | None = None) -> dict:
@@ -137,11 +130,7 @@ def test_blind_watch_counts_blind_stretches() -> None:
 
 @pytest.fixture(scope="module")
 def camera_drive(tmp_path_factory) -> Path:
-    cfg = scenario_config("city", {"trajectory": {"duration_s": 60.0},
-                                   "gps": {"model": "white"}}, seed=3)
-    out = tmp_path_factory.mktemp("faults_cam") / "base"
-    simulate(cfg, out, images=False)
-    return out
+    return white_city_drive(tmp_path_factory.mktemp("faults_cam") / "base", 60.0, 3)
 
 
 def test_camera_blackout_is_reported_degraded(camera_drive, tmp_path) -> None:

@@ -57,15 +57,10 @@ def flush_config(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def drive(tmp_path_factory) -> Path:
     """A 400 s simulated city drive without camera (white GPS): a few seconds of run time."""
-    from gpsvwo.simulation.scenarios import scenario_config
-    from gpsvwo.simulation.simulate import simulate
+    from fault_runs import white_city_drive
 
-    cfg = scenario_config("city", {"trajectory": {"duration_s": 400.0},
-                                   "gps": {"model": "white"}, "camera": {"enabled": False}},
-                          seed=5)
-    out = tmp_path_factory.mktemp("interrupt") / "drive"
-    simulate(cfg, out, images=False)
-    return out
+    return white_city_drive(tmp_path_factory.mktemp("interrupt") / "drive", 400.0, 5,
+                            camera=False)
 
 
 @pytest.fixture(scope="module")
