@@ -67,6 +67,8 @@ class FrontendConfig:
         max_wheel_gap_s: longest normal interval between wheel stamps, s; longer ones are
             bridged (see :class:`~frontend.wheel.WheelModel`).
         gap_noise_scale: σ factor of the wheel noise over bridged gaps and resets (>= 1).
+        standstill_noise_scale: σ factor of the wheel noise while neither wheel turns (a
+            stopped car neither rolls nor tilts; in (0, 1], 1 = as when moving).
         max_wheel_speed_mps: a faster wheel speed is an implausible jump (skipped), m/s.
         max_buffer_segments: hard cap on the buffered wheel segments.
         max_pending: hard cap on the images and GPS fixes waiting for wheel data to cover
@@ -114,6 +116,7 @@ class FrontendConfig:
     max_keyframe_interval_s: float = 1.0
     max_wheel_gap_s: float = 0.5
     gap_noise_scale: float = 10.0
+    standstill_noise_scale: float = 0.01
     max_wheel_speed_mps: float = 60.0
     max_buffer_segments: int = 100_000
     max_pending: int = 300
@@ -143,6 +146,10 @@ class FrontendConfig:
         if not (math.isfinite(self.gap_noise_scale) and self.gap_noise_scale >= 1.0):
             raise ConfigError(f"frontend.gap_noise_scale: must be >= 1, got "
                               f"{self.gap_noise_scale}")
+        if not (math.isfinite(self.standstill_noise_scale)
+                and 0.0 < self.standstill_noise_scale <= 1.0):
+            raise ConfigError(f"frontend.standstill_noise_scale: must be in (0, 1], got "
+                              f"{self.standstill_noise_scale}")
         if not (isinstance(self.max_pending, int) and self.max_pending >= 1):
             raise ConfigError(f"frontend.max_pending: must be an integer >= 1, got "
                               f"{self.max_pending!r}")
@@ -220,6 +227,7 @@ class Frontend:
         self.wheel = WheelModel(calibration.encoder, cfg.wheel_noise,
                                 max_gap_s=cfg.max_wheel_gap_s,
                                 gap_noise_scale=cfg.gap_noise_scale,
+                                standstill_noise_scale=cfg.standstill_noise_scale,
                                 max_wheel_speed_mps=cfg.max_wheel_speed_mps)
         self.preintegrator = WheelPreintegrator(cfg.max_buffer_segments)
         self._period_ns = max(1, int(round(1e9 / cfg.keyframe_rate_hz_without_camera)))
@@ -261,7 +269,8 @@ class Frontend:
         """Counters: ``keyframes``, ``keyframes_image``, ``keyframes_wheel_only``,
         ``gps_events``, the drop reasons of the class docstring, and the wheel model's and
         preintegrator's counters prefixed ``wheel_`` (``wheel_samples``, ``wheel_resets``,
-        ``wheel_gaps``, ``wheel_implausible_jumps``, ``wheel_stamp_not_increasing``,
+        ``wheel_gaps``, ``wheel_implausible_jumps``, ``wheel_standstill`` (intervals with
+        neither wheel turning), ``wheel_stamp_not_increasing``,
         ``wheel_other_kind_ignored``, ``wheel_overflow_dropped``, ...) and, with the slip
         check on, ``slip_checks`` (keyframes checked), ``slip_unchecked`` (too few shared
         tracks or a degenerate geometry), ``slip_keyframes`` (deltas corrected),
@@ -275,7 +284,7 @@ class Frontend:
         for k in ("overflow_dropped",):
             if self.preintegrator.counters[k]:
                 out[f"wheel_{k}"] = self.preintegrator.counters[k]
-        for k in ("resets", "gaps", "implausible_jumps"):
+        for k in ("resets", "gaps", "implausible_jumps", "standstill"):
             out.setdefault(f"wheel_{k}", 0)
         if self._slip_on:
             for k in ("slip_checks", "slip_unchecked", "slip_keyframes", "slip_episodes",

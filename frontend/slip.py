@@ -50,6 +50,10 @@ from gpsvwo.geometry import so3_exp, so3_log
 
 F64 = NDArray[np.float64]
 
+# points triangulated beyond this many baselines still count in recoverPose's chirality
+# vote (a point at infinity is as good a witness of the rotation as a near one)
+_CHIRALITY_MAX_DEPTH = 1e6
+
 __all__ = ["RotationCheck", "camera_jumped", "camera_rotation", "check_rotation", "window_chi2"]
 
 
@@ -138,7 +142,12 @@ def camera_rotation(xn0: F64, xn1: F64, *, pure_rotation_rad: float = 2e-3,
     if int(m.sum()) < min_inliers:
         return None
     try:
-        good, Rc, _, mask2 = cv2.recoverPose(E, p0, p1, np.eye(3), mask=mask.copy())
+        # the overload without distanceThresh drops points beyond 50 baselines from the
+        # chirality count: at walking pace (0.3 m per keyframe) that is every point past
+        # 15 m, and the rotation of a slow turn went unchecked
+        good, Rc, _, _, _ = cv2.recoverPose(E, p0, p1, np.eye(3),
+                                            distanceThresh=_CHIRALITY_MAX_DEPTH,
+                                            mask=mask.copy())
     except cv2.error:
         return None
     if int(good) < min_inliers:

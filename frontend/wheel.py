@@ -157,7 +157,12 @@ class WheelModel:
     Robustness (counted in :attr:`counters`):
 
     - ``samples``: measurements seen; ``segments``: segments produced.
-    - zero tick deltas give the zero twist (a stopped car); nothing special.
+    - ``standstill``: zero tick (or angle) deltas on both wheels, or a zero twist, give the
+      zero twist of a stopped car. A parked car neither rolls nor tilts, so its noise
+      densities are scaled by ``standstill_noise_scale`` (σ ×, variance ×²). The paper's
+      densities are those of a moving car; accumulated over a 10 s stop at the red light,
+      ``σ_ωx = 0.01 rad/√s`` alone would claim 1.8° of unseen roll, which the camera
+      (without parallax at a stop) cannot take back.
     - ``stamp_not_increasing``: a stamp at or before the previous one; the measurement is
       ignored and the previous one stays the reference.
     - ``resets``: a counter decrease (ticks), or ``implausible_jumps``: a wheel speed above
@@ -176,15 +181,21 @@ class WheelModel:
         max_gap_s: longest normal interval between wheel stamps, s.
         gap_noise_scale: σ factor for bridged intervals (>= 1).
         max_wheel_speed_mps: fastest plausible wheel speed, m/s.
+        standstill_noise_scale: σ factor for intervals in which neither wheel moved
+            (0 < scale <= 1; 1 treats a stop like motion).
     """
 
     def __init__(self, encoder: EncoderCalibration | None, noise: WheelNoise | None = None, *,
                  max_gap_s: float = 0.5, gap_noise_scale: float = 10.0,
-                 max_wheel_speed_mps: float = 60.0) -> None:
+                 max_wheel_speed_mps: float = 60.0,
+                 standstill_noise_scale: float = 0.01) -> None:
         if not (max_gap_s > 0.0 and math.isfinite(max_gap_s)):
             raise ConfigError(f"max_wheel_gap_s: must be finite and > 0, got {max_gap_s}")
         if not (gap_noise_scale >= 1.0 and math.isfinite(gap_noise_scale)):
             raise ConfigError(f"gap_noise_scale: must be finite and >= 1, got {gap_noise_scale}")
+        if not (math.isfinite(standstill_noise_scale) and 0.0 < standstill_noise_scale <= 1.0):
+            raise ConfigError("standstill_noise_scale: must be in (0, 1], got "
+                              f"{standstill_noise_scale}")
         if not (max_wheel_speed_mps > 0.0):
             raise ConfigError(f"max_wheel_speed_mps: must be > 0, got {max_wheel_speed_mps}")
         self.encoder = encoder
@@ -198,6 +209,8 @@ class WheelModel:
         self._q.setflags(write=False)
         self._q_gap = self._q * self.gap_noise_scale**2
         self._q_gap.setflags(write=False)
+        self._q_still = self._q * float(standstill_noise_scale)**2
+        self._q_still.setflags(write=False)
         self._zero6 = np.zeros(6)
         self._zero6.setflags(write=False)
         if encoder is not None:
@@ -320,6 +333,9 @@ class WheelModel:
         H[3, 0] = 0.5 * vl / dl_m
         H[3, 1] = 0.5 * vr / dr_m
         q = self._q_gap if gap else self._q
+        if sl == 0.0 and sr == 0.0 and not gap:
+            self.counters["standstill"] += 1
+            q = self._q_still
         return WheelSegment(prev.stamp_ns, m.stamp_ns, twist, q, H, "gap" if gap else "normal")
 
     def _from_twist(self, prev: WheelTwist, m: WheelTwist, dt: float,
@@ -329,7 +345,10 @@ class WheelModel:
         if abs(v) > self.max_wheel_speed_mps:
             self.counters["implausible_jumps"] += 1
             return self._bridge(prev.stamp_ns, m.stamp_ns, gap)
-        q = self._q
+        still = v == 0.0 and w == 0.0 and not gap
+        q = self._q_still if still else self._q
+        if still:
+            self.counters["standstill"] += 1
         sv, sw = m.sigma_v_mps, m.sigma_omega_radps
         use_v = math.isfinite(sv) and sv > 0.0
         use_w = math.isfinite(sw) and sw > 0.0

@@ -68,6 +68,22 @@ def test_camera_rotation_forward_motion_and_pure_rotation(fast):
     assert camera_rotation(x0[:5], x1[:5]) is None
 
 
+@pytest.mark.parametrize("thorough", [False, True])
+def test_camera_rotation_of_a_slow_turn_counts_the_far_points(thorough):
+    """A turn at walking pace: 0.3 m between the frames, the points 6-60 m away (up to 200
+    baselines). All of them vote in the chirality check; OpenCV's default overload counted
+    only those within 50 baselines and this rotation went unchecked (city-slip-s3, 284 s)."""
+    R = rotation_about([0.0, 1.0, 0.0], math.radians(1.8))
+    x0, x1 = _views(R, np.array([0.02, 0.0, 0.3]), n=100)
+    out = camera_rotation(x0, x1, max_points=100, thorough=thorough)
+    assert out is not None
+    R_est, method, inliers = out
+    assert method == "essential" and inliers >= 80
+    # little parallax: the rotation / translation ambiguity leaves ~0.6-0.8 deg here,
+    # under the slip check's 0.43 deg camera sigma times its gate
+    assert _angle_deg(R_est, R) < 1.0
+
+
 def test_check_rotation_flags_a_slipping_wheel_and_passes_a_rolling_one():
     yaw = 0.03                                            # true yaw of O over the interval
     R_O0_O1 = rot_z(yaw)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from frontend.frontend import FrontendConfig
 from frontend.wheel import (
     OutOfBufferError,
     WheelModel,
@@ -176,6 +177,37 @@ def test_straight_line_and_stop():
     assert d.distance_m == 0.0
     assert np.all(np.diag(d.covariance) > 0)
     assert model.counters["resets"] == 0 and model.counters["gaps"] == 0
+    assert model.counters["standstill"] == 100
+
+
+def test_standstill_noise_is_scaled_down_and_motion_keeps_the_full_density():
+    """A parked car neither rolls nor tilts: its densities are σ-scaled by the config's factor;
+    one tick on either wheel is motion again, with the full density."""
+    ts = stamps(3)
+    moving = WheelTicks(int(ts[2]), 778, 888)
+    for scale in (0.01, 0.3, 1.0):
+        model = WheelModel(KAIST, max_gap_s=0.5, standstill_noise_scale=scale)
+        model.update(WheelTicks(int(ts[0]), 777, 888))
+        still = model.update(WheelTicks(int(ts[1]), 777, 888))
+        move = model.update(moving)
+        assert still is not None and move is not None
+        full = WheelNoise().densities(KAIST.wheelbase_m)
+        np.testing.assert_allclose(still.noise_density, full * scale**2, rtol=1e-12)
+        np.testing.assert_allclose(move.noise_density, full, rtol=1e-12)
+        assert model.counters["standstill"] == 1
+    # a stopped twist source (ROS Odometry at rest) is a standstill too; a creeping one is not
+    m = WheelModel(None, standstill_noise_scale=0.1)
+    m.update(WheelTwist(0, 0.0, 0.0, float("nan"), float("nan")))
+    seg = m.update(WheelTwist(20 * MS, 0.0, 0.0, float("nan"), float("nan")))
+    assert seg is not None and m.counters["standstill"] == 1
+    np.testing.assert_allclose(seg.noise_density, WheelNoise().densities(None) * 0.01)
+    seg = m.update(WheelTwist(40 * MS, 0.01, 0.0, float("nan"), float("nan")))
+    assert seg is not None and m.counters["standstill"] == 1
+    for bad in (0.0, -0.1, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="standstill_noise_scale"):
+            WheelModel(KAIST, standstill_noise_scale=bad)
+    with pytest.raises(ConfigError, match="frontend.standstill_noise_scale"):
+        FrontendConfig(standstill_noise_scale=0.0)
 
 
 def test_counter_reset_is_counted_and_never_a_jump():
