@@ -37,7 +37,7 @@ from gpsvwo.types import (
 )
 
 from .events import FeatureObservations, FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
-from .slip import camera_jumped, check_rotation, window_chi2
+from .slip import camera_jumped, check_rotation, window_chi2_run
 from .wheel import WheelModel, WheelNoise, WheelPreintegrator
 
 __all__ = ["FrontendConfig", "Frontend", "Tracker"]
@@ -251,6 +251,9 @@ class Frontend:
         self._slip_kf_gate = 0.0
         # (phi_O, S_O) of the latest consecutive checked keyframes, newest last
         self._slip_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.slip_window)
+        # the yaw discrepancy (rad) each keyframe of the window passed on uncorrected: its
+        # phi_z, or 0 once corrected (slip) or taken for a camera error
+        self._slip_passed: deque[float] = deque(maxlen=cfg.slip_window)
         # (wheel, camera) yaw rates of the previous checked keyframe and whether its own
         # discrepancy was outside the keyframe gate (a disagreement already under way)
         self._slip_rates: tuple[float, float, bool] | None = None
@@ -451,6 +454,7 @@ class Frontend:
     def _break_slip_history(self) -> None:
         """An unchecked keyframe: the summed test and the camera-jump rule start afresh."""
         self._slip_window.clear()
+        self._slip_passed.clear()
         self._slip_rates = None
 
     def _slip_check(self, wheel: WheelDelta, prev: tuple[int, np.ndarray, np.ndarray],
@@ -477,13 +481,14 @@ class Frontend:
         # chi² is frame-invariant: phi_O = R_O_C phi_C, S_O = cov_rot_O + sigma_c² I
         S_O = cov_rot_O + cfg.slip_rotation_sigma_rad**2 * np.eye(3)
         self._slip_window.append((np.asarray(res.phi_O, dtype=np.float64), S_O))
+        self._slip_passed.append(float(res.phi_O[2]))
         dt = max((wheel.t1_ns - wheel.t0_ns) * 1e-9, 1e-9)
         w_rate = float(so3_log(np.asarray(wheel.R_O0_O1, dtype=np.float64))[2]) / dt
         rates = (w_rate, w_rate + float(res.phi_O[2]) / dt)
         prev_rates, self._slip_rates = self._slip_rates, (rates[0], rates[1], bool(res.slip))
         if not res.slip:   # inside the keyframe's own (lower) gate
             return wheel, False
-        chi2_max = window_chi2(self._slip_window)
+        chi2_max, run = window_chi2_run(self._slip_window)
         if chi2_max <= self._slip_gate:
             return wheel, False
         if (cfg.slip_camera_jump_check and prev_rates is not None and not prev_rates[2]
@@ -493,19 +498,29 @@ class Frontend:
             # camera's rate that jumped: a one-frame camera error, not slip -- the wheel
             # delta stands
             self._counts["slip_camera_outliers"] += 1
+            self._slip_passed[-1] = 0.0
             return wheel, False
         # slip: the yaw (about O's z) becomes the camera's -- roll and pitch, which the
         # wheel model gets from its zero-rate prior, are not what a slip corrupts; the
         # chord of an arc of constant rate turns by half the rotation, so the translation
-        # is turned by half the correction; a widened covariance
+        # is turned by half the correction; a widened covariance. The earlier keyframes of
+        # the run that made the summed test fire were emitted before it fired, with their
+        # yaw error: this delta also takes that back, so that the heading from here on is
+        # the camera's.
         dz = float(res.phi_O[2])
-        R = np.asarray(wheel.R_O0_O1, dtype=np.float64) @ so3_exp(np.array([0.0, 0.0, dz]))
+        earlier = list(self._slip_passed)[-run:-1] if run > 1 else []
+        dz_passed = float(sum(earlier))
+        len_passed = sum(1 for x in earlier if x != 0.0)
+        for i in range(1, min(run, len(self._slip_passed)) + 1):
+            self._slip_passed[-i] = 0.0
+        R = np.asarray(wheel.R_O0_O1, dtype=np.float64) @ so3_exp(
+            np.array([0.0, 0.0, dz + dz_passed]))
         p = so3_exp(np.array([0.0, 0.0, 0.5 * dz])) @ np.asarray(wheel.p_O0_O1,
                                                                  dtype=np.float64)
         C = np.array(wheel.covariance, dtype=np.float64)
         C[2, :] = 0.0
         C[:, 2] = 0.0
-        C[2, 2] = cfg.slip_rotation_sigma_rad**2
+        C[2, 2] = (1 + len_passed) * cfg.slip_rotation_sigma_rad**2
         C[3:, 3:] += (cfg.slip_translation_sigma_frac * wheel.distance_m) ** 2 * np.eye(3)
         out = WheelDelta(wheel.t0_ns, wheel.t1_ns, R, p, C, wheel.distance_m)
         self._counts["slip_keyframes"] += 1

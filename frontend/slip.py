@@ -54,7 +54,8 @@ F64 = NDArray[np.float64]
 # vote (a point at infinity is as good a witness of the rotation as a near one)
 _CHIRALITY_MAX_DEPTH = 1e6
 
-__all__ = ["RotationCheck", "camera_jumped", "camera_rotation", "check_rotation", "window_chi2"]
+__all__ = ["RotationCheck", "camera_jumped", "camera_rotation", "check_rotation", "window_chi2",
+           "window_chi2_run"]
 
 
 @dataclass(frozen=True)
@@ -210,19 +211,25 @@ def window_chi2(window: Iterable[tuple[F64, F64]]) -> float:
         keyframes (the discrepancies of separate keyframe pairs taken as independent); 0
         for an empty window.
     """
-    best = 0.0
+    return window_chi2_run(window)[0]
+
+
+def window_chi2_run(window: Iterable[tuple[F64, F64]]) -> tuple[float, int]:
+    """:func:`window_chi2` and the length ``k`` of the trailing run that gives it (0 for an
+    empty window)."""
+    best, best_k = 0.0, 0
     phi_sum = np.zeros(3)
     S_sum = np.zeros((3, 3))
-    for phi, S in reversed(list(window)):
+    for k, (phi, S) in enumerate(reversed(list(window)), start=1):
         phi_sum = phi_sum + phi
         S_sum = S_sum + S
         try:
             c = float(phi_sum @ np.linalg.solve(S_sum, phi_sum))
         except np.linalg.LinAlgError:
             continue
-        if math.isfinite(c):
-            best = max(best, c)
-    return best
+        if math.isfinite(c) and c > best:
+            best, best_k = c, k
+    return best, best_k
 
 
 def camera_jumped(prev_rates: tuple[float, float], rates: tuple[float, float],

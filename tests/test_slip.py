@@ -13,9 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
+from scipy.spatial.transform import Rotation
 
 from backends.common.gps_init import realign_extrinsic
-from frontend.frontend import FrontendConfig
+from frontend.events import KeyframeEvent
+from frontend.frontend import Frontend, FrontendConfig
 from frontend.slip import (
     camera_jumped,
     camera_rotation,
@@ -25,6 +28,7 @@ from frontend.slip import (
 )
 from gpsvwo.errors import ConfigError
 from gpsvwo.geometry import rot_z, so3_log
+from gpsvwo.pipeline import Estimator
 from gpsvwo.simulation.scenarios import scenario_config
 from gpsvwo.simulation.simulate import simulate
 
@@ -213,3 +217,37 @@ def test_slip_check_off_reproduces_the_divergence(slip_drive):
     r = _run(slip_drive, "msckf", {"frontend": {"slip_check": False}})
     assert "slip_keyframes" not in r["diag"]["frontend"]
     assert np.max(r["err"][r["t"] >= 40.0]) > 20.0
+
+
+def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip_drive, monkeypatch):
+    """A 5 % slip of one wheel: ~1.9° of false yaw per keyframe, outside the keyframe's own
+    gate but under the one-keyframe gate, so the summed test fires only on the second
+    keyframe. The corrected delta also takes back the first one's error: over the burst the
+    emitted deltas turn as the car did, within a degree."""
+    folder = inject.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "slip5")
+    inject.wheel_slip(folder, start_s=40.0, duration_s=1.0, fraction=0.05)
+    kfs: list = []
+    orig = Frontend.process
+
+    def process(self, m):
+        out = orig(self, m)
+        kfs.extend(e for e in out if isinstance(e, KeyframeEvent))
+        return out
+
+    monkeypatch.setattr(Frontend, "process", process)
+    o = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())["origin"]
+    res = Estimator({"backend": "msckf", "tracker": "sim", "msckf": {"variant": "vwo"},
+                     "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
+                                                        o["alt_m"]]}}).run(folder)
+    assert res.diagnostics["frontend"]["slip_episodes"] >= 1
+    t0 = inject.t0_ns(folder)
+    a, b = t0 + int(39.5e9), t0 + int(42.0e9)
+    span = [e for e in kfs if a < e.stamp_ns <= b]
+    yaw = sum(float(so3_log(np.asarray(e.wheel.R_O0_O1))[2]) for e in span)
+    g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",")
+    i0 = int(np.searchsorted(g[:, 0], span[0].wheel.t0_ns))
+    i1 = int(np.searchsorted(g[:, 0], span[-1].wheel.t1_ns))
+    q = g[[i0, i1]][:, [5, 6, 7, 4]]           # ground_truth.csv: qw qx qy qz
+    R0, R1 = Rotation.from_quat(q).as_matrix()
+    true_yaw = float(so3_log(R0.T @ R1)[2])
+    assert abs(math.degrees(yaw - true_yaw)) < 1.0, math.degrees(yaw - true_yaw)
