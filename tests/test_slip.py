@@ -25,6 +25,7 @@ from frontend.slip import (
     check_rotation,
     rotation_about,
     window_chi2,
+    window_chi2_run,
 )
 from gpsvwo.errors import ConfigError
 from gpsvwo.geometry import rot_z, so3_log
@@ -117,6 +118,8 @@ def test_window_chi2_sums_a_sustained_discrepancy_not_a_lone_one():
     # the newest run of 3 is what trips: -0.94 - 1.77 - 1.69 deg over 3 keyframes
     p3 = sum(p for p, _ in sustained[1:])
     assert window_chi2(sustained) == pytest.approx(float(p3 @ np.linalg.solve(3 * S, p3)))
+    assert window_chi2_run(sustained) == (window_chi2(sustained), 3)
+    assert window_chi2_run([]) == (0.0, 0)
     lone = [(yaw(d), S) for d in (0.15, 0.12, 1.39, 0.15, 0.46)]
     assert window_chi2(lone) < gate
     # a sum that cancels is not slip, and an empty window is 0
