@@ -508,10 +508,10 @@ class Frontend:
         # yaw error: this delta also takes that back, so that the heading from here on is
         # the camera's.
         dz = float(res.phi_O[2])
-        earlier = list(self._slip_passed)[-run:-1] if run > 1 else []
+        earlier = list(self._slip_passed)[-run:-1]   # run >= 1: the window fired
         dz_passed = float(sum(earlier))
         len_passed = sum(1 for x in earlier if x != 0.0)
-        for i in range(1, min(run, len(self._slip_passed)) + 1):
+        for i in range(1, run + 1):   # the window and _slip_passed have the same length
             self._slip_passed[-i] = 0.0
         R = np.asarray(wheel.R_O0_O1, dtype=np.float64) @ so3_exp(
             np.array([0.0, 0.0, dz + dz_passed]))
