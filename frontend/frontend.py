@@ -529,7 +529,6 @@ class Frontend:
         if self._slip_episode is None:
             self._counts["slip_episodes"] += 1
             self._slip_episode = {"n": 0, "max_deg": 0.0}
-            dt = max((wheel.t1_ns - wheel.t0_ns) * 1e-9, 1e-9)
             log.warning("frontend: wheel slip at t=%.2f s: the wheels' rotation disagrees with "
                         "the camera's by %.1f deg over %.2f s (chi2 %.0f, %d tracks, %s); using "
                         "the camera's yaw while it lasts", wheel.t1_ns * 1e-9, deg, dt,
