@@ -536,6 +536,87 @@ def test_visual_update_with_100_features_is_fast_and_consistent(seeded_rng):
     assert ms < 100.0, f"visual update took {ms:.1f} ms of CPU"
 
 
+def _window_with_features(rng: np.random.Generator) -> tuple[MsckfState, FeatureStore]:
+    """11 clones 1 m apart seeing 60 landmarks (1 px noise); FEJ = the clones' estimates."""
+    from msckf_synth import P_O_C, R_O_C
+    st = MsckfState(0, np.eye(3), np.zeros(3), 1e-8 * np.eye(6))
+    store = FeatureStore()
+    lm = np.column_stack([rng.uniform(8, 40, 60), rng.uniform(-10, 10, 60),
+                          rng.uniform(-1, 5, 60)])
+    for i in range(11):
+        R, p = so3_exp([0, 0, 0.01 * i]), np.array([1.0 * i, 0, 0])
+        if i:
+            helper.propagate(st, i * 100, R, p, np.eye(6), np.diag([9e-8] * 3 + [1e-4] * 3))
+        helper.clone(st)
+        Rc, pc = R @ R_O_C, p + R @ P_O_C
+        pC = (lm - pc) @ Rc
+        store.add(i * 100, np.arange(60), pC[:, :2] / pC[:, 2:] + rng.normal(0, 1 / 800,
+                                                                             (60, 2)))
+    return st, store
+
+
+def test_visual_update_fej_flag_chooses_the_linearization_point(seeded_rng):
+    """After a correction (a GPS fix) the clones are no longer at their first estimates:
+    ``fej=True`` linearizes at the first estimates, ``fej=False`` at the current ones."""
+    import copy
+
+    from msckf_synth import P_O_C, R_O_C
+    st, store = _window_with_features(seeded_rng)
+    dx = np.zeros(st.dim)
+    for s in st.clones:                        # a common 0.8 m shift and 0.5° of yaw
+        sl = st.block(clone_name(s)).slice
+        dx[sl] = [0.0, 0.0, math.radians(0.5), 0.8, -0.5, 0.0]
+    st.apply_correction(dx)
+    fresh = copy.deepcopy(st)                  # FEJ moved to the current estimates
+    for s in fresh.clones:
+        fresh.fej[clone_name(s)] = (fresh.clones[s][0].copy(), fresh.clones[s][1].copy())
+    runs = {}
+    for name, state, fej in (("current", st, False), ("fresh", fresh, True),
+                             ("stale", copy.deepcopy(st), True)):
+        res = visual_update(state, copy.deepcopy(store), list(range(60)), R_O_C, P_O_C, 800.0,
+                            MsckfConfig(), fej=fej)
+        assert res.accepted
+        runs[name] = state
+    np.testing.assert_allclose(runs["current"].P, runs["fresh"].P, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(runs["current"].p_V_O, runs["fresh"].p_V_O, atol=1e-9)
+    assert not np.allclose(runs["stale"].P, runs["current"].P, rtol=1e-6, atol=1e-15)
+
+
+@pytest.mark.parametrize("variant,fej_with_gps,after",
+                         [(Variant.GPS_VWO, False, False), (Variant.GPS_VWO, True, True),
+                          (Variant.GPS_VWO_FIXED, False, False), (Variant.VWO, False, True)])
+def test_fej_is_used_until_gps_is_fused(monkeypatch, variant, fej_with_gps, after):
+    """FEJ (propagation and visual Jacobians) while the filter is VWO; once fixes are fused
+    (after the alignment) current-estimate Jacobians, unless ``fej_with_gps``."""
+    import backends.msckf.filter as flt
+    drive = make_drive(SynthConfig(duration_s=14.0, seed=5))
+    calls: list[tuple[bool, bool, str]] = []
+    be = MsckfBackend(drive.calibration, MsckfConfig(variant=variant, fej_with_gps=fej_with_gps,
+                                                     gps_bias=False), origin=drive.origin)
+    real_vis, real_fej = flt.visual_update, flt.fej_transition
+
+    def spy_vis(*a, **k):
+        calls.append((be.current_extrinsic() is not None, bool(k["fej"]), "visual"))
+        return real_vis(*a, **k)
+
+    def spy_fej(*a, **k):
+        calls.append((be.current_extrinsic() is not None, True, "propagation"))
+        return real_fej(*a, **k)
+
+    monkeypatch.setattr(flt, "visual_update", spy_vis)
+    monkeypatch.setattr(flt, "fej_transition", spy_fej)
+    for ev in drive.events:
+        be.process(ev)
+    before = [c for c in calls if not c[0]]
+    aligned = [c for c in calls if c[0]]
+    assert before and all(c[1] for c in before)            # VWO phase: FEJ
+    assert be.current_extrinsic() is not None and be.diagnostics()["init"] is not None
+    vis_after = [c for c in aligned if c[2] == "visual"]
+    prop_after = [c for c in aligned if c[2] == "propagation"]
+    assert vis_after and all(c[1] is after for c in vis_after)
+    assert bool(prop_after) is after
+
+
 # --------------------------------------------------------------------------- initializer
 def test_gps_aligner_recovers_a_known_transform(seeded_rng):
     rng = seeded_rng

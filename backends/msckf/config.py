@@ -138,6 +138,13 @@ class MsckfConfig:
         fej: first-estimate Jacobians for the propagation and the visual update (Li &
             Mourikis 2013): keeps the unobservable VWO directions (global translation and
             rotation) unobservable in the linearized filter, so it stays consistent.
+        fej_with_gps: keep the first-estimate Jacobians once GPS fixes are fused (after the
+            alignment in ``gps-vwo`` and ``gps-vwo-fixed``). Off by default: GPS makes
+            global translation and heading observable, so there is no VWO nullspace left to
+            protect, while every fused fix moves the clones away from their first
+            estimates (the alignment's ``p_E_V`` uncertainty alone, metres, is folded into
+            them), and visual Jacobians at those stale points no longer match residuals
+            taken at the current ones (docs/msckf.md, "First-estimate Jacobians").
         joseph_form: Joseph-form covariance update (else the symmetric ``P - K S Kᵀ``).
         psd_tolerance: relative tolerance of the positive-semi-definiteness check.
     """
@@ -186,13 +193,14 @@ class MsckfConfig:
     visual_chi2_prob: float = 0.95
     max_features_per_update: int = 100
     tri_min_observations: int = 3
-    tri_min_parallax_deg: float = 1.0
+    tri_min_parallax_deg: float = 0.2
     tri_min_depth_m: float = 0.5
     tri_max_depth_m: float = 150.0
-    tri_max_condition: float = 1e4
+    tri_max_condition: float = 1e6
     tri_gn_iterations: int = 10
     tri_max_reprojection_px: float = 5.0
     fej: bool = True
+    fej_with_gps: bool = False
     joseph_form: bool = True
     psd_tolerance: float = 1e-9
 

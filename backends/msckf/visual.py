@@ -217,7 +217,8 @@ def triangulate(xn: F64, R_V_C: F64, p_V_C: F64, cfg: MsckfConfig, focal_px: flo
 
 
 def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
-                  R_O_C: F64, p_O_C: F64, focal_px: float, cfg: MsckfConfig) -> VisualResult:
+                  R_O_C: F64, p_O_C: F64, focal_px: float, cfg: MsckfConfig, *,
+                  fej: bool | None = None) -> VisualResult:
     """Run one MSCKF update with the given tracks (all of them are removed from the store).
 
     Args:
@@ -228,10 +229,14 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
         p_O_C: (3,) camera position in O, m.
         focal_px: focal length converting the pixel sigma to normalized coordinates, px.
         cfg: configuration.
+        fej: Jacobians at the clones' first estimates (default ``cfg.fej``; the filter
+            turns them off once GPS is fused, see ``MsckfConfig.fej_with_gps``).
 
     Returns:
         the :class:`VisualResult`.
     """
+    if fej is None:
+        fej = cfg.fej
     res = VisualResult(candidates=len(track_ids))
     clone_stamps = list(state.clones)
     col_of = {s: i for i, s in enumerate(clone_stamps)}
@@ -252,7 +257,7 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
         return res
     Rc = np.array([state.clones[s][0] for s in clone_stamps])      # (N, 3, 3)
     pc = np.array([state.clones[s][1] for s in clone_stamps])      # (N, 3)
-    if cfg.fej:         # Jacobians at the clones' first estimates, residuals at the current
+    if fej:             # Jacobians at the clones' first estimates, residuals at the current
         Rj = np.array([state.fej[clone_name(s)][0] for s in clone_stamps])
         pj = np.array([state.fej[clone_name(s)][1] for s in clone_stamps])
     else:
@@ -283,7 +288,7 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
         p_f = tri.p_V_f[tri.ok]
         F = p_f.shape[0]
         r, H_pose, H_pf, _ = camera_residuals(xn, R_V_O, p_V_O, R_O_C, p_O_C, p_f[:, None, :])
-        if cfg.fej:
+        if fej:
             _, H_pose, H_pf, _ = camera_residuals(xn, Rj[ci], pj[ci], R_O_C, p_O_C,
                                                   p_f[:, None, :])
         # clone Jacobians scattered into the global clone columns: (F, 2m, n_cols)
