@@ -279,6 +279,71 @@ def test_epipolar_inliers_on_3d_points(seeded_rng):
     assert epipolar_inliers(uv0, uv1, cam, KltConfig(ransac=RansacModel.NONE)) is None
 
 
+def _forward_motion(rng: np.random.Generator, n: int = 120):
+    """Points seen by a camera that repeats one motion (a slight turn, 1.2 m forward)."""
+    P0 = rng.uniform([-8, -2, 6], [8, 2, 40], size=(n, 3))
+    ang = 0.01
+    R = np.array([[np.cos(ang), 0, np.sin(ang)], [0, 1, 0], [-np.sin(ang), 0, np.cos(ang)]])
+    t = np.array([0.05, 0.0, -1.2])                    # points move towards the camera
+    P1 = P0 @ R.T + t
+    P2 = P1 @ R.T + t
+    return R, t, P0, P1, P2
+
+
+def test_motion_prediction_repeats_the_camera_motion(seeded_rng):
+    """``predict_motion``: the next position from the repeated 3-D motion (each track's inverse
+    depth from its last two positions) is exact for a constant motion, where constant image
+    velocity misses the looming of near points by pixels."""
+    cam = CameraModel(KAIST_LEFT)
+    R, t, P0, P1, P2 = _forward_motion(seeded_rng)
+    uv0, uv1, uv2 = (cam.project(P)[0] for P in (P0, P1, P2))
+    xn0, xn1 = cam.undistort(uv0), cam.undistort(uv1)
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    trk = KltTracker(cam, KltConfig())
+    pred = trk._predict_motion(tx @ R, xn0, xn1)
+    assert pred is not None and np.isfinite(pred).all()
+    err = np.linalg.norm(pred - uv2, axis=1)
+    assert np.median(err) < 1e-3 and err.max() < 0.05
+    velocity = np.linalg.norm(2 * uv1 - uv0 - uv2, axis=1)     # constant image velocity
+    assert np.median(velocity) > 1.0
+    # the inverse depth kept for new corners is that of the current frame, in units of |t|
+    _, _, xn_kept, rho = trk._motion
+    np.testing.assert_allclose(rho, np.linalg.norm(t) / P1[:, 2], rtol=1e-6)
+    assert len(xn_kept) == len(P1)
+    assert trk._predict_motion(tx @ R, xn0[:5], xn1[:5]) is None     # too few tracks
+
+
+def test_predicted_life_detection_skips_the_margins_a_forward_drive_leaves():
+    """``motion_min_life``: no new corners where a point at the surrounding tracks' depth
+    would leave the image within that many frames of the same motion; the centre stays open."""
+    cam = CameraModel(PINHOLE)
+    life = 5
+    trk = KltTracker(cam, KltConfig(motion_min_life=life))
+    g = np.stack(np.meshgrid(np.linspace(-0.55, 0.55, 9), np.linspace(-0.4, 0.4, 7)),
+                 -1).reshape(-1, 2)
+    rho = 0.1                                # depth 10 steps of the motion, everywhere
+    trk._motion = (np.eye(3), np.array([0.0, 0.0, -1.0]), g, np.full(len(g), rho))
+    mask = np.full((H, W), 255, np.uint8)
+    trk._mask_short_life(mask)
+    # after `life` steps a point at depth 1 is at depth 1 - life*rho: its image radius grows
+    # by 1 / (1 - life * rho) = 2 about the principal point (240, 180)
+    k = 1.0 / (1.0 - life * rho)
+    b = trk.config.border_px
+    assert mask[180, 240] == 255 and mask[5, 5] == 0 and mask[H - 5, W - 5] == 0
+    for u, v in ((240 + 60, 180), (240 - 60, 180 + 40), (240, 180 - 50)):
+        assert mask[v, u] == 255                      # 2x the offset stays inside
+    for u, v in ((240 + 200, 180), (240, 180 + 150), (20, 20)):
+        assert mask[v, u] == 0                        # leaves the image
+    open_frac = (mask > 0).mean()
+    expect = ((W / k - 2 * b / k) * (H / k - 2 * b / k)) / (W * H)
+    assert abs(open_frac - expect) < 0.12             # 32 px blocks
+    # too few tracks to borrow a depth from: nothing is masked
+    mask2 = np.full((H, W), 255, np.uint8)
+    trk._motion = (np.eye(3), np.array([0.0, 0.0, -1.0]), g[:4], np.full(4, rho))
+    trk._mask_short_life(mask2)
+    assert (mask2 == 255).all()
+
+
 def test_grid_cap_and_min_distance(seeded_rng):
     cfg = KltConfig(max_features=150, grid_rows=3, grid_cols=4, max_per_cell=9,
                     min_distance_px=25.0)

@@ -1,10 +1,11 @@
-"""Track length against tracking precision: why the KLT defaults stay the precise ones.
+"""Track length against tracking precision, side by side for a few KLT profiles.
 
 Issue 4 asks for two things of the KLT tracker on real images that pull against each other:
-tracks that last >= 5 frames on median on the KITTI excerpt, and precise tracks. The default
-tracker reaches a median of 4 there. The checks that end tracks early (a strict 0.3 px
-forward-backward error, a 1 px epipolar RANSAC threshold, no second LK attempt) are also what
-keeps drifting tracks out. This script measures, for a few tracker profiles, side by side:
+tracks that last >= 5 frames on median on the KITTI excerpt, and precise tracks. The checks
+that end tracks early (a strict 0.3 px forward-backward error, a 1 px epipolar RANSAC
+threshold, no second LK attempt) are also what keeps drifting tracks out; the image-velocity
+tracker reached a median of 4 there. This script measures, for a few tracker profiles, side
+by side:
 
 * on the KITTI excerpt (``kitti_sampson.py``'s figures): median track length, the fraction of
   matched tracks reaching 5 frames, median and p90 Sampson error against the ground truth;
@@ -14,8 +15,13 @@ keeps drifting tracks out. This script measures, for a few tracker profiles, sid
 * optionally (``--rendered DIR``, a folder from ``make_rendered.py``): the median and p90
   tracking error against the true projection (``rendered_accuracy.py``).
 
-Profiles: ``default``; ``retry`` (a second LK attempt with a 21 px window for established
-tracks); ``loose`` (retry, forward-backward 1 px, RANSAC 2 px).
+Profiles: ``default`` (the current ``KltConfig``: motion prediction and predicted-life
+detection, ``motion_min_life`` 5); ``velocity`` (the tracker before 2026-12-15: constant image
+velocity, detection everywhere); ``retry`` (velocity, plus a second LK attempt with a 21 px
+window for established tracks); ``loose`` (retry, forward-backward 1 px, RANSAC 2 px);
+``motion`` (the next position predicted from the repeated camera motion, LK on 1 pyramid
+level, detection everywhere); ``motion_life3`` / ``motion_life4`` (no new corners where the
+point would leave the image within 3 / 4 frames).
 
     python benchmarks/tracking/length_vs_precision.py [--rendered DIR] [--work DIR]
         [--out benchmarks/results/tracking_length_vs_precision.json]
@@ -43,10 +49,17 @@ sys.path.insert(0, str(HERE.parent / "real"))
 
 from _kitti import KITTI, RESULTS  # noqa: E402
 
+_VELOCITY = {"predict_motion": False, "motion_min_life": 0}
+"""The tracker before 2026-12-15: constant image velocity, no predicted-life detection."""
+
 PROFILES: dict[str, dict[str, object]] = {
+    "velocity": dict(_VELOCITY),
+    "retry": dict(_VELOCITY, lk_retry=True),
+    "loose": dict(_VELOCITY, lk_retry=True, fb_threshold_px=1.0, ransac_threshold_px=2.0),
+    "motion": {"motion_min_life": 0},
+    "motion_life3": {"motion_min_life": 3},
+    "motion_life4": {"motion_min_life": 4},
     "default": {},
-    "retry": {"lk_retry": True},
-    "loose": {"lk_retry": True, "fb_threshold_px": 1.0, "ransac_threshold_px": 2.0},
 }
 
 

@@ -113,6 +113,24 @@ class KltConfig:
             (a stopped car) and RANSAC is skipped, px.
         predict_flow: start LK at the position predicted from the track's last image motion
             (constant image velocity; new tracks: the affine motion of the last frame's tracks).
+        predict_motion: predict a track's next position from the camera motion instead of its
+            image velocity: ``R, t`` recovered from the RANSAC essential matrix, the track's
+            inverse depth triangulated from its last two positions, the motion repeated
+            (constant velocity in 3-D: a near point's image motion grows as it approaches,
+            by 10-25 % per frame on KITTI, which constant image velocity misses).
+        motion_pyramid_levels: LK pyramid levels for the tracks with such a prediction (it
+            starts within ~1-2 px, so the coarse levels, whose windows straddle depth edges and
+            scale change, are not needed).
+        motion_new: new corners get the same prediction with the median inverse depth of
+            their ``motion_neighbours`` nearest tracks (pyramid: ``motion_new_full_pyramid``).
+        motion_neighbours: tracks whose inverse depth a new corner borrows.
+        motion_new_full_pyramid: new corners keep ``pyramid_levels`` (their borrowed depth
+            may belong to another surface); otherwise they use ``motion_pyramid_levels``.
+        motion_min_life: with a camera motion, new corners are not detected where a point (at
+            the median inverse depth of the nearest tracks, in 32 px blocks) would leave the
+            image, ``border_px`` inside, or pass behind the camera within this many frames of
+            the same motion: at 12 m/s the outer image margins are left within a few frames,
+            and corners there make tracks too short to be of use (0: off).
         clahe: apply CLAHE before tracking (changing light).
         clahe_clip_limit: CLAHE clip limit.
         clahe_tiles: CLAHE tiles per image side.
@@ -149,6 +167,12 @@ class KltConfig:
     ransac_max_iterations: int = 1000
     ransac_min_flow_px: float = 0.5
     predict_flow: bool = True
+    predict_motion: bool = True
+    motion_pyramid_levels: int = 1
+    motion_new: bool = True
+    motion_neighbours: int = 5
+    motion_min_life: int = 5
+    motion_new_full_pyramid: bool = False
     clahe: bool = False
     clahe_clip_limit: float = 2.0
     clahe_tiles: int = 8
@@ -167,6 +191,12 @@ class KltConfig:
                f"must be in (0, 1], got {self.redetect_below}")
         _check(self.pyramid_levels >= 0, "pyramid_levels",
                f"must be >= 0, got {self.pyramid_levels}")
+        _check(self.motion_min_life >= 0, "motion_min_life",
+               f"must be >= 0, got {self.motion_min_life}")
+        _check(self.motion_neighbours >= 1, "motion_neighbours",
+               f"must be >= 1, got {self.motion_neighbours}")
+        _check(self.motion_pyramid_levels >= 0, "motion_pyramid_levels",
+               f"must be >= 0, got {self.motion_pyramid_levels}")
         _check(self.window_px >= 3 and self.window_px % 2 == 1, "window_px",
                f"must be odd and >= 3, got {self.window_px}")
         _check(self.lk_retry_window_px >= 3 and self.lk_retry_window_px % 2 == 1,
@@ -230,6 +260,14 @@ class KltStats:
 def epipolar_inliers(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camera: CameraModel,
                      config: KltConfig, *, xn0: F64 | None = None, xn1: F64 | None = None
                      ) -> NDArray[np.bool_] | None:
+    """RANSAC inlier mask of matched raw pixels under the two-view epipolar model (see
+    :func:`_epipolar_fit`, which also returns the essential matrix)."""
+    return _epipolar_fit(uv0, uv1, camera, config, xn0=xn0, xn1=xn1)[0]
+
+
+def _epipolar_fit(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camera: CameraModel,
+                  config: KltConfig, *, xn0: F64 | None = None, xn1: F64 | None = None
+                  ) -> tuple[NDArray[np.bool_] | None, F64 | None]:
     """RANSAC inlier mask of matched raw pixels under the two-view epipolar model.
 
     ``fundamental``: ``F`` of the undistorted pixels ``K·x_n`` with the threshold in px;
@@ -248,26 +286,27 @@ def epipolar_inliers(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camer
     Returns:
         (N,) bool inliers, or None when RANSAC cannot run: disabled, too few points (8 for F,
         5 for E), a median flow below ``ransac_min_flow_px`` (no epipolar geometry), or a
-        degenerate sample set.
+        degenerate sample set; and the essential matrix of the normalized points
+        (``x1^T E x0 = 0``), or None with the mask.
     """
     import cv2
 
     c = config
     if c.ransac is RansacModel.NONE:
-        return None
+        return None, None
     n_min = 8 if c.ransac is RansacModel.FUNDAMENTAL else 5
     p0 = np.asarray(uv0, dtype=np.float64).reshape(-1, 2)
     p1 = np.asarray(uv1, dtype=np.float64).reshape(-1, 2)
     if p0.shape != p1.shape:
         raise ValueError(f"uv0 {p0.shape} and uv1 {p1.shape} differ")
     if len(p0) < n_min:
-        return None
+        return None, None
     if float(np.median(np.linalg.norm(p1 - p0, axis=1))) < c.ransac_min_flow_px:
-        return None
+        return None, None
     x0 = camera.undistort(p0) if xn0 is None else np.asarray(xn0, dtype=np.float64)
     x1 = camera.undistort(p1) if xn1 is None else np.asarray(xn1, dtype=np.float64)
+    K = camera.K
     if c.ransac is RansacModel.FUNDAMENTAL:
-        K = camera.K
         a0 = x0 @ K[:2, :2].T + K[:2, 2]
         a1 = x1 @ K[:2, :2].T + K[:2, 2]
         M, mask = cv2.findFundamentalMat(a0, a1, cv2.FM_RANSAC, c.ransac_threshold_px,
@@ -277,8 +316,9 @@ def epipolar_inliers(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camer
                                        c.ransac_threshold_px / camera.focal_px,
                                        c.ransac_max_iterations)
     if M is None or mask is None or M.shape[0] != 3:
-        return None  # degenerate sample set: keep the tracks, the next frame retries
-    return np.asarray(mask.ravel() != 0)
+        return None, None  # degenerate sample set: keep the tracks, the next frame retries
+    E = K.T @ M[:3] @ K if c.ransac is RansacModel.FUNDAMENTAL else M[:3]
+    return np.asarray(mask.ravel() != 0), np.asarray(E, dtype=np.float64)
 
 
 class KltTracker:
@@ -310,6 +350,7 @@ class KltTracker:
             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, c.lk_max_iterations,
                       c.lk_epsilon_px),
             minEigThreshold=c.lk_min_eigen)
+        self._lk_motion_kwargs = dict(self._lk_kwargs, maxLevel=c.motion_pyramid_levels)
         self._lk_retry_kwargs = dict(self._lk_kwargs, winSize=(c.lk_retry_window_px,) * 2,
                                      maxLevel=c.lk_retry_pyramid_levels)
         self._fast = cv2.FastFeatureDetector.create(threshold=c.fast_threshold,
@@ -323,6 +364,9 @@ class KltTracker:
         self._prev_ids: I64 = np.zeros(0, np.int64)
         self._prev_flow: F32 = np.zeros((0, 2), np.float32)
         self._prev_age: I64 = np.zeros(0, np.int64)
+        self._prev_geo: NDArray[np.bool_] = np.zeros(0, bool)
+        self._motion: tuple[F64, F64, F64, F64] | None = None
+        self._block_xn: F64 | None = None
         self._n_rescued = 0
         self._prev_xn: F64 = np.zeros((0, 2))
         self.last_stats: KltStats | None = None
@@ -342,6 +386,8 @@ class KltTracker:
         self._prev_ids = np.zeros(0, np.int64)
         self._prev_flow = np.zeros((0, 2), np.float32)
         self._prev_age = np.zeros(0, np.int64)
+        self._prev_geo = np.zeros(0, bool)
+        self._motion = None
         self._prev_xn = np.zeros((0, 2))
 
     def process(self, stamp_ns: int, image: Image | NDArray[np.uint8] | None
@@ -373,21 +419,30 @@ class KltTracker:
         if self._clahe is not None:
             gray = np.asarray(self._clahe.apply(gray), dtype=np.uint8)
 
-        uv, ids, xn, flow, age, n_fb, n_rs, ratio = self._track(gray)
+        uv, ids, xn, flow, age, geo, n_fb, n_rs, ratio = self._track(gray)
         n_tracked = len(ids)
         new_uv = self._detect(gray, uv)
         new_ids = np.arange(self._next_id, self._next_id + len(new_uv), dtype=np.int64)
         self._next_id += len(new_uv)
-        flow = np.concatenate([flow, self._predict_new_flow(uv, flow, new_uv)])
+        new_xn = self.camera.undistort(new_uv.astype(np.float64))
+        new_flow = self._predict_new_flow(uv, flow, new_uv)
+        nxt = self._predict_new_motion(new_xn) if self.config.motion_new else None
+        new_geo = np.zeros(len(new_ids), bool)
+        if nxt is not None:
+            fin = np.isfinite(nxt).all(axis=1)
+            new_flow[fin] = nxt[fin] - new_uv[fin]
+            new_geo = np.asarray(fin & (not self.config.motion_new_full_pyramid))
+        flow = np.concatenate([flow, new_flow])
         uv = np.concatenate([uv, new_uv]).astype(np.float32)
         ids = np.concatenate([ids, new_ids])
-        xn = np.concatenate([xn, self.camera.undistort(new_uv.astype(np.float64))])
+        xn = np.concatenate([xn, new_xn])
 
         self._prev_img = gray
         self._prev_uv = uv
         self._prev_ids = ids
         self._prev_flow = flow.astype(np.float32)
         self._prev_age = np.concatenate([age, np.zeros(len(new_ids), np.int64)])
+        self._prev_geo = np.concatenate([geo, new_geo])
         self._prev_xn = xn
         obs = FeatureObservations(int(stamp_ns), ids.copy(), uv.astype(np.float64), xn.copy())
         self._set_stats(stamp_ns, n_tracked, len(new_ids), n_prev - n_tracked, n_fb, n_rs,
@@ -428,25 +483,39 @@ class KltTracker:
                               & (uv[:, 1] >= b) & (uv[:, 1] <= h - 1 - b))
 
     def _track(self, gray: NDArray[np.uint8]
-               ) -> tuple[F32, I64, F64, F32, I64, int, int, float]:
+               ) -> tuple[F32, I64, F64, F32, I64, NDArray[np.bool_], int, int, float]:
         """LK forward and back (and the second attempt), FB check, RANSAC.
 
         Returns:
             uv: (M, 2) surviving positions; ids: (M,); xn: (M, 2) their undistorted
             normalized coordinates; flow: (M, 2) their image motion, px; age: (M,) times each
-            was matched; the FB and RANSAC drop counts; the RANSAC inlier ratio.
+            was matched; geo: (M,) whether ``flow`` is the constant-camera-velocity prediction of
+            the next motion (``predict_motion``) rather than the last motion; the FB and RANSAC
+            drop counts; the RANSAC inlier ratio.
         """
         p0 = self._prev_uv
         self._n_rescued = 0
         self.last_lost = {k: np.zeros(0, np.int64) for k in ("left_image", "lk", "ransac")}
         if self._prev_img is None or len(p0) == 0:
             z = np.zeros((0, 2), np.float32)
-            return (z, np.zeros(0, np.int64), np.zeros((0, 2)), z, np.zeros(0, np.int64), 0, 0,
-                    float("nan"))
+            return (z, np.zeros(0, np.int64), np.zeros((0, 2)), z, np.zeros(0, np.int64),
+                    np.zeros(0, bool), 0, 0, float("nan"))
         p0c = np.ascontiguousarray(p0.reshape(-1, 1, 2))
         pred = (self._prev_flow if self.config.predict_flow
                 else np.zeros_like(p0)).reshape(-1, 1, 2)
-        p1, ok, lk_ok = self._lk_fb(gray, p0c, pred, self._lk_kwargs)
+        geo = self._prev_geo if self.config.predict_motion else np.zeros(len(p0), bool)
+        if geo.any():
+            # a track predicted from the camera motion starts close: the coarse pyramid levels
+            # (whose windows straddle depth edges and scale change) are not needed
+            p1 = np.empty((len(p0), 2), np.float32)
+            ok = np.empty(len(p0), bool)
+            lk_ok = np.empty(len(p0), bool)
+            for sel, kw in ((geo, self._lk_motion_kwargs), (~geo, self._lk_kwargs)):
+                if sel.any():
+                    p1[sel], ok[sel], lk_ok[sel] = self._lk_fb(
+                        gray, np.ascontiguousarray(p0c[sel]), np.ascontiguousarray(pred[sel]), kw)
+        else:
+            p1, ok, lk_ok = self._lk_fb(gray, p0c, pred, self._lk_kwargs)
         bad = (np.flatnonzero(~ok & (self._prev_age >= self.config.lk_retry_min_age))
                if self.config.lk_retry else np.zeros(0, np.intp))
         if len(bad):
@@ -468,18 +537,130 @@ class KltTracker:
         xn1 = self.camera.undistort(p1[idx].astype(np.float64))
         n_rs = 0
         ratio = float("nan")
-        inl = epipolar_inliers(p0[idx], p1[idx], self.camera, self.config,
-                               xn0=self._prev_xn[idx], xn1=xn1)
+        xn0 = self._prev_xn[idx]
+        inl, E = _epipolar_fit(p0[idx], p1[idx], self.camera, self.config, xn0=xn0, xn1=xn1)
         if inl is not None:
             n_rs = int((~inl).sum())
             self.last_lost["ransac"] = self._prev_ids[idx[~inl]].copy()
             ratio = float(inl.mean()) if len(inl) else float("nan")
             idx = idx[inl]
+            xn0 = xn0[inl]
             xn1 = xn1[inl]
         uv = np.ascontiguousarray(p1[idx], dtype=np.float32)
         flow = np.ascontiguousarray(p1[idx] - p0[idx], dtype=np.float32)
-        return (uv, self._prev_ids[idx].copy(), xn1, flow, self._prev_age[idx] + 1, n_fb, n_rs,
-                ratio)
+        geo1 = np.zeros(len(idx), bool)
+        self._motion = None
+        if self.config.predict_motion and E is not None:
+            nxt = self._predict_motion(E, xn0, xn1)
+            if nxt is not None:
+                geo1 = np.asarray(np.isfinite(nxt).all(axis=1))
+                flow[geo1] = nxt[geo1] - uv[geo1]
+        return (uv, self._prev_ids[idx].copy(), xn1, flow, self._prev_age[idx] + 1, geo1, n_fb,
+                n_rs, ratio)
+
+    def _predict_motion(self, E: F64, xn0: F64, xn1: F64) -> F32 | None:
+        """(M, 2) raw pixels where the tracks ``xn0 -> xn1`` (undistorted normalized, RANSAC
+        inliers of ``E``) will be in the next frame if the camera repeats its motion (constant
+        velocity in 3-D, not in the image: a near point's image motion grows as it approaches),
+        NaN where unknown; None when the motion cannot be recovered.
+
+        ``R, t`` (unit ``|t|``) from ``E``; each track's inverse depth ``rho`` in the previous
+        frame, in units of the translation, from ``x1 ~ R x0 + rho t`` (least squares); the
+        prediction is ``x2 ~ R (R x0 + rho t) + rho t``.
+        """
+        n = len(xn0)
+        if n < 8:
+            return None
+        h0 = np.column_stack([xn0, np.ones(n)])
+        h1 = np.column_stack([xn1, np.ones(n)])
+        n_good, R, t, _ = self._cv2.recoverPose(E, xn0.reshape(-1, 1, 2), xn1.reshape(-1, 1, 2),
+                                                np.eye(3))
+        if n_good < 0.5 * n:
+            return None
+        t = t.ravel()
+        y = h0 @ R.T  # R x0
+        a = np.cross(h1, y)
+        b = np.cross(h1, t)
+        bb = np.einsum("ij,ij->i", b, b)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rho = -np.einsum("ij,ij->i", a, b) / bb
+        # near the epipole rho is ill-conditioned but barely moves the point; behind the camera
+        # or closer than two baselines is noise
+        rho = np.clip(np.nan_to_num(rho, nan=0.0), 0.0, 0.5)
+        X1 = y + rho[:, None] * t
+        X2 = X1 @ R.T + rho[:, None] * t
+        out = np.full((n, 2), np.nan)
+        front = (X1[:, 2] > 1e-6) & (X2[:, 2] > 1e-6)
+        if front.any():
+            out[front] = self.camera.normalized_to_pixels(X2[front, :2] / X2[front, 2:3])[0]
+        # inverse depth in the current frame, for new corners near these tracks
+        self._motion = (np.asarray(R, np.float64), np.asarray(t, np.float64), xn1[front],
+                        rho[front] / X1[front, 2])
+        return out.astype(np.float32)
+
+    def _neighbour_rho(self, q: F64, xn: F64, rho: F64) -> F64:
+        """(K,) median inverse depth of the ``motion_neighbours`` tracks ``xn`` nearest to each
+        of the points ``q`` (K, 2)."""
+        from scipy.spatial import cKDTree
+
+        k = min(self.config.motion_neighbours, len(xn))
+        if k == 1:
+            return np.asarray(rho[cKDTree(xn).query(q, k=1)[1]])
+        return np.asarray(np.median(rho[cKDTree(xn).query(q, k=k)[1]], axis=1))
+
+    def _mask_short_life(self, mask: NDArray[np.uint8], block: int = 32) -> None:
+        """Clear the blocks of ``mask`` whose centre, at the median inverse depth of its nearest
+        tracks, would leave the image within ``motion_min_life`` frames of repeated motion."""
+        R, t, xn, rho = self._motion  # type: ignore[misc]
+        if len(xn) < 8:
+            return
+        h, w = mask.shape
+        nby, nbx = -(-h // block), -(-w // block)
+        if self._block_xn is None:
+            by, bx = np.mgrid[0:nby, 0:nbx]
+            uv = np.column_stack([np.minimum((bx.ravel() + 0.5) * block, w - 1),
+                                  np.minimum((by.ravel() + 0.5) * block, h - 1)])
+            self._block_xn = self.camera.undistort(uv)
+        # only the blocks where a corner may still be detected
+        cv2 = self._cv2
+        padded = cv2.copyMakeBorder(mask, 0, nby * block - h, 0, nbx * block - w,
+                                    cv2.BORDER_CONSTANT, value=0)
+        # exact block means (integer factor): > 0 where any pixel is open
+        open_ = np.asarray(cv2.resize(padded, (nbx, nby), interpolation=cv2.INTER_AREA)
+                           ).ravel() > 0
+        if not open_.any():
+            return
+        bxn = self._block_xn[open_]
+        r = self._neighbour_rho(bxn, xn, rho)
+        X = np.column_stack([bxn, np.ones(len(bxn))])
+        front = np.ones(len(X), bool)
+        for _ in range(self.config.motion_min_life):
+            X = X @ R.T + r[:, None] * t
+            front &= X[:, 2] > 1e-6
+        # the image motion of a forward drive only expands: checking the last frame suffices
+        p = np.full((len(X), 2), np.nan)
+        if front.any():
+            p[front] = self.camera.normalized_to_pixels(X[front, :2] / X[front, 2:3])[0]
+        alive = np.full(nby * nbx, 255, np.uint8)
+        alive[np.flatnonzero(open_)] = 255 * self._inside(p.astype(np.float32))
+        keep = cv2.resize(alive.reshape(nby, nbx), (nbx * block, nby * block),
+                          interpolation=cv2.INTER_NEAREST)
+        cv2.bitwise_and(mask, np.ascontiguousarray(keep[:h, :w]), dst=mask)
+
+    def _predict_new_motion(self, new_xn: F64) -> F32 | None:
+        """(K, 2) raw pixels of new corners (undistorted normalized ``new_xn``) in the next frame
+        under the repeated camera motion, with the median inverse depth of their nearest
+        tracks; None without a motion."""
+        if self._motion is None or len(self._motion[2]) < 8 or len(new_xn) == 0:
+            return None
+        R, t, xn, rho = self._motion
+        r = self._neighbour_rho(new_xn, xn, rho)
+        X = np.column_stack([new_xn, np.ones(len(new_xn))]) @ R.T + r[:, None] * t
+        out = np.full((len(new_xn), 2), np.nan)
+        front = X[:, 2] > 1e-6
+        if front.any():
+            out[front] = self.camera.normalized_to_pixels(X[front, :2] / X[front, 2:3])[0]
+        return out.astype(np.float32)
 
     def _lk_fb(self, gray: NDArray[np.uint8], p0c: F32, pred: F32, lk: dict[str, Any]
                ) -> tuple[F32, NDArray[np.bool_], NDArray[np.bool_]]:
@@ -538,6 +719,8 @@ class KltTracker:
         for cell in np.flatnonzero(free <= 0).tolist():
             i, j = divmod(cell, cols)
             mask[ys[i]:ys[i + 1], xs[j]:xs[j + 1]] = 0
+        if c.motion_min_life > 0 and self._motion is not None:
+            self._mask_short_life(mask)
         xy, score = self._candidates(gray, mask, free, xs, ys)
         if len(xy) == 0:
             return np.zeros((0, 2), np.float32)
