@@ -189,20 +189,16 @@ class KltConfig:
             _check(math.isfinite(v) and v > 0, k, f"must be > 0, got {v!r}")
         _check(0 < self.redetect_below <= 1, "redetect_below",
                f"must be in (0, 1], got {self.redetect_below}")
-        _check(self.pyramid_levels >= 0, "pyramid_levels",
-               f"must be >= 0, got {self.pyramid_levels}")
-        _check(self.motion_min_life >= 0, "motion_min_life",
-               f"must be >= 0, got {self.motion_min_life}")
+        for k in ("pyramid_levels", "motion_pyramid_levels", "motion_min_life",
+                  "lk_retry_pyramid_levels"):
+            v = getattr(self, k)
+            _check(v >= 0, k, f"must be >= 0, got {v}")
         _check(self.motion_neighbours >= 1, "motion_neighbours",
                f"must be >= 1, got {self.motion_neighbours}")
-        _check(self.motion_pyramid_levels >= 0, "motion_pyramid_levels",
-               f"must be >= 0, got {self.motion_pyramid_levels}")
         _check(self.window_px >= 3 and self.window_px % 2 == 1, "window_px",
                f"must be odd and >= 3, got {self.window_px}")
         _check(self.lk_retry_window_px >= 3 and self.lk_retry_window_px % 2 == 1,
                "lk_retry_window_px", f"must be odd and >= 3, got {self.lk_retry_window_px}")
-        _check(self.lk_retry_pyramid_levels >= 0, "lk_retry_pyramid_levels",
-               f"must be >= 0, got {self.lk_retry_pyramid_levels}")
         _check(self.lk_retry_min_age >= 0, "lk_retry_min_age",
                f"must be >= 0, got {self.lk_retry_min_age}")
         _check(1 <= self.subpixel_half_window_px <= 10, "subpixel_half_window_px",
