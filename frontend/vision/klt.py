@@ -585,10 +585,8 @@ class KltTracker:
         rho = np.clip(np.nan_to_num(rho, nan=0.0), 0.0, 0.5)
         X1 = y + rho[:, None] * t
         X2 = X1 @ R.T + rho[:, None] * t
-        out = np.full((n, 2), np.nan)
         front = (X1[:, 2] > 1e-6) & (X2[:, 2] > 1e-6)
-        if front.any():
-            out[front] = self.camera.normalized_to_pixels(X2[front, :2] / X2[front, 2:3])[0]
+        out = self._pixels_in_front(X2, front)
         # inverse depth in the current frame, for new corners near these tracks
         self._motion = (np.asarray(R, np.float64), np.asarray(t, np.float64), xn1[front],
                         rho[front] / X1[front, 2])
@@ -634,9 +632,7 @@ class KltTracker:
             X = X @ R.T + r[:, None] * t
             front &= X[:, 2] > 1e-6
         # the image motion of a forward drive only expands: checking the last frame suffices
-        p = np.full((len(X), 2), np.nan)
-        if front.any():
-            p[front] = self.camera.normalized_to_pixels(X[front, :2] / X[front, 2:3])[0]
+        p = self._pixels_in_front(X, front)
         alive = np.full(nby * nbx, 255, np.uint8)
         alive[np.flatnonzero(open_)] = 255 * self._inside(p.astype(np.float32))
         keep = cv2.resize(alive.reshape(nby, nbx), (nbx * block, nby * block),
@@ -652,11 +648,15 @@ class KltTracker:
         R, t, xn, rho = self._motion
         r = self._neighbour_rho(new_xn, xn, rho)
         X = np.column_stack([new_xn, np.ones(len(new_xn))]) @ R.T + r[:, None] * t
-        out = np.full((len(new_xn), 2), np.nan)
-        front = X[:, 2] > 1e-6
+        return self._pixels_in_front(X, X[:, 2] > 1e-6).astype(np.float32)
+
+    def _pixels_in_front(self, X: F64, front: NDArray[np.bool_]) -> F64:
+        """(K, 2) raw pixels of the camera-frame points ``X`` (K, 3); NaN where not
+        ``front``."""
+        out = np.full((len(X), 2), np.nan)
         if front.any():
             out[front] = self.camera.normalized_to_pixels(X[front, :2] / X[front, 2:3])[0]
-        return out.astype(np.float32)
+        return out
 
     def _lk_fb(self, gray: NDArray[np.uint8], p0c: F32, pred: F32, lk: dict[str, Any]
                ) -> tuple[F32, NDArray[np.bool_], NDArray[np.bool_]]:
