@@ -174,7 +174,6 @@ class MsckfBackend:
         self._streak_pairs: list[tuple[int, F64, F64, F64]] = []  # (stamp, p_V_G, z_E, sigma)
         self._recovered_at: int | None = None
         self._wheel_degraded = False
-        self._fej = cfg.fej      # off once GPS is fused, unless fej_with_gps
         self._recoveries: list[dict[str, Any]] = []
         self._state: MsckfState | None = None
         self._store = FeatureStore()
@@ -304,7 +303,7 @@ class MsckfBackend:
             if w.t0_ns != st.stamp_ns or w.t1_ns != ev.stamp_ns:
                 self._c["wheel_gap"] += 1
             R1, p1, Phi, G = propagate_pose(st.R_V_O, st.p_V_O, w.R_O0_O1, w.p_O0_O1)
-            if self._fej:
+            if self._use_fej():
                 R0f, p0f = st.fej[POSE]
                 Phi = fej_transition(R0f, p0f, R1, p1)
             helper.propagate(st, ev.stamp_ns, R1, p1, Phi, G @ w.covariance @ G.T)
@@ -328,7 +327,7 @@ class MsckfBackend:
                 ordered = sorted(cand, key=lambda t: -self._store.length(t))
                 try:
                     res = visual_update(st, self._store, ordered, self._R_O_C, self._p_O_C,
-                                        self._focal, cfg, fej=self._fej)
+                                        self._focal, cfg, fej=self._use_fej())
                 except NumericalError as e:
                     # the update did not touch the state (S is factored and P checked
                     # before anything is written): skip it, count it, go on
@@ -352,6 +351,13 @@ class MsckfBackend:
         return self._estimate
 
     # ------------------------------------------------------------------ GPS
+    def _use_fej(self) -> bool:
+        """First-estimate Jacobians now: while the filter is VWO (no extrinsic yet, or a
+        variant that fuses no GPS); once GPS is fused only with ``fej_with_gps``."""
+        cfg = self.config
+        fused = self._state is not None and self._state.extrinsic is not None and cfg.fuses_gps
+        return cfg.fej and (cfg.fej_with_gps or not fused)
+
     def _base_pose(self, stamp_ns: int) -> tuple[str, F64, F64] | None:
         st = self._state
         assert st is not None
@@ -646,7 +652,6 @@ class MsckfBackend:
             helper.insert_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
             st.gps_bias, st.gps_bias_stamp_ns = np.zeros(3), int(stamp_ns)
         self._init_stamp = stamp_ns
-        self._fej = cfg.fej and (cfg.fej_with_gps or not cfg.fuses_gps)
         self._init_info = {"method": "truth+perturbation", "stamp_ns": int(stamp_ns),
                            "yaw_deg": math.degrees(ypr[0]), "pitch_deg": math.degrees(ypr[1]),
                            "roll_deg": math.degrees(ypr[2]),
@@ -704,7 +709,6 @@ class MsckfBackend:
             helper.linear_map(st, M)
             helper.marginalize(st, _TMP_P_E_V)
         self._init_stamp = sol.stamp_ns
-        self._fej = cfg.fej and (cfg.fej_with_gps or not cfg.fuses_gps)
         y, p, r = ext.ypr
         self._init_info = {"method": f"alignment-{sol.mode.value}", "stamp_ns": sol.stamp_ns,
                            "fixes": sol.n, "distance_m": sol.distance_m, "rmse_m": sol.rmse_m,
