@@ -14,7 +14,9 @@ distributed):
 
 A job never raises: a failure is captured with its message (and the traceback in
 ``error.txt``) and shows in the table as ``×``, like the paper's failed runs. Then
-``results.json`` (every record) and ``table.md`` (:func:`build_table`) are written.
+``results.json`` (every record), ``table.md`` (:func:`build_table`, SE(3)-aligned ATE as
+Table I) and ``table_in_E.md`` (the same runs' ATE in E without alignment: the absolute error
+a user of the output sees) are written.
 
 Importing this module is cheap (no numpy); the jobs import what they need.
 """
@@ -45,7 +47,7 @@ __all__ = [
     "BACKEND_COLUMNS", "BenchReport", "BenchSpec", "BackendUnavailableError", "GoalCheck",
     "SequenceSpec", "VARIANTS", "build_table", "evaluate_goals", "job_config",
     "parse_dataset_arg", "parse_scenario_arg", "plot_sequence", "resolve_sequences",
-    "run_bench", "run_variant", "describe_sequence", "simulate_sequence",
+    "retable", "run_bench", "run_variant", "describe_sequence", "simulate_sequence",
 ]
 
 #: The variants of the paper's Sec. V, in table order.
@@ -65,7 +67,7 @@ SUITE_MIN_SEQUENCES = 6
 SUITE_KM = (2.0, 12.0)
 
 #: Files and folders ``run_bench`` writes in ``out`` (removed by ``force``).
-_OUTPUTS = ("sequences", "runs", "plots", "results.json", "table.md")
+_OUTPUTS = ("sequences", "runs", "plots", "results.json", "table.md", "table_in_E.md")
 
 
 class BackendUnavailableError(GpsvwoError):
@@ -492,7 +494,9 @@ def _describe(seq: SequenceSpec, out: Path, cfg: Any, max_seconds: float | None
         rec["gt_start_ns"], rec["gt_end_ns"] = int(gt.stamps_ns[0]), int(gt.stamps_ns[-1])
         if gps is not None and len(gps) >= 3:
             try:
-                rec["gps_ate_rmse_m"] = float(ate(gps, _antenna_truth(gt, p_O_G), "se3").rmse)
+                g_true = _antenna_truth(gt, p_O_G)
+                rec["gps_ate_rmse_m"] = float(ate(gps, g_true, "se3").rmse)
+                rec["gps_ate_rmse_unaligned_m"] = float(ate(gps, g_true, "none").rmse)
             except GpsvwoError as e:
                 rec["gps_ate_error"] = _error_text(e)
         run_end = int(gt.stamps_ns[-1]) if end_ns is None else min(end_ns, int(gt.stamps_ns[-1]))
@@ -977,6 +981,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
         "plots": plot_recs,
     }
     results["goals"] = [dataclasses.asdict(g) for g in evaluate_goals(results)]
+    results["goals_in_E"] = [dataclasses.asdict(g) for g in evaluate_goals(results, "none")]
     results["wall_s"] = time.perf_counter() - wall0
     results = _jsonable(results)
     table = build_table(results)
@@ -984,9 +989,39 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
     table_path = spec.out / "table.md"
     results_path.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     table_path.write_text(table, encoding="utf-8")
+    (spec.out / "table_in_E.md").write_text(build_table(results, "none"), encoding="utf-8")
     plots = [p for r in plot_recs for p in r.get("plots") or []]
     return BenchReport(spec.out, results, table, results_path, table_path, plots,
                        results["wall_s"])
+
+
+def retable(results: Mapping[str, Any], config: Any = None,
+            max_seconds: float | None = None) -> dict[str, Any]:
+    """``results`` with its sequence rows described again and its goals re-evaluated.
+
+    For a results set written before a sequence metric existed (``gps_ate_rmse_unaligned_m``
+    and the in-E goals came later): each sequence is described again from its data set
+    (:func:`describe_sequence`, cheap: GPS and ground truth only, ``gps.tum`` rewritten in
+    place); the runs are not repeated. A sequence that can no longer be described keeps its
+    old record. Write the tables with :func:`build_table`.
+    """
+    out = dict(results)
+    seqs = []
+    for rec in results.get("sequences") or []:
+        new = dict(rec)
+        if rec.get("status") == "ok" and rec.get("path") and Path(str(rec["path"])).exists():
+            spec = SequenceSpec(str(rec["id"]), str(rec["path"]), rec.get("real"),
+                                rec.get("scenario"), rec.get("seed"))
+            gps_dir = (Path(str(rec["gps_tum"])).parent if rec.get("gps_tum")
+                       else Path(str(rec["path"])) / "_gpsvwo_gps")
+            d = describe_sequence(spec, str(gps_dir), config, max_seconds)
+            if d.get("status") == "ok":
+                new.update({k: v for k, v in d.items() if k not in ("wall_s", "warnings")})
+        seqs.append(new)
+    out["sequences"] = seqs
+    out["goals"] = [dataclasses.asdict(g) for g in evaluate_goals(out)]
+    out["goals_in_E"] = [dataclasses.asdict(g) for g in evaluate_goals(out, "none")]
+    return _jsonable(out)
 
 
 def _dispatch(call: tuple[Any, ...]) -> dict[str, Any]:
@@ -1026,10 +1061,27 @@ def _num(x: Any) -> float | None:
     return None
 
 
+#: the ATE metrics of a table: ``se3`` (Table I, the shape) or ``none`` (in E, the absolute
+#: error a user of the output sees): (run metric, GPS metric of the sequence, description)
+ATE_KEYS: dict[str, tuple[str, str, str]] = {
+    "se3": ("ate_rmse_m", "gps_ate_rmse_m", "SE(3)-aligned RMSE"),
+    "none": ("ate_rmse_unaligned_m", "gps_ate_rmse_unaligned_m",
+             "RMSE in E without any alignment"),
+}
+
+
+def _ate_keys(alignment: str) -> tuple[str, str, str]:
+    if alignment not in ATE_KEYS:
+        raise ConfigError(f"bench: alignment must be one of {sorted(ATE_KEYS)}, "
+                          f"got {alignment!r}")
+    return ATE_KEYS[alignment]
+
+
 class _Index:
     """Lookups over a results dict: ATE per (sequence, backend, variant), failures, ..."""
 
-    def __init__(self, results: Mapping[str, Any]) -> None:
+    def __init__(self, results: Mapping[str, Any], alignment: str = "se3") -> None:
+        self.ate_key, self.gps_key, _ = _ate_keys(alignment)
         self.sequences: list[Mapping[str, Any]] = list(results.get("sequences") or [])
         self.runs: dict[tuple[str, str, str], Mapping[str, Any]] = {
             (str(r["sequence"]), str(r["backend"]), str(r["variant"])): r
@@ -1046,14 +1098,14 @@ class _Index:
         r = self.run(sid, backend, variant)
         if r is None or r.get("status") != "ok":
             return None
-        return _num((r.get("metrics") or {}).get("ate_rmse_m"))
+        return _num((r.get("metrics") or {}).get(self.ate_key))
 
     def gps(self, seq: Mapping[str, Any]) -> float | None:
-        v = _num(seq.get("gps_ate_rmse_m"))
+        v = _num(seq.get(self.gps_key))
         if v is None:  # fall back on a run's own GPS ATE
             for (sid, _, _), r in self.runs.items():
                 if sid == seq["id"] and r.get("status") == "ok":
-                    v = _num((r.get("metrics") or {}).get("gps_ate_rmse_m"))
+                    v = _num((r.get("metrics") or {}).get(self.gps_key))
                     if v is not None:
                         break
         return v
@@ -1089,8 +1141,12 @@ def _goal_rows(ix: _Index) -> tuple[list[Mapping[str, Any]], str]:
     return rows, f"{len(rows)} sequence{'s' if len(rows) != 1 else ''} with ground truth"
 
 
-def evaluate_goals(results: Mapping[str, Any]) -> list[GoalCheck]:
+def evaluate_goals(results: Mapping[str, Any], alignment: str = "se3") -> list[GoalCheck]:
     """The issue's goals, checked honestly on ``results`` (simulated rows, else all rows).
+
+    ``alignment`` chooses the ATE: ``se3`` (Table I, the default) or ``none`` (in E, against
+    the GPS fixes' own error in E; ``VWO`` is then the odometry placed in E by the initial
+    alignment).
 
     * the mean ATE ratio GPS-VWO / GPS (mean of GPS-VWO over mean of GPS, as the paper's
       0.48) is at most 0.4, for every requested back-end;
@@ -1102,7 +1158,7 @@ def evaluate_goals(results: Mapping[str, Any]) -> list[GoalCheck]:
     A failed run needed by a goal makes it ``missed``; a goal whose runs were not requested
     is ``not evaluated``.
     """
-    ix = _Index(results)
+    ix = _Index(results, alignment)
     rows, where = _goal_rows(ix)
     goals: list[GoalCheck] = []
 
@@ -1188,8 +1244,11 @@ def _fmt(x: float | None, fmt: str = ".2f") -> str:
     return "–" if x is None else f"{x:{fmt}}"
 
 
-def build_table(results: Mapping[str, Any]) -> str:
+def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
     """The Markdown table of a results set, shaped like the paper's Table I.
+
+    ``alignment``: ``se3`` (the default, Table I) or ``none`` (every ATE in E without
+    alignment, the GPS's too; its goals are ``results["goals_in_E"]`` when present).
 
     Columns: ID, length (km), GPS, VWO, GPS-VWO-fixed, GPS-VWO (msckf), GPS-VWO (smoother)
     (any further back-end gets its own GPS-VWO column, and the non-primary back-ends' VWO and
@@ -1198,7 +1257,8 @@ def build_table(results: Mapping[str, Any]) -> str:
     run is ``× [k]`` with footnote k giving the reason; ``–`` is not run. Footer: the means,
     the means over GPS, then the mean ratio GPS-VWO / GPS and the goals (met/missed).
     """
-    ix = _Index(results)
+    ix = _Index(results, alignment)
+    ate_key, _, ate_text = _ate_keys(alignment)
     backends = ix.backends
     primary = "msckf" if "msckf" in backends else (backends[0] if backends else "msckf")
     notes: dict[str, int] = {}
@@ -1213,7 +1273,7 @@ def build_table(results: Mapping[str, Any]) -> str:
         if r.get("status") != "ok":
             k = notes.setdefault(str(r.get("error") or "failed"), len(notes) + 1)
             return f"× [{k}]", None
-        val = _num((r.get("metrics") or {}).get("ate_rmse_m"))
+        val = _num((r.get("metrics") or {}).get(ate_key))
         return _fmt(val), val
 
     def metric(sid: str, b: str, key: str) -> float | None:
@@ -1294,7 +1354,7 @@ def build_table(results: Mapping[str, Any]) -> str:
         ratio_cells.append("–" if r is None else f"{r:.2f}")
     lines.append("| **mean / GPS** | | " + " | ".join(ratio_cells) + " |")
 
-    out = [_title(results), "", *lines, ""]
+    out = [_title(results, alignment), "", *lines, ""]
     ratios = []
     for b in gv_backends:
         if not ix.requested(b, "gps-vwo"):
@@ -1316,12 +1376,14 @@ def build_table(results: Mapping[str, Any]) -> str:
         out.append(f"Mean ratio GPS-VWO / GPS (mean over mean, as the paper's {PAPER_RATIO}): "
                    + "; ".join(ratios) + ".")
         out.append("")
-    goals = results.get("goals")
-    checks = ([GoalCheck(**g) for g in goals] if goals else evaluate_goals(results))
+    goals = results.get("goals" if alignment == "se3" else "goals_in_E")
+    checks = ([GoalCheck(**g) for g in goals] if goals else evaluate_goals(results, alignment))
     for chk in checks:
         out.append(f"- **Goal** {chk.name}: **{chk.status}** — {chk.detail}")
     out.append("")
-    out.append(f"ATE: SE(3)-aligned RMSE in metres against the ground truth (Table I). GPS: the "
+    out.append(f"ATE: {ate_text} in metres against the ground truth"
+               + (" (Table I)" if alignment == "se3" else
+                  "; VWO is the odometry placed in E by its initial GPS alignment") + ". GPS: the "
                f"consumer fixes against the true antenna. VWO and GPS-VWO-fixed: the {primary} "
                "back-end. Runtime columns: the GPS-VWO run's median ms per camera frame and "
                "data seconds per wall second (all jobs shared the machine). × = failed "
@@ -1344,7 +1406,7 @@ def _gps_cell(ix: _Index, seq: Mapping[str, Any], notes: dict[str, int]
     return "–", None
 
 
-def _title(results: Mapping[str, Any]) -> str:
+def _title(results: Mapping[str, Any], alignment: str = "se3") -> str:
     m = results.get("machine") or {}
     bits = [f"gpsvwo {results.get('gpsvwo_version', '?')}"]
     if results.get("started"):
@@ -1353,7 +1415,8 @@ def _title(results: Mapping[str, Any]) -> str:
         bits.append(f"{m.get('cpus', '?')} CPUs {m.get('machine', '')}".strip())
     if results.get("executor"):
         bits.append(str(results["executor"]))
-    return "# ATE (m) of GPS, VWO, GPS-VWO-fixed and GPS-VWO (Table I)\n\n" + ", ".join(bits)
+    what = "(Table I)" if alignment == "se3" else "in E, without alignment"
+    return f"# ATE (m) of GPS, VWO, GPS-VWO-fixed and GPS-VWO {what}\n\n" + ", ".join(bits)
 
 
 def format_failures(results: Mapping[str, Any]) -> str:

@@ -106,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if fails:
         print(f"gpsvwo bench: {len(report.failures)} failed (shown as × in the table):\n{fails}",
               file=sys.stderr)
-    print(f"wrote {report.results_path}, {report.table_path} and {len(report.plots)} plots "
+    print(f"wrote {report.results_path}, {report.table_path}, "
+          f"{report.table_path.with_name('table_in_E.md')} and {len(report.plots)} plots "
           f"in {spec.out / 'plots'} ({report.wall_s:.0f} s)")
     return 0

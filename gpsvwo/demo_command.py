@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"plots ({len(report.plots)}):")
     for p in report.plots:
         print(f"  {p}")
-    print(f"table: {report.table_path}\nresults: {report.results_path}\n"
+    print(f"table: {report.table_path} (in E, without alignment: "
+          f"{report.table_path.with_name('table_in_E.md')})\nresults: {report.results_path}\n"
           f"run folders: {report.out / 'runs'}\nwall time: {time.perf_counter() - t0:.0f} s")
     return 0

@@ -16,6 +16,7 @@ from gpsvwo.bench import (
     parse_dataset_arg,
     parse_scenario_arg,
     resolve_sequences,
+    retable,
     run_bench,
 )
 from gpsvwo.cli import main
@@ -63,6 +64,20 @@ def test_tiny_bench_writes_results_table_runs_and_plots(tiny):
         assert c in header, c
     assert "| city |" in table and "**mean**" in table and "**mean / GPS**" in table
     assert "**Goal**" in table
+    # the same runs in E without alignment: their unaligned ATE, the GPS's own in E
+    in_e = (out / "table_in_E.md").read_text()
+    assert "in E, without alignment" in in_e and "(Table I)" not in in_e.splitlines()[0]
+    row = next(ln for ln in in_e.splitlines() if ln.startswith("| city |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    hdr = _header(in_e)
+    gv = next(r for r in res["runs"] if r["variant"] == "gps-vwo")["metrics"]
+    assert float(cells[hdr.index("GPS-VWO (msckf)")]) == pytest.approx(
+        gv["ate_rmse_unaligned_m"], abs=0.006)
+    assert float(cells[hdr.index("GPS")]) == pytest.approx(seq["gps_ate_rmse_unaligned_m"],
+                                                           abs=0.006)
+    # without alignment the GPS error can only be larger than SE(3)-aligned
+    assert seq["gps_ate_rmse_unaligned_m"] >= seq["gps_ate_rmse_m"]
+    assert [g["name"] for g in res["goals_in_E"]] == [g["name"] for g in res["goals"]]
     names = sorted(Path(p).name for p in tiny.plots)
     assert names == ["city_distance_error.png", "city_extrinsic_yaw.png",
                      "city_trajectories.png"]
@@ -175,6 +190,49 @@ def test_table_goals_met_and_failures_marked():
     assert "× [1]" in row and "[1] failed: NumericalError: boom" in table
     st = {g.name.split(" ")[0]: g.status for g in evaluate_goals(res)}
     assert st["mean"] == "missed" and st["smoother"] == "missed" and st["GPS-VWO"] == "missed"
+
+
+def test_goals_and_table_in_E_use_the_unaligned_ates():
+    # SE(3)-aligned every goal is met; in E the smoother is worse and the ordering breaks
+    rows = [(f"s{k}", 3.0 + k, 8.0, _ates(40.0, 5.0, 3.0, 2.5), {}) for k in range(6)]
+    rows[1][4]["outages_ns"] = [[0, 30 * 10**9]]
+    rows[2][4]["scenario"] = "noisy-gps"
+    res = _results(rows)
+    unaligned = {"vwo": 30.0, "gps-vwo-fixed": 9.0, "gps-vwo": 6.0}
+    for r in res["runs"]:
+        r["metrics"]["ate_rmse_unaligned_m"] = (unaligned[r["variant"]] + 1.0
+                                                if r["backend"] == "smoother" else
+                                                unaligned[r["variant"]])
+    for s in res["sequences"]:
+        s["gps_ate_rmse_unaligned_m"] = 10.0
+    assert [g.status for g in evaluate_goals(res)] == ["met"] * 4
+    st = {g.name.split(" ")[0]: g for g in evaluate_goals(res, "none")}
+    assert st["mean"].status == "missed" and "msckf 0.60; smoother 0.70" in st["mean"].detail
+    assert st["smoother"].status == "missed" and st["GPS-VWO"].status == "met"
+    table = build_table(res, "none")
+    row = next(ln for ln in table.splitlines() if ln.startswith("| s0 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    hdr = _header(table)
+    assert cells[hdr.index("GPS")] == "10.00" and cells[hdr.index("GPS-VWO (smoother)")] == "7.00"
+    assert "msckf **0.60**" in table and "without any alignment" in table
+    with pytest.raises(ConfigError, match="alignment"):
+        build_table(res, "4dof")
+
+
+def test_retable_describes_the_sequences_again(tiny):
+    res = json.loads((tiny.out / "results.json").read_text())
+    for s in res["sequences"]:
+        s.pop("gps_ate_rmse_unaligned_m")
+    res.pop("goals_in_E")
+    new = retable(res)
+    seq = new["sequences"][0]
+    assert seq["gps_ate_rmse_unaligned_m"] == pytest.approx(
+        tiny.results["sequences"][0]["gps_ate_rmse_unaligned_m"], rel=1e-9)
+    assert new["goals_in_E"] == tiny.results["goals_in_E"]
+    assert new["runs"] == res["runs"]
+    # a sequence whose data is gone keeps its record
+    res["sequences"][0]["path"] = "/nonexistent/gpsvwo"
+    assert retable(res)["sequences"][0] == res["sequences"][0]
 
 
 def test_table_marks_real_rows_and_unrun_backends():

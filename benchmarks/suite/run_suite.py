@@ -19,11 +19,13 @@ Plaza1 (real wheels, RTK truth, simulated white GPS), KITTI seq1 (real images, l
 diameter +2 %), the Husky bag (real consumer GPS, no ground truth).
 
 Then ``gpsvwo bench`` runs every sequence x {msckf, smoother} x {vwo, gps-vwo-fixed,
-gps-vwo} on a Dask ``LocalCluster`` and writes the table; this script copies ``table.md``,
-``results.json`` and palette-quantized plots into ``benchmarks/results/suite/``.
+gps-vwo} on a Dask ``LocalCluster`` and writes the tables; this script copies ``table.md``
+(SE(3)-aligned, Table I), ``table_in_E.md`` (no alignment), ``results.json`` and
+palette-quantized plots into ``benchmarks/results/suite/``.
 
     python benchmarks/suite/run_suite.py [--work /tmp/gpsvwo-suite] [--jobs 2]
         [--only city-s1 ...] [--duration-s S (smoke test)] [--no-real]
+    python benchmarks/suite/run_suite.py --retable     # the committed results re-tabled
 """
 
 from __future__ import annotations
@@ -120,6 +122,27 @@ def quantize(src: Path, dst: Path) -> None:
     q.save(dst, format="PNG", optimize=True)
 
 
+def retable_results(results_dir: Path, real_max_seconds: float) -> int:
+    """``--retable``: the committed results re-described and re-tabled (no run repeated)."""
+    from gpsvwo.bench import build_table, retable
+
+    for name in ("_real", ""):
+        path = results_dir / f"results{name}.json"
+        if not path.is_file():
+            continue
+        old = json.loads(path.read_text())
+        secs = real_max_seconds if name and real_max_seconds else None
+        res = retable(old, max_seconds=secs)
+        res.setdefault("suite", {})["retabled"] = (
+            f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: sequences described "
+            "again and tables rewritten by run_suite.py --retable; the runs are those above")
+        path.write_text(json.dumps(res, indent=1) + "\n")
+        (results_dir / f"table{name}.md").write_text(build_table(res))
+        (results_dir / f"table{name}_in_E.md").write_text(build_table(res, "none"))
+        print(f"rewrote {path} and its tables")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/gpsvwo-suite"))
@@ -135,8 +158,14 @@ def main(argv: list[str] | None = None) -> int:
                          "(0, the default: whole; both back-ends need ~0.02-0.03 CPU s per "
                          "data second on the camera-less Plaza1 and Husky)")
     ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--retable", action="store_true",
+                    help="run nothing: describe the committed results' sequences again (their "
+                         "data must still be where the results say) and rewrite the tables, "
+                         "results{,_real}.json and table{,_real}_in_E.md in --results")
     args = ap.parse_args(argv)
     t0 = time.time()
+    if args.retable:
+        return retable_results(args.results, args.real_max_seconds)
     args.work.mkdir(parents=True, exist_ok=True)
     only = args.only or (list(SIMULATED) if args.with_long else None)
     datasets = [f"{p}:sim" for p in simulate(args.work, only, args.duration_s)]
@@ -153,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
               "--executor", args.executor, "--jobs", args.jobs, "--out", bench, "--force",
               "--no-progress", *extra], env=env)
         shutil.copy(bench / "table.md", args.results / f"table{name}.md")
+        shutil.copy(bench / "table_in_E.md", args.results / f"table{name}_in_E.md")
         res = json.loads((bench / "results.json").read_text())
         res["suite"] = {"command": "python benchmarks/suite/run_suite.py " + " ".join(
             argv if argv is not None else sys.argv[1:]), "world": WORLD.read_text(),
