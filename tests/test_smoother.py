@@ -33,6 +33,7 @@ from backends.smoother.factors import (
     wrap_angle,
     yaw_second_order_cov,
     yaw_sigma_of_rotation_cov,
+    yaw_translation_cov,
 )
 from frontend.events import GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.alignment import align_se3
@@ -43,6 +44,7 @@ from gpsvwo.geometry import (
     se3_local,
     se3_retract,
     so3_exp,
+    ypr_from_rot,
 )
 from gpsvwo.testing import numerical_jacobian
 from gpsvwo.types import EstimateStatus
@@ -207,6 +209,37 @@ def test_pose_in_E_jacobian(seeded_rng):
                             yaw, local=se3_local)
     np.testing.assert_allclose(J[:, :6], Jp, atol=1e-6)
     np.testing.assert_allclose(J[:, 6:], Jy, atol=1e-6)
+
+
+def test_pose_in_E_jacobian_with_the_p_E_V_offset(seeded_rng):
+    rng = seeded_rng
+    R, p = so3_exp(rng.normal(size=3)), rng.normal(size=3) * 30.0
+    R_E_V, p_E_V = rot_from_ypr(0.8, 0.03, -0.02), rng.normal(size=3)
+    T, J = pose_in_E(R, p, R_E_V, p_E_V, offset=True)
+    assert J.shape == (6, 10)
+    np.testing.assert_allclose(J[:, :7], pose_in_E(R, p, R_E_V, p_E_V)[1], atol=1e-15)
+    Jt = numerical_jacobian(lambda d: pose_in_E(R, p, R_E_V, p_E_V + d)[0], np.zeros(3),
+                            local=se3_local)
+    np.testing.assert_allclose(J[:, 7:], Jt, atol=1e-6)
+
+
+def test_yaw_translation_cov_keeps_the_cross_covariance(seeded_rng):
+    rng = seeded_rng
+    L = rng.normal(size=(6, 6))
+    C = L @ L.T * 1e-2
+    for pitch, roll in ((0.0, 0.0), (0.05, -0.08)):
+        R = rot_from_ypr(1.1, pitch, roll)
+        C4 = yaw_translation_cov(R, C)
+        assert C4[0, 0] == pytest.approx(yaw_sigma_of_rotation_cov(R, C[:3, :3]) ** 2)
+        np.testing.assert_allclose(C4[1:, 1:], C[3:, 3:], atol=1e-15)
+        if pitch == 0.0:
+            # a level R: the yaw is the rotation about z, so its cross terms are C's row 2
+            np.testing.assert_allclose(C4[0, 1:], C[2, 3:], atol=1e-15)
+        # Monte Carlo: the yaw of R Exp(δθ) against δt
+        S = rng.multivariate_normal(np.zeros(6), C, size=20000)
+        yaws = np.array([ypr_from_rot(R @ so3_exp(s[:3]))[0] for s in S]) - 1.1
+        emp = np.cov(np.column_stack([yaws, S[:, 3:]]).T)
+        np.testing.assert_allclose(C4, emp, atol=3e-3 + 0.05 * np.abs(C4).max())
 
 
 def test_second_order_term_and_yaw_sigma(seeded_rng):

@@ -28,6 +28,7 @@ from backends.smoother.factors import (
     gps_fixed_bias_factor,
     gps_yaw_bias_factor,
     gps_yaw_error,
+    gps_yaw_factor,
     rot_pr,
 )
 from frontend.events import GpsEvent, KeyframeEvent
@@ -351,3 +352,70 @@ def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
     # the alignment waits for a yaw sigma below init_max_yaw_sigma_deg (3°): uncapped, the
     # fixes look biased and it needs a longer baseline for a worse yaw
     assert yaw_cap < yaw_free and d_cap < 0.7 * d_free
+
+
+# --------------------------------------------------------------------------- p_E_V offset
+def test_gps_factors_with_the_p_E_V_offset(seeded_rng):
+    """``carry_p_E_V``: e0 = (yaw, δt) and the fixes see p_E_V + δt (∂e/∂δt = I)."""
+    rng = seeded_rng
+    T = T_of(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 20.0)
+    v, z, p_E_V, b, dt = (rng.normal(size=3), rng.normal(size=3) * 10, rng.normal(size=3),
+                          rng.normal(size=3) * 3, rng.normal(size=3) * 4)
+    yaw, R_pr = 0.7, rot_pr(0.03, -0.05)
+    x = np.concatenate([[yaw], dt])
+    vals = gtsam.Values()
+    vals.insert(1, pose3(T))
+    vals.insert(2, x)
+    vals.insertPoint3(3, b)
+
+    def e(X, xx, bb):
+        return gps_yaw_error(z, X[:3, :3], X[:3, 3], v, float(xx[0]), R_pr,
+                             p_E_V + xx[1:4]).e + bb
+
+    for with_bias in (False, True):
+        bb = b if with_bias else np.zeros(3)
+        f = (gps_yaw_bias_factor(1, 2, 3, z, v, R_pr, p_E_V, gtsam.noiseModel.Unit.Create(3),
+                                 offset=True) if with_bias else
+             gps_yaw_factor(1, 2, z, v, R_pr, p_E_V, gtsam.noiseModel.Unit.Create(3),
+                            offset=True))
+        np.testing.assert_allclose(f.unwhitenedError(vals), e(T, x, bb), atol=1e-12)
+        Hp = numerical_jacobian(lambda X, bb=bb: e(X, x, bb), T, retract=se3_retract)
+        Hx = numerical_jacobian(lambda xx, bb=bb: e(T, xx, bb), x)
+        A, _ = f.linearize(vals).jacobian()
+        want = [Hp, Hx] + ([numerical_jacobian(lambda q: e(T, x, q), b)] if with_bias else [])
+        np.testing.assert_allclose(A, np.hstack(want), atol=1e-6)
+
+
+def test_p_E_V_offset_takes_the_alignment_error_out_of_the_bias():
+    """Aligned from the fixes (no truth), the alignment's p_E_V error is either held by the
+    GPS bias (a trajectory offset in E) or carried as δt, which the zero-mean bias lets the
+    fixes correct."""
+    drive, _, _ = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3)
+    cfg = SmootherConfig(gps_bias_cap_by_fix=False)
+    be_on = SmootherBackend(drive.calibration, cfg, origin=drive.origin)
+    be_off = SmootherBackend(drive.calibration, replace(cfg, carry_p_E_V=False),
+                             origin=drive.origin)
+    ests: dict[str, list] = {"on": [], "off": []}
+    for ev in drive.events:
+        for name, be in (("on", be_on), ("off", be_off)):
+            est = be.process(ev)
+            if est is not None:
+                ests[name].append(est)
+    raw_on, _ = ate_E(drive, ests["on"])
+    raw_off, _ = ate_E(drive, ests["off"])
+    d_on, d_off = be_on.diagnostics(), be_off.diagnostics()
+    print(f"in E: carried {raw_on:.2f} m, constant p_E_V {raw_off:.2f} m; offset "
+          f"{d_on['p_E_V_offset']}")
+    assert d_on["init"]["method"].startswith("alignment")
+    assert d_off["p_E_V_offset"] is None
+    off = d_on["p_E_V_offset"]
+    assert off is not None and np.linalg.norm(off["final_m"]) > 0.3
+    assert all(0 < s < 20 for s in off["final_sigma_m"])
+    assert be_on.pose_covariance().shape == (10, 10)
+    # the final p_E_V is closer to the truth than the alignment's
+    p0 = np.asarray(be_on._ext.p_E_V_base)
+    p1 = be_on.current_extrinsic()[1]
+    assert np.linalg.norm(p1 - drive.p_E_V) < np.linalg.norm(p0 - drive.p_E_V), (
+        p0, p1, drive.p_E_V)
+    assert raw_on < raw_off
+    assert not d_on["failures"] and not d_on["divergence_recoveries"]

@@ -39,6 +39,7 @@ from backends.smoother.factors import (
     wrap_angle,
     yaw_second_order_cov,
     yaw_sigma_of_rotation_cov,
+    yaw_translation_cov,
 )
 from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
 from gpsvwo.errors import AlignmentError, ConfigError
@@ -101,14 +102,38 @@ class _Extrinsic:
     """The V→E extrinsic after the initialization: yaw (variable or constant), the rest fixed."""
 
     def __init__(self, yaw: float, pitch: float, roll: float, p_E_V: F64, estimated: bool,
-                 yaw_sigma: float) -> None:
+                 yaw_sigma: float, offset: bool = False) -> None:
         self.pitch = pitch
         self.roll = roll
-        self.p_E_V = p_E_V
+        self.p_E_V = p_E_V                          # the current estimate: base + δt
+        self.p_E_V_base = p_E_V.copy()              # the factors' constant (carry_p_E_V)
+        self.offset = offset                        # δt is part of the variable e0
         self.estimated = estimated
         self.yaw_sigma = yaw_sigma
         self.R_pr = rot_pr(pitch, roll)             # constant: Ry(pitch) Rx(roll)
         self.yaw = yaw
+
+    @property
+    def dim(self) -> int:
+        """Dimension of the variable ``e0``: 1 (yaw) or 4 (yaw, δt)."""
+        return 4 if self.offset else 1
+
+    def value(self) -> F64:
+        """The value of ``e0``: ``(yaw)`` or ``(yaw, δt)``."""
+        if self.offset:
+            return np.concatenate([[self.yaw], self.p_E_V - self.p_E_V_base])
+        return np.array([self.yaw])
+
+    def set_value(self, x: F64) -> None:
+        """Read ``e0`` back: the yaw, and ``p_E_V = base + δt``."""
+        self.yaw = float(x[0])
+        if self.offset:
+            self.p_E_V = self.p_E_V_base + np.asarray(x[1:4], dtype=np.float64)
+
+    def rebase(self, p_E_V: F64) -> None:
+        """A new constant ``p_E_V`` (a re-alignment): ``δt`` restarts at 0."""
+        self.p_E_V = np.asarray(p_E_V, dtype=np.float64).copy()
+        self.p_E_V_base = self.p_E_V.copy()
 
     @property
     def yaw(self) -> float:
@@ -337,6 +362,7 @@ class SmootherBackend:
             "dead_reckoning_keyframes": c["dead_reckoning"],
             "marginal_failures": c["marginal_failures"],
             "init": self._init_info,
+            "p_E_V_offset": self._offset_diagnostics(),
             "warnings": {k: c[k] for k in ("wheel_gap", "keyframe_out_of_order",
                                            "alignment_failed", "alignment_deferred") if c[k]},
             "timing_ms": {"keyframe": _ms_stats(self._t_kf),
@@ -344,6 +370,15 @@ class SmootherBackend:
                           "marginal_covariance": _ms_stats(self._t_marg),
                           "gps_event": _ms_stats(self._t_gps)},
         }
+
+    def _offset_diagnostics(self) -> dict[str, Any] | None:
+        """The carried ``p_E_V`` offset ``δt`` (``carry_p_E_V``), or None when not carried."""
+        ext = self._ext
+        if ext is None or not ext.offset:
+            return None
+        sig = (np.sqrt(np.clip(np.diag(self._cov[7:10, 7:10]), 0.0, None)).tolist()
+               if self._cov.shape[0] == 10 else None)
+        return {"final_m": (ext.p_E_V - ext.p_E_V_base).tolist(), "final_sigma_m": sig}
 
     def _bias_diagnostics(self) -> dict[str, Any]:
         cfg = self.config
@@ -389,7 +424,8 @@ class SmootherBackend:
         return list(self._history)
 
     def pose_covariance(self) -> F64:
-        """(6, 6) or (7, 7) joint marginal covariance of the newest pose ``ξ`` (and yaw)."""
+        """(6, 6), (7, 7) or (10, 10) joint marginal covariance of the newest pose ``ξ`` (and
+        ``e0``: the yaw, and with ``carry_p_E_V`` the ``p_E_V`` offset)."""
         return self._cov.copy()
 
     # ------------------------------------------------------------------ smoother
@@ -490,8 +526,9 @@ class SmootherBackend:
         for k in sorted(missing):
             self._c["orphan_keys_guarded"] += 1
             if int(k) == YAW_KEY:
+                x = values.atVector(k)
                 graph.add(gtsam.PriorFactorVector(
-                    k, values.atVector(k), gtsam.noiseModel.Isotropic.Sigma(1, math.pi)))
+                    k, x, gtsam.noiseModel.Isotropic.Sigma(len(x), math.pi)))
             elif is_bias_key(k):
                 graph.add(gtsam.PriorFactorPoint3(
                     k, values.atPoint3(k), gtsam.noiseModel.Isotropic.Sigma(3, 1e3)))
@@ -578,16 +615,17 @@ class SmootherBackend:
             if ext is not None and ext.estimated:
                 keep.add(YAW_KEY)
                 if YAW_KEY not in new_keys:
-                    v.insert(YAW_KEY, np.array([ext.yaw]))
+                    v.insert(YAW_KEY, ext.value())
                     s = max(2.0 * ext.yaw_sigma, 1e-4)
                     if loosen and self._realign_sigma is not None:
                         s = self._realign_sigma
-                        ext.yaw_sigma = s
                     elif loosen:
                         s = max(s, math.radians(cfg.recovery_yaw_sigma_deg))
+                    if loosen:
                         ext.yaw_sigma = s
-                    g.add(gtsam.PriorFactorVector(YAW_KEY, np.array([ext.yaw]),
-                                                  gtsam.noiseModel.Isotropic.Sigma(1, s)))
+                        g.add(self._ext_prior(s, cfg.recovery_pose_sigma_m))
+                    else:
+                        g.add(self._ext_prior())
             b = self._bias_sm_key
             if self._bias_on and b is not None and b not in new_keys:
                 keep.add(b)
@@ -632,6 +670,28 @@ class SmootherBackend:
                 self._bias_sm_key = None
             return True
         return self._give_up()
+
+    def _ext_prior(self, yaw_sigma: float | None = None, offset_sigma: float | None = None
+                   ) -> Any:
+        """A prior on ``e0`` at its estimate: 4× its last marginal (a fresh graph), the yaw's
+        sigma then raised to ``yaw_sigma`` and the offset's to ``offset_sigma`` (when given:
+        a divergence re-anchor)."""
+        ext = self._ext
+        assert ext is not None
+        n = ext.dim
+        Ce = (4.0 * self._cov[6:6 + n, 6:6 + n] if self._cov.shape[0] == 6 + n
+              else np.diag([ext.yaw_sigma**2] + [1.0] * (n - 1)))
+        if not np.all(np.isfinite(Ce)):
+            Ce = np.diag([ext.yaw_sigma**2] + [1.0] * (n - 1))
+        if yaw_sigma is not None:
+            Ce[0, :] = Ce[:, 0] = 0.0
+            Ce[0, 0] = yaw_sigma**2
+        if offset_sigma is not None and n > 1:
+            Ce[1:, :] = Ce[:, 1:] = 0.0
+            Ce[1:, 1:] = np.eye(n - 1) * offset_sigma**2
+        Ce[0, 0] = max(Ce[0, 0], 1e-8)
+        return gtsam.PriorFactorVector(YAW_KEY, ext.value(), gtsam.noiseModel.Gaussian.Covariance(
+            floor_covariance(Ce, 1e-10)))
 
     def _loosened_pose_cov(self, C: F64) -> F64:
         """``C`` with its position block raised to at least ``recovery_pose_sigma_m``²."""
@@ -702,13 +762,13 @@ class SmootherBackend:
         except Exception as exc:  # noqa: BLE001
             self._failure("marginal", exc)
             self._c["marginal_failures"] += 1
-            n = 7 if with_yaw else 6
+            n = 6 + (self._ext.dim if with_yaw and self._ext is not None else 0)
             C = np.zeros((n, n))
             m0 = min(n, self._cov.shape[0])
             C[:m0, :m0] = self._cov[:m0, :m0]
-            if with_yaw and self._cov.shape[0] < 7:
+            if with_yaw and self._cov.shape[0] < n:
                 assert self._ext is not None
-                C[6, 6] = self._ext.yaw_sigma**2
+                C[6:, 6:] = np.diag([self._ext.yaw_sigma**2] + [1.0] * (n - 7))
             if len(keys) > 1 + int(with_yaw):
                 Cb = np.zeros((n + 3, n + 3))
                 Cb[:n, :n] = C
@@ -735,7 +795,8 @@ class SmootherBackend:
         for k in keys:
             order.push_back(k)
         A, _ = gfg.jacobian(order)
-        n = sum(1 if k == YAW_KEY else 3 if is_bias_key(k) else 6 for k in keys)
+        ne = self._ext.dim if self._ext is not None else 1
+        n = sum(ne if k == YAW_KEY else 3 if is_bias_key(k) else 6 for k in keys)
         if A.shape[0] < A.shape[1]:
             raise np.linalg.LinAlgError("the window is under-determined")
         R_ll = np.asarray(np.linalg.qr(A, mode="r"))[-n:, -n:]
@@ -793,10 +854,8 @@ class SmootherBackend:
         if ext is not None and ext.estimated and not self._yaw_in_graph \
                 and not self._pending_values.exists(YAW_KEY):
             # a fresh graph after a failure: the yaw comes back with its last sigma (×2)
-            values.insert(YAW_KEY, np.array([ext.yaw]))
-            graph.add(gtsam.PriorFactorVector(YAW_KEY, np.array([ext.yaw]),
-                                              gtsam.noiseModel.Isotropic.Sigma(
-                                                  1, max(2.0 * ext.yaw_sigma, 1e-4))))
+            values.insert(YAW_KEY, ext.value())
+            graph.add(self._ext_prior())
         graph.push_back(self._pending_graph)
         values.insert(self._pending_values)
         self._pending_graph = gtsam.NonlinearFactorGraph()
@@ -921,7 +980,7 @@ class SmootherBackend:
         if re is not None and ext is not None:
             dyaw = re.dyaw_rad
             ext.yaw = ext.yaw + dyaw
-            ext.p_E_V = np.asarray(re.p_E_V, dtype=np.float64)
+            ext.rebase(re.p_E_V)
             self._realign_sigma = max(re.yaw_sigma_rad,
                                       math.radians(cfg.recovery_realign_min_sigma_deg))
             self._realigns.append({"t_s": t_now, "yaw_turn_deg": math.degrees(dyaw),
@@ -952,7 +1011,7 @@ class SmootherBackend:
         try:
             self._pose = self._smoother.calculateEstimatePose3(key)
             if self._ext is not None and self._ext.estimated:
-                self._ext.yaw = float(self._smoother.calculateEstimateVector(YAW_KEY)[0])
+                self._ext.set_value(np.asarray(self._smoother.calculateEstimateVector(YAW_KEY)))
         except Exception as exc:  # noqa: BLE001
             self._failure("estimate", exc)
             self._pose = fallback
@@ -964,14 +1023,14 @@ class SmootherBackend:
                 self._failure("estimate", exc)
             self._bias_value = self._bias_sm_mean.copy()
             self._bias_norms.append(float(np.linalg.norm(self._bias_value)))
-        nx = 7 if self._ext is not None and self._ext.estimated else 6
+        nx = 6 + self._ext.dim if self._ext is not None and self._ext.estimated else 6
         nb = nx + 3 if self._bias_on and self._bias_sm_key is not None else nx
         if self.config.marginal_covariance or self._cov_full.shape[0] != nb:
             self._cov_full = self._marginal(key)
             self._cov = self._cov_full[:nx, :nx].copy()
         if self._cov_full.shape[0] == nx + 3:
             self._bias_cov_pred = self._cov_full[nx:, nx:].copy()
-        if self._ext is not None and self._ext.estimated and self._cov.shape[0] == 7:
+        if self._ext is not None and self._ext.estimated and self._cov.shape[0] == nx:
             self._ext.yaw_sigma = math.sqrt(max(float(self._cov[6, 6]), 0.0))
 
     def _add_planar_prior(self, graph: Any, key: int, pose: Any) -> None:
@@ -1112,7 +1171,8 @@ class SmootherBackend:
         H_d = g.H_e_D_v @ H_v_D
         noise = R_gps + H_d @ np.asarray(d.covariance) @ H_d.T
         gate = self._gate
-        H = np.hstack([g.H_e_D_pose, g.H_e_D_yaw]) if ext.estimated else g.H_e_D_pose
+        H = (np.hstack([g.H_e_D_pose, g.H_e_D_yaw] + ([np.eye(3)] if ext.offset else []))
+             if ext.estimated else g.H_e_D_pose)
         n = H.shape[1]
         Cx = C[:n, :n] if C.shape[0] >= n else np.pad(C, ((0, n - C.shape[0]),) * 2)
         e_pred = g.e
@@ -1201,9 +1261,11 @@ class SmootherBackend:
                               cfg.gps_robust if math.isfinite(gate) else "none",
                               cfg.gps_robust_k)
             if bk is None:
-                f = gps_yaw_factor(key, YAW_KEY, z_E, v, ext.R_pr, ext.p_E_V, nm)
+                f = gps_yaw_factor(key, YAW_KEY, z_E, v, ext.R_pr, ext.p_E_V_base, nm,
+                                   ext.offset)
             else:
-                f = gps_yaw_bias_factor(key, YAW_KEY, bk, z_E, v, ext.R_pr, ext.p_E_V, nm)
+                f = gps_yaw_bias_factor(key, YAW_KEY, bk, z_E, v, ext.R_pr, ext.p_E_V_base, nm,
+                                        ext.offset)
         elif bk is None:
             f = gps_fixed_factor(key, z_E, v, ext.R_E_V, ext.p_E_V, noise, cfg.gps_robust,
                                  cfg.gps_robust_k)
@@ -1253,21 +1315,32 @@ class SmootherBackend:
             self._streak_n, self._streak_t0 = 0, None
 
     # ------------------------------------------------------------------ initialization
-    def _set_extrinsic(self, R_E_V: F64, p_E_V: F64, yaw_sigma: float) -> None:
+    def _set_extrinsic(self, R_E_V: F64, p_E_V: F64, yaw_sigma: float,
+                       cov_yaw_t: F64 | None = None) -> None:
+        """The extrinsic after the initialization; ``cov_yaw_t`` (4, 4), the alignment's
+        ``(δyaw, δt)`` covariance, makes ``δt`` part of ``e0`` (``carry_p_E_V``)."""
         cfg = self.config
         y, p, r = ypr_from_rot(R_E_V)
         est = cfg.estimates_yaw
-        self._ext = _Extrinsic(float(y), float(p), float(r), np.asarray(p_E_V, dtype=np.float64),
-                               est, float(yaw_sigma) if est else float("nan"))
+        offset = bool(est and cfg.carry_p_E_V and cov_yaw_t is not None)
+        self._ext = ext = _Extrinsic(float(y), float(p), float(r),
+                                     np.asarray(p_E_V, dtype=np.float64), est,
+                                     float(yaw_sigma) if est else float("nan"), offset)
         if est:
             s = max(float(yaw_sigma), 1e-4)
-            self._ext.yaw_sigma = s
-            self._pending_values.insert(YAW_KEY, np.array([float(y)]))
+            ext.yaw_sigma = s
+            Ce = np.array([[s**2]])
+            if offset:
+                assert cov_yaw_t is not None
+                Ce = floor_covariance(np.asarray(cov_yaw_t, dtype=np.float64), 1e-8)
+                Ce[0, 0] = max(Ce[0, 0], s**2)
+            self._pending_values.insert(YAW_KEY, ext.value())
             self._pending_graph.add(gtsam.PriorFactorVector(
-                YAW_KEY, np.array([float(y)]), gtsam.noiseModel.Isotropic.Sigma(1, s)))
-            C = np.zeros((7, 7))
+                YAW_KEY, ext.value(), gtsam.noiseModel.Gaussian.Covariance(Ce)))
+            n = 6 + ext.dim
+            C = np.zeros((n, n))
             C[:6, :6] = self._cov[:6, :6]
-            C[6, 6] = s**2
+            C[6:, 6:] = Ce
             self._cov = C
             self._cov_full = C
 
@@ -1290,7 +1363,8 @@ class SmootherBackend:
     def _init_from_alignment(self, sol: GpsAlignment) -> None:
         """Initialize from the shared SE(3)/4-DoF alignment (pitch, roll, p_E_V then fixed)."""
         C = sol.covariance
-        self._set_extrinsic(sol.R_E_V, sol.p_E_V, yaw_sigma_of_rotation_cov(sol.R_E_V, C[:3, :3]))
+        self._set_extrinsic(sol.R_E_V, sol.p_E_V, yaw_sigma_of_rotation_cov(sol.R_E_V, C[:3, :3]),
+                            yaw_translation_cov(sol.R_E_V, C))
         self._init_stamp = sol.stamp_ns
         assert self._ext is not None
         self._init_info = {"method": f"alignment-{sol.mode.value}", "stamp_ns": sol.stamp_ns,
@@ -1322,8 +1396,8 @@ class SmootherBackend:
             C6 = self._cov[:6, :6]
             return Estimate(stamp, T, 0.5 * (C6 + C6.T), status=EstimateStatus.VWO_ONLY,
                             frame="V")
-        T, J = pose_in_E(R_V_O, p_V_O, ext.R_E_V, ext.p_E_V)
-        cov = J @ self._cov @ J.T if self._cov.shape[0] == 7 else self._cov[:6, :6]
+        T, J = pose_in_E(R_V_O, p_V_O, ext.R_E_V, ext.p_E_V, ext.offset)
+        cov = J @ self._cov @ J.T if self._cov.shape[0] == J.shape[1] else self._cov[:6, :6]
         status = EstimateStatus.GPS_ALIGNED
         rec = self._recovered_at
         if self._degraded_now or self._wheel_degraded or (

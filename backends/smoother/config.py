@@ -66,6 +66,12 @@ class SmootherConfig:
         init_alignment: ``se3``, ``4dof`` or ``auto`` (see ``backends.common.gps_init``).
         init_max_tilt_sigma_deg: ``auto`` keeps the SE(3) tilt only below this sigma, deg.
         init_tilt_sigma_deg: pitch/roll sigma after a 4-DoF alignment (reported only), deg.
+        carry_p_E_V: ``gps-vwo`` after a GPS alignment: the alignment's ``p_E_V`` error is
+            carried as an offset ``δt`` in the extrinsic variable ``e0 = (yaw, δt)``, with
+            the alignment's joint (yaw, translation) covariance as its prior; the fixes see
+            ``p_E_V + δt``. Without it ``p_E_V`` is a constant and its error stays in the GPS
+            bias (a trajectory metres off in E). The MSCKF folds the same uncertainty into
+            its poses. ``gps-vwo-fixed`` keeps ``p_E_V`` fixed (the variant's definition).
         init_yaw_error_deg: start the extrinsic from the TRUE ``R_E_V`` (backend argument
             ``initial_extrinsic``) with this yaw perturbation (paper Sec. V-A), deg; ``None``:
             no perturbation. Any of the three set selects the truth start.
@@ -185,6 +191,7 @@ class SmootherConfig:
     init_alignment: Literal["se3", "4dof", "auto"] = "auto"
     init_max_tilt_sigma_deg: float = 3.0
     init_tilt_sigma_deg: float = 2.0
+    carry_p_E_V: bool = True
     init_yaw_error_deg: float | None = None
     init_pitch_error_deg: float | None = None
     init_roll_error_deg: float | None = None

@@ -28,7 +28,7 @@ __all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gm_bias_fa
            "gm_discretization", "gps_fixed_bias_error", "gps_fixed_bias_factor",
            "gps_fixed_factor", "gps_yaw_bias_factor", "gps_yaw_error", "gps_yaw_factor",
            "pose_in_E", "robust_noise", "rot_pr", "wrap_angle", "yaw_second_order_cov",
-           "yaw_sigma_of_rotation_cov"]
+           "yaw_sigma_of_rotation_cov", "yaw_translation_cov"]
 
 _EZ = np.array([0.0, 0.0, 1.0])
 _J0 = np.hstack([np.eye(6), np.zeros((6, 1))])
@@ -181,16 +181,22 @@ def yaw_sigma_of_rotation_cov(R_E_V: F64, cov_theta: F64) -> float:
     Returns:
         the yaw sigma, rad.
     """
+    row = _yaw_row(R_E_V)
+    return math.sqrt(max(float(row @ cov_theta @ row), 0.0))
+
+
+def _yaw_row(R_E_V: F64) -> F64:
+    """The first row of ``A⁻¹`` (:func:`yaw_sigma_of_rotation_cov`): ``δyaw = row · δθ``."""
     pitch = math.atan2(-R_E_V[2, 0], math.hypot(R_E_V[0, 0], R_E_V[1, 0]))
     roll = math.atan2(R_E_V[2, 1], R_E_V[2, 2])
     R_pr = rot_pr(pitch, roll)
     cr, sr = math.cos(roll), math.sin(roll)
     A = np.column_stack((R_pr.T @ _EZ, [0.0, cr, -sr], [1.0, 0.0, 0.0]))
-    row = np.linalg.solve(A.T, np.array([1.0, 0.0, 0.0]))    # first row of A⁻¹
-    return math.sqrt(max(float(row @ cov_theta @ row), 0.0))
+    return np.asarray(np.linalg.solve(A.T, np.array([1.0, 0.0, 0.0])), dtype=np.float64)
 
 
-def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64) -> tuple[F64, F64]:
+def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64,
+              offset: bool = False) -> tuple[F64, F64]:
     """Pose of O in E and its Jacobian w.r.t. the pose tangent and the yaw.
 
     ``T_E_O = T_E_V T_V_O``. A yaw change rotates V about E's up axis through V's origin:
@@ -203,9 +209,12 @@ def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64) -> tuple[F64, F64]
         p_V_O: (3,) position in V, m.
         R_E_V: (3, 3) extrinsic rotation.
         p_E_V: (3,) extrinsic translation, m.
+        offset: ``x`` also holds the ``p_E_V`` offset ``δt`` (in E; ``carry_p_E_V``):
+            ``∂ξ_E/∂δt = [0; R_E_Oᵀ]``.
 
     Returns:
-        ``T_E_O`` (4, 4) and ``H_xi_D_x`` (6, 7) for ``x = (ξ, δyaw)``.
+        ``T_E_O`` (4, 4) and ``H_xi_D_x`` (6, 7) for ``x = (ξ, δyaw)``, or (6, 10) for
+        ``x = (ξ, δyaw, δt)``.
     """
     T = np.empty((4, 4))
     T[:3, :3] = R_E_V @ R_V_O
@@ -217,6 +226,9 @@ def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64) -> tuple[F64, F64]
     J = _J0.copy()
     J[:3, 6] = a @ R_V_O                           # R_V_Oᵀ a
     J[3:, 6] = -(pxa @ R_V_O)
+    if offset:
+        J = np.hstack([J, np.zeros((6, 3))])
+        J[3:, 7:] = T[:3, :3].T
     return T, J
 
 
@@ -258,8 +270,37 @@ def robust_noise(base: Any, kind: str, k: float) -> Any:
     return gtsam.noiseModel.Robust.Create(est, base)
 
 
+def _ext_value(values: Any, key: int, t: F64, offset: bool) -> tuple[float, F64]:
+    """(yaw, p_E_V) from the extrinsic variable: ``(yaw)`` or ``(yaw, δt)`` with
+    ``p_E_V = t + δt``."""
+    x = values.atVector(key)
+    return float(x[0]), (t + x[1:4] if offset else t)
+
+
+def _ext_jacobian(H_yaw: F64, offset: bool) -> F64:
+    """∂e/∂(yaw[, δt]): ``H_yaw`` (3, 1), and ``I₃`` for the offset (it adds to p_E_V)."""
+    return np.hstack([H_yaw, np.eye(3)]) if offset else H_yaw
+
+
+def yaw_translation_cov(R_E_V: F64, covariance: F64) -> F64:
+    """(4, 4) covariance of ``(δyaw, δt)`` from an alignment's ``(δθ, δt)`` covariance.
+
+    ``δyaw = a₀ᵀ δθ`` with ``a₀ᵀ`` the first row of ``A⁻¹`` (see
+    :func:`yaw_sigma_of_rotation_cov`); the yaw's cross-covariance with ``δt`` is kept (a
+    4-DoF fit's yaw and translation errors are strongly correlated: it turns about the
+    centroid of the fixes, not about V's origin).
+    """
+    C = np.asarray(covariance, dtype=np.float64)
+    a0 = _yaw_row(np.asarray(R_E_V, dtype=np.float64))
+    J = np.zeros((4, 6))
+    J[0, :3] = a0
+    J[1:, 3:] = np.eye(3)
+    out: F64 = J @ C @ J.T
+    return 0.5 * (out + out.T)
+
+
 def gps_yaw_factor(pose_key: int, yaw_key: int, z_E: F64, v_Ok_G: F64, R_pr: F64,
-                   p_E_V: F64, noise: Any) -> Any:
+                   p_E_V: F64, noise: Any, offset: bool = False) -> Any:
     """The GPS fix as a ``CustomFactor`` on (keyframe pose, yaw): :func:`gps_yaw_error`.
 
     Args:
@@ -270,6 +311,8 @@ def gps_yaw_factor(pose_key: int, yaw_key: int, z_E: F64, v_Ok_G: F64, R_pr: F64
         R_pr: (3, 3) ``Ry(pitch) Rx(roll)`` of ``R_E_V``.
         p_E_V: (3,) extrinsic translation, m.
         noise: the noise model (3-D; robust or not).
+        offset: the variable at ``yaw_key`` is ``(yaw, δt)`` (4-D), and the fix's
+            ``p_E_V`` is ``p_E_V + δt`` (``carry_p_E_V``); ``∂e/∂δt = I``.
 
     Returns:
         a ``gtsam.CustomFactor``.
@@ -281,11 +324,12 @@ def gps_yaw_factor(pose_key: int, yaw_key: int, z_E: F64, v_Ok_G: F64, R_pr: F64
 
     def error(this: Any, values: Any, H: Any) -> F64:
         pose = values.atPose3(pose_key)
+        yaw, t_e = _ext_value(values, yaw_key, t, offset)
         e, _, H_pose, H_yaw, _ = _gps_yaw(z, pose.rotation().matrix(), pose.translation(), v,
-                                          float(values.atVector(yaw_key)[0]), R, t)
+                                          yaw, R, t_e)
         if H is not None:
             H[0] = H_pose
-            H[1] = H_yaw
+            H[1] = _ext_jacobian(H_yaw, offset)
         return e
 
     return gtsam.CustomFactor(noise, [pose_key, yaw_key], error)
@@ -365,7 +409,7 @@ def gm_bias_factor(key0: int, key1: int, phi: float, var: F64, floor: float = 1e
 
 
 def gps_yaw_bias_factor(pose_key: int, yaw_key: int, bias_key: int, z_E: F64, v_Ok_G: F64,
-                        R_pr: F64, p_E_V: F64, noise: Any) -> Any:
+                        R_pr: F64, p_E_V: F64, noise: Any, offset: bool = False) -> Any:
     """The GPS fix with the yaw and a GPS bias: ``z_E = h(x, yaw) + b`` (``CustomFactor``).
 
     The error is :func:`gps_yaw_error`'s plus ``b`` (``∂e/∂b = I``).
@@ -374,7 +418,7 @@ def gps_yaw_bias_factor(pose_key: int, yaw_key: int, bias_key: int, z_E: F64, v_
         pose_key: key of the keyframe's ``Pose3``.
         yaw_key: key of the yaw (1-D ``Vector``).
         bias_key: key of the GPS bias ``b_E_G`` (``Point3``, in E) at the fix.
-        z_E, v_Ok_G, R_pr, p_E_V, noise: as :func:`gps_yaw_factor`.
+        z_E, v_Ok_G, R_pr, p_E_V, noise, offset: as :func:`gps_yaw_factor`.
 
     Returns:
         a ``gtsam.CustomFactor`` on (pose, yaw, bias).
@@ -387,11 +431,12 @@ def gps_yaw_bias_factor(pose_key: int, yaw_key: int, bias_key: int, z_E: F64, v_
 
     def error(this: Any, values: Any, H: Any) -> F64:
         pose = values.atPose3(pose_key)
+        yaw, t_e = _ext_value(values, yaw_key, t, offset)
         e, _, H_pose, H_yaw, _ = _gps_yaw(z, pose.rotation().matrix(), pose.translation(), v,
-                                          float(values.atVector(yaw_key)[0]), R, t)
+                                          yaw, R, t_e)
         if H is not None:
             H[0] = H_pose
-            H[1] = H_yaw
+            H[1] = _ext_jacobian(H_yaw, offset)
             H[2] = eye
         return e + values.atPoint3(bias_key)
 
