@@ -280,9 +280,15 @@ def test_reject_streak_reanchors_a_locked_yaw(caplog):
     assert len(ests) == len(drive.kf_stamps)
 
 
-def test_blow_up_is_undone():
+@pytest.mark.parametrize("start", ["truth", "alignment"])
+def test_blow_up_is_undone(start):
+    """Two diverging estimates and an absurd marginal are undone; from a GPS alignment the
+    re-anchors also carry the ``p_E_V`` offset (``e0 = (yaw, δt)``)."""
     drive = make_drive(SynthConfig(duration_s=40.0, seed=2, camera=False))
-    cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0)
+    if start == "truth":
+        cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0)
+    else:
+        cfg = SmootherConfig()          # no perturbation: the truth is ignored, GPS aligns
     ref, e_ref, _ = run_logged(drive, cfg)
 
     def inject(be: SmootherBackend, n: int) -> None:
@@ -317,8 +323,11 @@ def test_blow_up_is_undone():
 
     be, ests, _ = run_logged(drive, cfg, inject)
     d = be.diagnostics()
-    print(d["divergence_recoveries"], ate_E(drive, ests), ate_E(drive, e_ref))
+    print(d["divergence_recoveries"], ate_E(drive, ests), ate_E(drive, e_ref),
+          d["p_E_V_offset"])
     assert d["divergence_recoveries"] == {"blow_up": 2, "covariance_blow_up": 1}
+    assert (d["p_E_V_offset"] is None) == (start == "truth")
+    assert be.pose_covariance().shape == ((7, 7) if start == "truth" else (10, 10))
     assert len(ests) == len(e_ref)
     assert all(np.all(np.isfinite(e.T_E_O)) for e in ests)
     assert ate_E(drive, ests)[0] < 1.5 * ate_E(drive, e_ref)[0] + 0.3
