@@ -130,6 +130,11 @@ class _Extrinsic:
         if self.offset:
             self.p_E_V = self.p_E_V_base + np.asarray(x[1:4], dtype=np.float64)
 
+    def nominal_cov(self) -> F64:
+        """A stand-in covariance of ``e0`` when no marginal is at hand: the yaw's sigma, and
+        1 m for each offset axis."""
+        return np.diag([self.yaw_sigma**2] + [1.0] * (self.dim - 1))
+
     def rebase(self, p_E_V: F64) -> None:
         """A new constant ``p_E_V`` (a re-alignment): ``δt`` restarts at 0."""
         self.p_E_V = np.asarray(p_E_V, dtype=np.float64).copy()
@@ -680,9 +685,9 @@ class SmootherBackend:
         assert ext is not None
         n = ext.dim
         Ce = (4.0 * self._cov[6:6 + n, 6:6 + n] if self._cov.shape[0] == 6 + n
-              else np.diag([ext.yaw_sigma**2] + [1.0] * (n - 1)))
+              else ext.nominal_cov())
         if not np.all(np.isfinite(Ce)):
-            Ce = np.diag([ext.yaw_sigma**2] + [1.0] * (n - 1))
+            Ce = ext.nominal_cov()
         if yaw_sigma is not None:
             Ce[0, :] = Ce[:, 0] = 0.0
             Ce[0, 0] = yaw_sigma**2
@@ -768,7 +773,7 @@ class SmootherBackend:
             C[:m0, :m0] = self._cov[:m0, :m0]
             if with_yaw and self._cov.shape[0] < n:
                 assert self._ext is not None
-                C[6:, 6:] = np.diag([self._ext.yaw_sigma**2] + [1.0] * (n - 7))
+                C[6:, 6:] = self._ext.nominal_cov()
             if len(keys) > 1 + int(with_yaw):
                 Cb = np.zeros((n + 3, n + 3))
                 Cb[:n, :n] = C
