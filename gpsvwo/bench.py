@@ -980,8 +980,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
         "runs": run_recs,
         "plots": plot_recs,
     }
-    results["goals"] = [dataclasses.asdict(g) for g in evaluate_goals(results)]
-    results["goals_in_E"] = [dataclasses.asdict(g) for g in evaluate_goals(results, "none")]
+    _add_goals(results)
     results["wall_s"] = time.perf_counter() - wall0
     results = _jsonable(results)
     table = build_table(results)
@@ -1019,9 +1018,14 @@ def retable(results: Mapping[str, Any], config: Any = None,
                 new.update({k: v for k, v in d.items() if k not in ("wall_s", "warnings")})
         seqs.append(new)
     out["sequences"] = seqs
-    out["goals"] = [dataclasses.asdict(g) for g in evaluate_goals(out)]
-    out["goals_in_E"] = [dataclasses.asdict(g) for g in evaluate_goals(out, "none")]
+    _add_goals(out)
     return _jsonable(out)
+
+
+def _add_goals(results: dict[str, Any]) -> None:
+    """``results[GOALS_KEY[a]]`` for both alignments: the goals as JSON records."""
+    for alignment, key in GOALS_KEY.items():
+        results[key] = [dataclasses.asdict(g) for g in evaluate_goals(results, alignment)]
 
 
 def _dispatch(call: tuple[Any, ...]) -> dict[str, Any]:
@@ -1068,6 +1072,10 @@ ATE_KEYS: dict[str, tuple[str, str, str]] = {
     "none": ("ate_rmse_unaligned_m", "gps_ate_rmse_unaligned_m",
              "RMSE in E without any alignment"),
 }
+
+
+#: where ``results.json`` keeps the goals of each alignment
+GOALS_KEY: dict[str, str] = {"se3": "goals", "none": "goals_in_E"}
 
 
 def _ate_keys(alignment: str) -> tuple[str, str, str]:
@@ -1258,7 +1266,7 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
     the means over GPS, then the mean ratio GPS-VWO / GPS and the goals (met/missed).
     """
     ix = _Index(results, alignment)
-    ate_key, _, ate_text = _ate_keys(alignment)
+    ate_text = _ate_keys(alignment)[2]
     backends = ix.backends
     primary = "msckf" if "msckf" in backends else (backends[0] if backends else "msckf")
     notes: dict[str, int] = {}
@@ -1273,7 +1281,7 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
         if r.get("status") != "ok":
             k = notes.setdefault(str(r.get("error") or "failed"), len(notes) + 1)
             return f"× [{k}]", None
-        val = _num((r.get("metrics") or {}).get(ate_key))
+        val = _num((r.get("metrics") or {}).get(ix.ate_key))
         return _fmt(val), val
 
     def metric(sid: str, b: str, key: str) -> float | None:
@@ -1376,7 +1384,7 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
         out.append(f"Mean ratio GPS-VWO / GPS (mean over mean, as the paper's {PAPER_RATIO}): "
                    + "; ".join(ratios) + ".")
         out.append("")
-    goals = results.get("goals" if alignment == "se3" else "goals_in_E")
+    goals = results.get(GOALS_KEY[alignment])
     checks = ([GoalCheck(**g) for g in goals] if goals else evaluate_goals(results, alignment))
     for chk in checks:
         out.append(f"- **Goal** {chk.name}: **{chk.status}** — {chk.detail}")
