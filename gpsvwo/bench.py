@@ -1161,7 +1161,7 @@ def evaluate_goals(results: Mapping[str, Any], alignment: str = "se3") -> list[G
     * GPS-VWO < GPS-VWO-fixed < VWO on every sequence, for every back-end that ran all three;
     * the smoother's GPS-VWO ATE is at most the filter's on every sequence;
     * the suite itself: at least 6 simulated sequences of 2-12 km with an outage case and a
-      noisy-GPS case.
+      noisy-GPS case (not evaluated on a set without simulated sequences).
 
     A failed run needed by a goal makes it ``missed``; a goal whose runs were not requested
     is ``not evaluated``.
@@ -1241,6 +1241,9 @@ def evaluate_goals(results: Mapping[str, Any], alignment: str = "se3") -> list[G
     noisy = any(s.get("scenario") == "noisy-gps" or (_num(s.get("gps_ate_rmse_m")) or 0) >= 15
                 for s in sim)
     ok = in_range >= SUITE_MIN_SEQUENCES and in_range == len(sim) and outage and noisy
+    if not sim:  # a real-only set (the suite's table_real.md, real KAIST): not a suite
+        goals.append(GoalCheck(name, "not evaluated", "no simulated sequence"))
+        return goals
     goals.append(GoalCheck(name, "met" if ok else "missed",
                            f"{len(sim)} simulated, {in_range} of {SUITE_KM[0]:.0f}-"
                            f"{SUITE_KM[1]:.0f} km, outage case {'yes' if outage else 'no'}, "

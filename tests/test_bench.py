@@ -247,6 +247,7 @@ def test_table_marks_real_rows_and_unrun_backends():
     assert cells[header.index("VWO")] == "–"
     st = {g.name.split(" ")[0]: g.status for g in evaluate_goals(res)}
     assert st["smoother"] == "not evaluated" and st["GPS-VWO"] == "not evaluated"
+    assert st["suite:"] == "not evaluated"  # real rows only: the suite goal does not apply
 
 
 # --------------------------------------------------------------------------- arguments and CLI
