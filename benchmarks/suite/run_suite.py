@@ -1,7 +1,7 @@
 """The issue-7 benchmark suite: Table I on simulated KAIST-format drives plus the real rows.
 
 Sequences (simulated with ``gpsvwo simulate --config benchmarks/suite/world.yaml``, KAIST
-layout, feature-level camera):
+layout, feature-level camera; rendered images and the KLT tracker with ``--images``):
 
 ======================  =====  ===========================================================
 ID                      km     what
@@ -25,6 +25,7 @@ palette-quantized plots into ``benchmarks/results/suite/``.
 
     python benchmarks/suite/run_suite.py [--work /tmp/gpsvwo-suite] [--jobs 2]
         [--only city-s1 ...] [--duration-s S (smoke test)] [--no-real]
+        [--images (rendered drives, the KLT tracker; results in suite_rendered/)]
     python benchmarks/suite/run_suite.py --retable     # the committed results re-tabled
 """
 
@@ -41,6 +42,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "benchmarks" / "results" / "suite"
+RESULTS_RENDERED = ROOT / "benchmarks" / "results" / "suite_rendered"
 WORLD = Path(__file__).resolve().parent / "world.yaml"
 SHARED = Path(os.environ.get("GPSVWO_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
@@ -69,7 +71,8 @@ def _gpsvwo() -> str:
     return str(exe) if exe.exists() else "gpsvwo"
 
 
-def simulate(work: Path, only: list[str] | None, duration_s: float | None) -> list[Path]:
+def simulate(work: Path, only: list[str] | None, duration_s: float | None,
+             images: bool = False) -> list[Path]:
     out = []
     for sid, (scenario, seed, extra) in SIMULATED.items():
         if sid not in (only or DEFAULT):
@@ -84,6 +87,8 @@ def simulate(work: Path, only: list[str] | None, duration_s: float | None) -> li
                    "--config", cfg, "--out", folder, "--force", "--no-progress"]
             if duration_s:
                 cmd += ["--duration-s", duration_s]
+            if images:
+                cmd.append("--images")
             _run(cmd)
         out.append(folder)
     return out
@@ -157,18 +162,29 @@ def main(argv: list[str] | None = None) -> int:
                     help="the real rows run as a second bench on their first S seconds "
                          "(0, the default: whole; both back-ends need ~0.02-0.03 CPU s per "
                          "data second on the camera-less Plaza1 and Husky)")
-    ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--images", action="store_true",
+                    help="render the simulated drives (0.9 GB per 2.5 km) so that the runs use "
+                         "the front-end's KLT tracker on the images instead of the simulator's "
+                         "feature tracks; default --work /tmp/gpsvwo-suite-rendered and "
+                         "--results benchmarks/results/suite_rendered, real rows off")
+    ap.add_argument("--results", type=Path, default=None)
     ap.add_argument("--retable", action="store_true",
                     help="run nothing: describe the committed results' sequences again (their "
                          "data must still be where the results say) and rewrite the tables, "
                          "results{,_real}.json and table{,_real}_in_E.md in --results")
     args = ap.parse_args(argv)
+    if args.results is None:
+        args.results = RESULTS_RENDERED if args.images else RESULTS
+    if args.images and args.work == ap.get_default("work"):
+        args.work = Path("/tmp/gpsvwo-suite-rendered")
+    if args.images:
+        args.no_real = True  # the real rows are the same with or without rendering
     t0 = time.time()
     if args.retable:
         return retable_results(args.results, args.real_max_seconds)
     args.work.mkdir(parents=True, exist_ok=True)
     only = args.only or (list(SIMULATED) if args.with_long else None)
-    datasets = [f"{p}:sim" for p in simulate(args.work, only, args.duration_s)]
+    datasets = [f"{p}:sim" for p in simulate(args.work, only, args.duration_s, args.images)]
     real = [] if args.no_real else real_rows(args.work)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     args.results.mkdir(parents=True, exist_ok=True)
