@@ -1398,12 +1398,31 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
                f"consumer fixes against the true antenna. VWO and GPS-VWO-fixed: the {primary} "
                "back-end. Runtime columns: the GPS-VWO run's median ms per camera frame and "
                "data seconds per wall second (all jobs shared the machine). × = failed "
-               "(below), – = not run.")
+               "(below), – = not run." + _tracker_note(results))
     if notes:
         out.append("")
         for msg, k in notes.items():
             out.append(f"[{k}] {msg}" if msg.startswith("finished") else f"[{k}] failed: {msg}")
     return "\n".join(out) + "\n"
+
+
+#: How the table names the visual tracker a run used (``metrics["tracker"]``).
+TRACKER_LABELS = {"sim": "the simulator's feature tracks", "klt": "KLT on the images",
+                  "none": "no camera"}
+
+
+def _tracker_note(results: Mapping[str, Any]) -> str:
+    """`` Camera: ...`` — which visual tracker the finished runs used, with counts."""
+    counts: dict[str, int] = {}
+    for r in results.get("runs", []):
+        t = (r.get("metrics") or {}).get("tracker")
+        if isinstance(t, str) and t:
+            counts[t] = counts.get(t, 0) + 1
+    if not counts:
+        return ""
+    parts = [f"{TRACKER_LABELS.get(t, t)} ({n} run{'s' if n != 1 else ''})"
+             for t, n in sorted(counts.items(), key=lambda kv: -kv[1])]
+    return " Camera: " + ", ".join(parts) + "."
 
 
 def _gps_cell(ix: _Index, seq: Mapping[str, Any], notes: dict[str, int]

@@ -64,6 +64,8 @@ def test_tiny_bench_writes_results_table_runs_and_plots(tiny):
         assert c in header, c
     assert "| city |" in table and "**mean**" in table and "**mean / GPS**" in table
     assert "**Goal**" in table
+    # the table names the tracker the runs used: the feature-level drive's simulated tracks
+    assert "Camera: the simulator's feature tracks (2 runs)." in table
     # the same runs in E without alignment: their unaligned ATE, the GPS's own in E
     in_e = (out / "table_in_E.md").read_text()
     assert "in E, without alignment" in in_e and "(Table I)" not in in_e.splitlines()[0]
