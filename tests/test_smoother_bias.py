@@ -363,6 +363,29 @@ def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
     assert yaw_cap < yaw_free and d_cap < 0.7 * d_free
 
 
+def test_vwo_variant_aligns_like_the_fused_ones():
+    """The alignment counts the receiver's bias in every variant, as the MSCKF's does.
+
+    Before any fix is fused the VWO and GPS-VWO variants run the same odometry, so their
+    V->E alignments must be the same. The VWO variant used to align with white fixes: a
+    smaller yaw sigma, handed over earlier (24° off on a rendered 4 km drive).
+    """
+    drive = make_drive(SynthConfig(duration_s=40.0, seed=22, landmarks_per_m=0.5))
+    inits = {}
+    for variant in ("vwo", "gps-vwo"):
+        cfg = from_dict(SmootherConfig, {"variant": variant})
+        assert cfg.aligns_with_gps_bias and cfg.models_gps_bias == (variant == "gps-vwo")
+        be = SmootherBackend(drive.calibration, cfg, origin=drive.origin)
+        for ev in drive.events:
+            be.process(ev)
+        inits[variant] = be.diagnostics()["init"]
+    vwo, fused = inits["vwo"], inits["gps-vwo"]
+    assert vwo["distance_m"] == pytest.approx(fused["distance_m"], rel=1e-9)
+    np.testing.assert_allclose(vwo["sigma_deg"], fused["sigma_deg"], rtol=1e-6)
+    off = from_dict(SmootherConfig, {"variant": "vwo", "gps_bias": False})
+    assert not off.aligns_with_gps_bias
+
+
 # --------------------------------------------------------------------------- p_E_V offset
 def test_gps_factors_with_the_p_E_V_offset(seeded_rng):
     """``carry_p_E_V``: e0 = (yaw, δt) and the fixes see p_E_V + δt (∂e/∂δt = I)."""

@@ -230,7 +230,7 @@ class SmootherBackend:
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._frame = LocalFrame(origin) if origin is not None else None
         # the shared initializer's covariance with the same GM bias as the MSCKF's
-        bias_on = cfg.models_gps_bias
+        bias_on = cfg.aligns_with_gps_bias
         self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
                                    cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
                                    cfg.init_tilt_sigma_deg,

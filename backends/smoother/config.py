@@ -328,7 +328,17 @@ class SmootherConfig:
     @property
     def models_gps_bias(self) -> bool:
         """Whether the fused fixes carry a Gauss-Markov bias variable."""
-        return self.fuses_gps and self.gps_bias and self.gps_bias_tau_s > 0
+        return self.fuses_gps and self.aligns_with_gps_bias
+
+    @property
+    def aligns_with_gps_bias(self) -> bool:
+        """Whether the V→E alignment's covariance counts the fixes' Gauss-Markov bias.
+
+        On in every variant with ``gps_bias`` (as in the MSCKF): the bias is the receiver's,
+        whether or not the fixes are fused afterwards. Without it the VWO variant's alignment
+        took white fixes' sigma, passed ``init_max_yaw_sigma_deg`` after the first 20 m and
+        placed the odometry in E up to 24° off (the rendered outage-s1 drive)."""
+        return bool(self.gps_bias) and self.gps_bias_tau_s > 0
 
     @property
     def gps_bias_sigma(self) -> tuple[float, float, float]:
