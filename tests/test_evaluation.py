@@ -489,6 +489,22 @@ def test_plots_write_nontrivial_pngs(tmp_path):
         _assert_png(p)
 
 
+def test_break_gaps_splits_a_line_at_an_outage_only():
+    from gpsvwo.evaluation.plots import break_gaps
+
+    t = np.r_[np.arange(0.0, 10.0, 0.5), np.arange(40.0, 50.0, 0.5)]   # 2 Hz, a 30.5 s gap
+    y = np.arange(t.size, dtype=float)
+    tb, yb = break_gaps(t, y)
+    assert tb.size == t.size + 1 and np.isnan(yb).sum() == 1
+    k = int(np.flatnonzero(np.isnan(yb))[0])
+    assert tb[k - 1] == 9.5 and tb[k + 1] == 40.0 and 9.5 < tb[k] < 40.0
+    np.testing.assert_array_equal(yb[~np.isnan(yb)], y)
+    # regular data, a short dropout (1.5 s < min_gap_s) and too few points stay as they are
+    t2 = np.r_[np.arange(0.0, 5.0, 0.1), np.arange(6.5, 9.0, 0.1)]
+    for tt in (np.arange(0.0, 10.0, 0.1), t2, np.array([0.0, 100.0])):
+        assert break_gaps(tt, np.zeros(tt.size))[0].size == tt.size
+
+
 def test_importing_evaluation_does_not_import_matplotlib():
     code = ("import sys, gpsvwo.evaluation as ev, gpsvwo.eval_command\n"
             "ev.ate; ev.read_tum\n"

@@ -109,6 +109,26 @@ def _series(s: ErrorSeries | AteResult, t0_ns: int) -> tuple[np.ndarray, np.ndar
     return (s.stamps_ns - t0_ns) * 1e-9, s.error_m
 
 
+def break_gaps(t: ArrayLike, y: ArrayLike, *, min_gap_s: float = 2.0,
+               median_factor: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` with a NaN inserted in every gap, so that a plotted line breaks there.
+
+    A gap is a step longer than both ``min_gap_s`` and ``median_factor`` times the median
+    step: an outage of the GPS is then drawn as no data, not as a straight ramp from the
+    last fix before it to the first one after.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if t.size < 3:
+        return t, y
+    dt = np.diff(t)
+    limit = max(min_gap_s, median_factor * float(np.median(dt)))
+    cut = np.flatnonzero(dt > limit) + 1
+    if not cut.size:
+        return t, y
+    return (np.insert(t, cut, (t[cut - 1] + t[cut]) / 2), np.insert(y, cut, np.nan))
+
+
 def plot_distance_error(path: PathLike, series: Mapping[str, ErrorSeries | AteResult], *,
                         outages: Sequence[tuple[int, int]] = (), t0_ns: int | None = None,
                         title: str | None = None, log_y: bool = False,
@@ -137,7 +157,7 @@ def plot_distance_error(path: PathLike, series: Mapping[str, ErrorSeries | AteRe
     ax = fig.add_subplot(1, 1, 1)
     _shade(ax, outages, t0_ns, "GPS outage")
     for name, s in series.items():
-        t, e = _series(s, t0_ns)
+        t, e = break_gaps(*_series(s, t0_ns))
         ax.plot(t, e, lw=1.0, label=name)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("position error [m]")
