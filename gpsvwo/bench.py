@@ -1235,15 +1235,15 @@ def evaluate_goals(results: Mapping[str, Any], alignment: str = "se3") -> list[G
     name = (f"suite: >= {SUITE_MIN_SEQUENCES} simulated sequences of {SUITE_KM[0]:.0f}-"
             f"{SUITE_KM[1]:.0f} km with outage and noisy-GPS cases")
     sim = [s for s in ix.sequences if not s.get("real")]
+    if not sim:  # a real-only set (the suite's table_real.md, real KAIST): not a suite
+        goals.append(GoalCheck(name, "not evaluated", "no simulated sequence"))
+        return goals
     kms = [_num(s.get("length_km")) for s in sim]
     in_range = sum(1 for k in kms if k is not None and SUITE_KM[0] <= k <= SUITE_KM[1])
     outage = any(s.get("outages_ns") for s in sim)
     noisy = any(s.get("scenario") == "noisy-gps" or (_num(s.get("gps_ate_rmse_m")) or 0) >= 15
                 for s in sim)
     ok = in_range >= SUITE_MIN_SEQUENCES and in_range == len(sim) and outage and noisy
-    if not sim:  # a real-only set (the suite's table_real.md, real KAIST): not a suite
-        goals.append(GoalCheck(name, "not evaluated", "no simulated sequence"))
-        return goals
     goals.append(GoalCheck(name, "met" if ok else "missed",
                            f"{len(sim)} simulated, {in_range} of {SUITE_KM[0]:.0f}-"
                            f"{SUITE_KM[1]:.0f} km, outage case {'yes' if outage else 'no'}, "

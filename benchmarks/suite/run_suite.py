@@ -150,7 +150,9 @@ def retable_results(results_dir: Path, real_max_seconds: float) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--work", type=Path, default=Path("/tmp/gpsvwo-suite"))
+    ap.add_argument("--work", type=Path, default=None,
+                    help="scratch folder (default /tmp/gpsvwo-suite, with --images "
+                         "/tmp/gpsvwo-suite-rendered)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--executor", choices=["local", "dask"], default="dask")
     ap.add_argument("--only", nargs="*", help="simulated sequence ids to keep")
@@ -175,8 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.results is None:
         args.results = RESULTS_RENDERED if args.images else RESULTS
-    if args.images and args.work == ap.get_default("work"):
-        args.work = Path("/tmp/gpsvwo-suite-rendered")
+    if args.work is None:
+        args.work = Path("/tmp/gpsvwo-suite-rendered" if args.images else "/tmp/gpsvwo-suite")
     if args.images:
         args.no_real = True  # the real rows are the same with or without rendering
     t0 = time.time()
