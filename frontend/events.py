@@ -82,6 +82,29 @@ class FeatureObservations:
 
 
 @dataclass(frozen=True, eq=False)
+class WheelRevision:
+    """A camera-corrected wheel delta for an earlier keyframe interval.
+
+    The front-end's summed slip test fires only after the keyframes of its run were emitted
+    with their wheel yaw (:mod:`frontend.slip`, docs/frontend.md "Wheel slip"). The slip
+    keyframe's ``wheel`` takes their yaw error back, which is all a filter can use. A
+    back-end that still holds those intervals (the fixed-lag smoother) can instead replace
+    each interval's wheel factor by ``delta`` and take ``yaw_correction_rad`` out of the
+    slip keyframe's ``wheel``, so that no correction is counted twice.
+
+    Attributes:
+        delta: the corrected motion of that interval: ``t0_ns``/``t1_ns`` name the two
+            consecutive keyframes, the yaw is the camera's.
+        yaw_correction_rad: the yaw added to the interval's wheel rotation (about O's z,
+            right-multiplied), rad; the slip keyframe's ``wheel`` also carries it, with
+            ``delta.covariance[2, 2]`` of its yaw variance.
+    """
+
+    delta: WheelDelta
+    yaw_correction_rad: float
+
+
+@dataclass(frozen=True, eq=False)
 class KeyframeEvent:
     """One keyframe: an image stamp (or a fixed-rate tick without camera).
 
@@ -98,6 +121,9 @@ class KeyframeEvent:
             widened covariance.
         wheel_degraded: a slip was detected at this keyframe or within the front-end's
             ``slip_degraded_hold_s`` before it: the back-ends report status DEGRADED.
+        wheel_revisions: on a slip found late, the corrected deltas of the earlier
+            keyframes of the run (oldest first), whose yaw ``wheel`` also takes back;
+            empty otherwise (:class:`WheelRevision`).
     """
 
     stamp_ns: int
@@ -107,6 +133,7 @@ class KeyframeEvent:
     has_image: bool = False
     wheel_slip: bool = False
     wheel_degraded: bool = False
+    wheel_revisions: tuple[WheelRevision, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)

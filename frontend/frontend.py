@@ -36,14 +36,44 @@ from gpsvwo.types import (
     WheelTwist,
 )
 
-from .events import FeatureObservations, FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
+from .events import (
+    FeatureObservations,
+    FrontendEvent,
+    GpsEvent,
+    KeyframeEvent,
+    WheelDelta,
+    WheelRevision,
+)
 from .slip import camera_jumped, check_rotation, window_chi2_run
 from .wheel import WheelModel, WheelNoise, WheelPreintegrator
 
-__all__ = ["FrontendConfig", "Frontend", "Tracker"]
+__all__ = ["FrontendConfig", "Frontend", "Tracker", "slip_corrected"]
 
 _IMAGE, _GPS = 0, 1  # priorities at equal stamps: keyframes first
 log = logging.getLogger(__name__)
+
+
+def slip_corrected(wheel: WheelDelta, dz_rad: float, n_yaw: int, yaw_sigma_rad: float,
+                   translation_sigma_frac: float, *, extra_yaw_rad: float = 0.0) -> WheelDelta:
+    """``wheel`` with the camera's yaw: its rotation turned by ``dz_rad`` (+ ``extra_yaw_rad``).
+
+    The correction is about O's z, right-multiplied (``R Exp((dz + extra) e_z)``); the
+    translation is turned by half of ``dz_rad`` (the chord of an arc of constant rate); the
+    yaw is decorrelated from the rest with variance ``n_yaw * yaw_sigma_rad²`` (one camera
+    rotation per keyframe it stands for), and the translation gets
+    ``(translation_sigma_frac * distance)²`` more variance (the slipping wheel also
+    overstates the distance).
+    """
+    R = np.asarray(wheel.R_O0_O1, dtype=np.float64) @ so3_exp(
+        np.array([0.0, 0.0, dz_rad + extra_yaw_rad]))
+    p = so3_exp(np.array([0.0, 0.0, 0.5 * dz_rad])) @ np.asarray(wheel.p_O0_O1,
+                                                                dtype=np.float64)
+    C = np.array(wheel.covariance, dtype=np.float64)
+    C[2, :] = 0.0
+    C[:, 2] = 0.0
+    C[2, 2] = n_yaw * yaw_sigma_rad**2
+    C[3:, 3:] += (translation_sigma_frac * wheel.distance_m) ** 2 * np.eye(3)
+    return WheelDelta(wheel.t0_ns, wheel.t1_ns, R, p, C, wheel.distance_m)
 
 
 class Tracker(Protocol):
@@ -254,6 +284,10 @@ class Frontend:
         # the yaw discrepancy (rad) each keyframe of the window passed on uncorrected: its
         # phi_z, or 0 once corrected (slip) or taken for a camera error
         self._slip_passed: deque[float] = deque(maxlen=cfg.slip_window)
+        # the wheel delta each of those keyframes was emitted with
+        self._slip_deltas: deque[WheelDelta] = deque(maxlen=cfg.slip_window)
+        # the revisions of the earlier keyframes found by the latest slip check
+        self._revisions: tuple[WheelRevision, ...] = ()
         # (wheel, camera) yaw rates of the previous checked keyframe and whether its own
         # discrepancy was outside the keyframe gate (a disagreement already under way)
         self._slip_rates: tuple[float, float, bool] | None = None
@@ -421,6 +455,7 @@ class Frontend:
             wheel = self._delta(self._last_kf, s)
         lost = np.zeros(0, np.int64)
         slip = False
+        self._revisions = ()
         if image is not None:
             assert self.tracker is not None
             feats = self.tracker.process(s, image)
@@ -449,12 +484,14 @@ class Frontend:
                      "%.1f deg per keyframe)", s * 1e-9, int(ep["n"]), ep["max_deg"])
             self._slip_episode = None
         return KeyframeEvent(s, wheel, feats, lost, has_image=image is not None,
-                             wheel_slip=slip, wheel_degraded=degraded)
+                             wheel_slip=slip, wheel_degraded=degraded,
+                             wheel_revisions=self._revisions)
 
     def _break_slip_history(self) -> None:
         """An unchecked keyframe: the summed test and the camera-jump rule start afresh."""
         self._slip_window.clear()
         self._slip_passed.clear()
+        self._slip_deltas.clear()
         self._slip_rates = None
 
     def _slip_check(self, wheel: WheelDelta, prev: tuple[int, np.ndarray, np.ndarray],
@@ -482,6 +519,7 @@ class Frontend:
         S_O = cov_rot_O + cfg.slip_rotation_sigma_rad**2 * np.eye(3)
         self._slip_window.append((np.asarray(res.phi_O, dtype=np.float64), S_O))
         self._slip_passed.append(float(res.phi_O[2]))
+        self._slip_deltas.append(wheel)
         dt = max((wheel.t1_ns - wheel.t0_ns) * 1e-9, 1e-9)
         w_rate = float(so3_log(np.asarray(wheel.R_O0_O1, dtype=np.float64))[2]) / dt
         rates = (w_rate, w_rate + float(res.phi_O[2]) / dt)
@@ -501,28 +539,22 @@ class Frontend:
             self._slip_passed[-1] = 0.0
             return wheel, False
         # slip: the yaw (about O's z) becomes the camera's -- roll and pitch, which the
-        # wheel model gets from its zero-rate prior, are not what a slip corrupts; the
-        # chord of an arc of constant rate turns by half the rotation, so the translation
-        # is turned by half the correction; a widened covariance. The earlier keyframes of
-        # the run that made the summed test fire were emitted before it fired, with their
-        # yaw error: this delta also takes that back, so that the heading from here on is
-        # the camera's.
+        # wheel model gets from its zero-rate prior, are not what a slip corrupts. The
+        # earlier keyframes of the run that made the summed test fire were emitted before it
+        # fired, with their yaw error: this delta also takes that back, so that the heading
+        # from here on is the camera's, and their corrected deltas go out as revisions for a
+        # back-end that can still replace them.
         dz = float(res.phi_O[2])
-        earlier = list(self._slip_passed)[-run:-1]   # run >= 1: the window fired
-        dz_passed = float(sum(earlier))
-        len_passed = sum(1 for x in earlier if x != 0.0)
+        earlier = list(zip(list(self._slip_passed)[-run:-1], list(self._slip_deltas)[-run:-1]))
+        self._revisions = tuple(
+            WheelRevision(slip_corrected(d, x, 1, cfg.slip_rotation_sigma_rad,
+                                         cfg.slip_translation_sigma_frac), x)
+            for x, d in earlier if x != 0.0)
+        dz_passed = float(sum(r.yaw_correction_rad for r in self._revisions))
         for i in range(1, run + 1):   # the window and _slip_passed have the same length
             self._slip_passed[-i] = 0.0
-        R = np.asarray(wheel.R_O0_O1, dtype=np.float64) @ so3_exp(
-            np.array([0.0, 0.0, dz + dz_passed]))
-        p = so3_exp(np.array([0.0, 0.0, 0.5 * dz])) @ np.asarray(wheel.p_O0_O1,
-                                                                 dtype=np.float64)
-        C = np.array(wheel.covariance, dtype=np.float64)
-        C[2, :] = 0.0
-        C[:, 2] = 0.0
-        C[2, 2] = (1 + len_passed) * cfg.slip_rotation_sigma_rad**2
-        C[3:, 3:] += (cfg.slip_translation_sigma_frac * wheel.distance_m) ** 2 * np.eye(3)
-        out = WheelDelta(wheel.t0_ns, wheel.t1_ns, R, p, C, wheel.distance_m)
+        out = slip_corrected(wheel, dz, 1 + len(self._revisions), cfg.slip_rotation_sigma_rad,
+                             cfg.slip_translation_sigma_frac, extra_yaw_rad=dz_passed)
         self._counts["slip_keyframes"] += 1
         self._last_slip = wheel.t1_ns
         deg = math.degrees(res.angle_rad)

@@ -28,7 +28,7 @@ from frontend.slip import (
     window_chi2_run,
 )
 from gpsvwo.errors import ConfigError
-from gpsvwo.geometry import rot_z, so3_log
+from gpsvwo.geometry import rot_z, so3_exp, so3_log
 from gpsvwo.pipeline import Estimator
 from gpsvwo.simulation.scenarios import scenario_config
 from gpsvwo.simulation.simulate import simulate
@@ -222,13 +222,20 @@ def test_slip_check_off_reproduces_the_divergence(slip_drive):
     assert np.max(r["err"][r["t"] >= 40.0]) > 20.0
 
 
-def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip_drive, monkeypatch):
+@pytest.fixture(scope="module")
+def slip5_drive(slip_drive) -> Path:
+    """The same drive with a milder slip: the left wheel 5 % slow over 40-41 s."""
+    folder = inject.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "slip5")
+    inject.wheel_slip(folder, start_s=40.0, duration_s=1.0, fraction=0.05)
+    return folder
+
+
+def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip5_drive, monkeypatch):
     """A 5 % slip of one wheel: ~1.9° of false yaw per keyframe, outside the keyframe's own
     gate but under the one-keyframe gate, so the summed test fires only on the second
     keyframe. The corrected delta also takes back the first one's error: over the burst the
     emitted deltas turn as the car did, within a degree."""
-    folder = inject.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "slip5")
-    inject.wheel_slip(folder, start_s=40.0, duration_s=1.0, fraction=0.05)
+    folder = slip5_drive
     kfs: list = []
     orig = Frontend.process
 
@@ -254,3 +261,57 @@ def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip_drive, 
     R0, R1 = Rotation.from_quat(q).as_matrix()
     true_yaw = float(so3_log(R0.T @ R1)[2])
     assert abs(math.degrees(yaw - true_yaw)) < 1.0, math.degrees(yaw - true_yaw)
+    # the same correction as revisions of the earlier keyframes (for the smoother): each
+    # names an emitted interval and turns its delta by what the slip keyframe takes back
+    by_t1 = {e.stamp_ns: e for e in span}
+    revised = {e.stamp_ns: e for e in span if e.wheel_revisions}
+    assert revised and all(e.wheel_slip for e in revised.values())
+    for e in revised.values():
+        for r in e.wheel_revisions:
+            prev = by_t1[r.delta.t1_ns]
+            assert (r.delta.t0_ns, r.delta.t1_ns) == (prev.wheel.t0_ns, prev.wheel.t1_ns)
+            assert not prev.wheel_slip and r.yaw_correction_rad != 0.0
+            np.testing.assert_allclose(
+                r.delta.R_O0_O1, np.asarray(prev.wheel.R_O0_O1) @ so3_exp(
+                    np.array([0.0, 0.0, r.yaw_correction_rad])), atol=1e-12)
+            assert r.delta.covariance[2, 2] == pytest.approx(0.0075**2)
+        # the slip keyframe's own yaw variance plus one per revision it takes back
+        assert e.wheel.covariance[2, 2] == pytest.approx(
+            (1 + len(e.wheel_revisions)) * 0.0075**2)
+
+
+def _yaw_error_deg(folder: Path, settings: dict, at_s: tuple[float, ...]) -> list[float]:
+    """The estimate's heading minus the truth's (deg) at the first estimates after ``at_s``."""
+    o = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())["origin"]
+    g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",")
+    rows: list[tuple[int, float]] = []
+
+    def on(e) -> None:
+        i = min(int(np.searchsorted(g[:, 0], e.stamp_ns)), len(g) - 1)
+        R = Rotation.from_quat(g[i, [5, 6, 7, 4]]).as_matrix()
+        d = so3_log(R.T @ e.T_E_O[:3, :3])
+        rows.append((e.stamp_ns, math.degrees(float(d[2]))))
+
+    Estimator({**settings, "tracker": "sim", "dataset": {"origin_lat_lon_alt": [
+        o["lat_deg"], o["lon_deg"], o["alt_m"]]}}, on_estimate=on).run(folder)
+    t0 = inject.t0_ns(folder)
+    t = np.array([(r[0] - t0) * 1e-9 for r in rows])
+    return [rows[int(np.searchsorted(t, s))][1] for s in at_s]
+
+
+def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive):
+    """The 5 % slip is found late, so the smoother replaces the wheel factors of the
+    keyframes it let pass (still in its window) instead of taking their yaw back in the slip
+    keyframe's factor. With the camera's factors also turning those keyframes, taking it back
+    counts part of the correction twice: the heading then comes out of the burst further off
+    than it went in."""
+    turn = {}
+    for revise in (True, False):
+        s = {"backend": "smoother", "smoother": {"variant": "vwo",
+                                                 "revise_slip_deltas": revise}}
+        before, after = _yaw_error_deg(slip5_drive, s, (39.5, 45.0))
+        turn[revise] = after - before
+    print(f"heading turn through the burst: revised {turn[True]:+.2f} deg, "
+          f"taken back {turn[False]:+.2f} deg")
+    assert abs(turn[True]) < 0.6
+    assert abs(turn[True]) < abs(turn[False]) - 0.2

@@ -508,3 +508,75 @@ def test_gps_events_before_a_keyframe_and_unplaceable_are_counted(city):
     assert be.diagnostics()["warnings"]["keyframe_out_of_order"] == 1
     with pytest.raises(TypeError):
         be.process("not an event")  # type: ignore[arg-type]
+
+
+def _revision_events(dz: float) -> list[KeyframeEvent]:
+    """Four keyframes 1 m apart, straight ahead; a late slip at the fourth revises the third's
+    interval by a yaw of ``dz`` (its pass-on ``wheel`` carries ``dz`` and its own 0.01)."""
+    from frontend.events import FeatureObservations, WheelRevision
+    from frontend.frontend import slip_corrected
+
+    sig, frac = 0.0075, 0.2
+    C = np.diag([1e-6, 1e-6, 1e-4, 1e-3, 1e-3, 1e-3])
+
+    def d(i: int) -> WheelDelta:
+        return WheelDelta(i * 10**8, (i + 1) * 10**8, np.eye(3), np.array([1.0, 0, 0]), C, 1.0)
+
+    def kf(i: int, w: WheelDelta, **kw) -> KeyframeEvent:
+        return KeyframeEvent(i * 10**8, w, FeatureObservations.empty(i * 10**8), **kw)
+
+    rev = WheelRevision(slip_corrected(d(1), dz, 1, sig, frac), dz)
+    late = slip_corrected(d(2), 0.01, 2, sig, frac, extra_yaw_rad=dz)
+    return [kf(0, WheelDelta.identity(0)), kf(1, d(0)), kf(2, d(1)),
+            kf(3, late, wheel_slip=True, wheel_revisions=(rev,))]
+
+
+@pytest.mark.parametrize("revise", [True, False])
+def test_a_late_slip_replaces_the_wheel_factors_still_in_the_window(revise):
+    """With ``revise_slip_deltas`` the third interval's factor is replaced by its corrected
+    delta and the slip keyframe's factor keeps only its own 0.01 rad; off, the slip keyframe's
+    factor takes the revision's yaw back. The last pose turns by the same total either way."""
+    dz = 0.03
+    cal = make_drive(SynthConfig(duration_s=1.0)).calibration
+    be = SmootherBackend(cal, SmootherConfig(variant=Variant.VWO, revise_slip_deltas=revise,
+                                             lag_s=5.0))
+    for ev in _revision_events(dz):
+        be.process(ev)
+    yaws: dict[tuple[int, int], list[float]] = {}
+    g = be.smoother.getFactors()
+    for i in range(g.size()):
+        f = g.at(i)
+        if isinstance(f, gtsam.BetweenFactorPose3):
+            k = tuple(int(x) for x in f.keys())
+            yaws.setdefault(k, []).append(float(f.measured().rotation().yaw()))
+    p = [pose_key(i) for i in range(4)]
+    assert yaws[(p[0], p[1])] == [0.0]
+    if revise:
+        assert yaws[(p[1], p[2])] == [pytest.approx(dz)]
+        assert yaws[(p[2], p[3])] == [pytest.approx(0.01)]
+        assert be.diagnostics()["wheel_factors_revised"] == 1
+    else:
+        assert yaws[(p[1], p[2])] == [0.0]
+        assert yaws[(p[2], p[3])] == [pytest.approx(0.01 + dz)]
+        assert be.diagnostics()["wheel_factors_revised"] == 0
+    assert be.diagnostics()["wheel_revisions_missed"] == 0
+    est = be.smoother.calculateEstimate()
+    assert est.atPose3(p[3]).rotation().yaw() == pytest.approx(0.01 + dz, abs=1e-6)
+    assert est.atPose3(p[2]).rotation().yaw() == pytest.approx(dz if revise else 0.0, abs=1e-6)
+
+
+def test_a_revision_of_a_marginalized_interval_stays_in_the_slip_keyframe():
+    """A lag shorter than the revised interval's age: its factor is gone, the revision is
+    counted as missed and the slip keyframe's delta keeps the whole correction."""
+    dz = 0.03
+    cal = make_drive(SynthConfig(duration_s=1.0)).calibration
+    be = SmootherBackend(cal, SmootherConfig(variant=Variant.VWO, lag_s=0.05))
+    for ev in _revision_events(dz):
+        be.process(ev)
+    d = be.diagnostics()
+    assert d["wheel_factors_revised"] == 0 and d["wheel_revisions_missed"] == 1
+    assert be.estimate() is not None
+    e = be.estimate()
+    assert e is not None and e.frame == "V"          # VWO before any fix: T_E_O holds T_V_O
+    yaw = float(ypr_from_rot(e.T_E_O[:3, :3])[0])
+    assert yaw == pytest.approx(0.01 + dz, abs=1e-6)

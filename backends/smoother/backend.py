@@ -41,10 +41,10 @@ from backends.smoother.factors import (
     yaw_sigma_of_rotation_cov,
     yaw_translation_cov,
 )
-from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
+from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.errors import AlignmentError, ConfigError
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
-from gpsvwo.geometry import rot_from_ypr, ypr_from_rot
+from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
 from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
 
 F64 = NDArray[np.float64]
@@ -314,6 +314,11 @@ class SmootherBackend:
         self._realigns: list[dict[str, Any]] = []
         self._recovered_at: int | None = None
         self._wheel_degraded = False
+        # the wheel factor of each keyframe interval in the smoother (revisable on a late
+        # slip): t1 stamp -> (t0 stamp, factor slot, key0, key1, measured); the slots of the
+        # newest direct update (None after a reset)
+        self._wheel_factors: dict[int, tuple[int, int, int, int, Any]] = {}
+        self._new_slots: list[int] | None = None
 
     # ------------------------------------------------------------------ protocol
     def process(self, event: FrontendEvent) -> Estimate | None:
@@ -362,6 +367,8 @@ class SmootherBackend:
             "divergence_recoveries": dict(self._div),
             "divergence_realignments": list(self._realigns),
             "wheel_slip_keyframes": c["wheel_slip_keyframes"],
+            "wheel_factors_revised": c["wheel_factors_revised"],
+            "wheel_revisions_missed": c["wheel_revisions_missed"],
             "wheel_degraded_keyframes": c["wheel_degraded_keyframes"],
             "gps_bias": self._bias_diagnostics(),
             "dead_reckoning_keyframes": c["dead_reckoning"],
@@ -541,16 +548,25 @@ class SmootherBackend:
                 graph.add(gtsam.PriorFactorPose3(
                     k, values.atPose3(k), gtsam.noiseModel.Isotropic.Sigma(6, 1e3)))
 
-    def _update(self, graph: Any, values: Any, stamps: dict[int, float]) -> bool:
+    def _update(self, graph: Any, values: Any, stamps: dict[int, float],
+                remove: list[int] | None = None) -> bool:
         """One smoother update; on a GTSAM failure, reset from the last estimate and retry.
+
+        Args:
+            remove: slots of the smoother's factors to remove in the same update (revised
+                wheel factors).
 
         Returns:
             True when the graph is updated (possibly after a reset), False when the
             keyframe could only be dead-reckoned.
         """
         self._guard_orphans(graph, values)
+        self._new_slots = None
         try:
-            self._smoother.update(graph, values, stamps)
+            self._smoother.update(graph, values, stamps, remove or [])
+            if self.config.smoother == "incremental":
+                self._new_slots = [int(i) for i in
+                                   self._smoother.getISAM2Result().getNewFactorsIndices()]
             return True
         except Exception as exc:  # noqa: BLE001 - gtsam raises RuntimeError/IndexError/...
             self._failure("update", exc)
@@ -597,6 +613,8 @@ class SmootherBackend:
                 self._bias_cov_pred = self._bias_sm_cov()
             self._bias_phi_acc, self._bias_Q_acc = 1.0, np.zeros(3)
         new_keys = {int(k) for k in values.keys()}
+        self._wheel_factors.clear()               # a new smoother: no slot is valid
+        self._new_slots = None
         for attempt in (0, 1):
             self._smoother = self._new_smoother()
             g = gtsam.NonlinearFactorGraph()
@@ -733,6 +751,8 @@ class SmootherBackend:
         """Dead-reckon this keyframe; the next one starts a fresh graph at its prediction."""
         self._c["dead_reckoning"] += 1
         self._smoother = self._new_smoother()
+        self._wheel_factors.clear()
+        self._new_slots = None
         self._yaw_in_graph = False
         # the bias chain is gone: the next fused fix starts a new one from the last value
         self._bias_key = self._bias_sm_key = self._bias_stamp = None
@@ -821,6 +841,9 @@ class SmootherBackend:
             return None
         key = pose_key(self._next_index)
         self._next_index += 1
+        remove: list[int] = []        # slots of revised wheel factors
+        # wheel factors of this update: (t0, t1, key0, key1, position in graph, measured)
+        added: list[tuple[int, int, int, int, int, Any]] = []
         if self._latest is None or self._pose is None:
             self._t0_ns = stamp
             pose = gtsam.Pose3()
@@ -831,17 +854,21 @@ class SmootherBackend:
             if w.t0_ns != self._latest[0] or w.t1_ns != stamp:
                 self._c["wheel_gap"] += 1
             self._last_dt_ns = stamp - self._latest[0]
+            restart = self._dead_reckoning or self._latest[1] not in self._alive.values()
+            if ev.wheel_revisions and not restart and self._reanchor is None:
+                w = self._revise_wheel(ev, graph, remove, added)
             delta = gtsam.Pose3(gtsam.Rot3(w.R_O0_O1), np.asarray(w.p_O0_O1, dtype=np.float64))
             S = floor_covariance(cfg.wheel_cov_scale * np.asarray(w.covariance),
                                  cfg.wheel_cov_floor)
             pose = self._pose.compose(delta)
-            if self._dead_reckoning or self._latest[1] not in self._alive.values():
+            if restart:
                 # the previous pose is gone (failed update): restart from the prediction
                 C = floor_covariance(self._cov[:6, :6] + S, 1e-8)
                 graph.add(gtsam.PriorFactorPose3(key, pose,
                                                  gtsam.noiseModel.Gaussian.Covariance(C)))
                 self._c["restarts_from_prediction"] += 1
             else:
+                added.append((w.t0_ns, w.t1_ns, self._latest[1], key, graph.size(), delta))
                 graph.add(gtsam.BetweenFactorPose3(self._latest[1], key, delta,
                                                    gtsam.noiseModel.Gaussian.Covariance(S)))
         values.insert(key, pose)
@@ -879,7 +906,11 @@ class SmootherBackend:
             ok = self._divergence_recovery(self._reanchor, graph, values, stamps)
             self._reanchor = None
         else:
-            ok = self._update(graph, values, stamps)
+            ok = self._update(graph, values, stamps, remove)
+        if ok and self._new_slots is not None:
+            for t0w, t1w, k0, k1, pos, meas in added:
+                self._wheel_factors[t1w] = (t0w, self._new_slots[pos], k0, k1, meas)
+            self._c["wheel_factors_revised"] += len(remove)
         if ok and cfg.extra_iterations and self._converging():
             self._iterate(yaw0)
         if ok and self._blown_up(key, pose):
@@ -902,6 +933,8 @@ class SmootherBackend:
             self._alive = {s: k for s, k in self._alive.items()
                            if self._key_t.get(k, -math.inf) >= horizon}
             self._key_t = {k: t for k, t in self._key_t.items() if t >= horizon}
+            self._wheel_factors = {t1: e for t1, e in self._wheel_factors.items()
+                                   if e[2] in self._key_t and e[3] in self._key_t}
             self._read_estimate(key, pose)
             if self._ext is not None and self._ext.estimated:
                 self._yaw_step = abs(self._ext.yaw - yaw0)
@@ -921,6 +954,53 @@ class SmootherBackend:
         self._estimate = self._make_estimate(stamp)
         self._t_kf.append(1e3 * (time.perf_counter() - t0))
         return self._estimate
+
+    def _revise_wheel(self, ev: KeyframeEvent, graph: Any, remove: list[int],
+                      added: list[tuple[int, int, int, int, int, Any]]) -> WheelDelta:
+        """Replace the wheel factors a late slip revises; return this keyframe's delta.
+
+        Each of ``ev.wheel_revisions`` whose interval's factor is still in the smoother gets
+        its factor's slot in ``remove`` and a new factor with the corrected delta in
+        ``graph`` (noted in ``added``); its yaw correction is then taken out of the slip
+        keyframe's delta, which carries it for the back-ends that cannot revise. The others
+        (marginalized, or a prior after a restart) stay in that delta.
+        """
+        cfg = self.config
+        w = ev.wheel
+        if not cfg.revise_slip_deltas or cfg.smoother != "incremental":
+            return w
+        factors = self._smoother.getFactors()
+        dz = 0.0
+        var = 0.0
+        for r in ev.wheel_revisions:
+            d = r.delta
+            e = self._wheel_factors.get(int(d.t1_ns))
+            if e is None or e[0] != d.t0_ns:
+                self._c["wheel_revisions_missed"] += 1
+                continue
+            _, slot, k0, k1, meas = e
+            f = factors.at(slot) if slot < factors.size() else None
+            if (not isinstance(f, gtsam.BetweenFactorPose3) or _factor_keys(f) != [k0, k1]
+                    or not f.measured().equals(meas, 1e-12)):
+                self._c["wheel_revisions_missed"] += 1     # gone (marginalized)
+                continue
+            m = gtsam.Pose3(gtsam.Rot3(d.R_O0_O1), np.asarray(d.p_O0_O1, dtype=np.float64))
+            S = floor_covariance(cfg.wheel_cov_scale * np.asarray(d.covariance),
+                                 cfg.wheel_cov_floor)
+            remove.append(slot)
+            added.append((d.t0_ns, d.t1_ns, k0, k1, graph.size(), m))
+            graph.add(gtsam.BetweenFactorPose3(k0, k1, m,
+                                               gtsam.noiseModel.Gaussian.Covariance(S)))
+            dz += r.yaw_correction_rad
+            var += float(d.covariance[2, 2])
+        if not remove:
+            return w
+        R = np.asarray(w.R_O0_O1, dtype=np.float64) @ so3_exp(np.array([0.0, 0.0, -dz]))
+        C = np.array(w.covariance, dtype=np.float64)
+        n = 1 + len(ev.wheel_revisions)
+        C[2, 2] = max(C[2, 2] - var, C[2, 2] / n)
+        return WheelDelta(w.t0_ns, w.t1_ns, R, np.asarray(w.p_O0_O1, dtype=np.float64), C,
+                          w.distance_m)
 
     def _blown_up(self, key: int, prediction: Any) -> bool:
         """Whether the update diverged: a non-finite estimate, or (once the yaw has

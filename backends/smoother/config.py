@@ -85,6 +85,14 @@ class SmootherConfig:
         wheel_cov_floor: eigenvalue floor of a wheel delta's 6×6 covariance (rad², m²): keeps a
             zero or singular covariance (identical stamps, a still vehicle) invertible.
         wheel_cov_scale: multiplies every wheel delta's covariance.
+        revise_slip_deltas: with the ``incremental`` smoother, a wheel slip the front-end
+            finds late (its summed test fires a keyframe or more into the burst) replaces the
+            wheel factors of the run's earlier keyframes still in the window by their
+            camera-corrected deltas (``KeyframeEvent.wheel_revisions``), and the slip
+            keyframe's own factor keeps only its own correction. Off (or with ``batch``, or
+            for an interval already marginalized) the slip keyframe's delta takes their yaw
+            back, as the MSCKF's does; the visual factors may already have turned those
+            keyframes, and then the correction is counted twice.
         planar_sigma_rad: soft planar-motion prior (``None``: off): every keyframe's roll and
             pitch in V are pulled to 0 with this 1-sigma, rad (flat-ground assumption, V is
             z-up at start).
@@ -200,6 +208,7 @@ class SmootherConfig:
     init_pose_sigma_m: float = 1e-6
     wheel_cov_floor: float = 1e-12
     wheel_cov_scale: float = 1.0
+    revise_slip_deltas: bool = True
     planar_sigma_rad: float | None = None
     planar_sigma_m: float = 0.05
     gps_covariance: Literal["fix", "config"] = "fix"
@@ -281,6 +290,8 @@ class SmootherConfig:
             v = getattr(self, k)
             _check(isinstance(v, int | float) and math.isfinite(v) and v >= 0, k,
                    f"must be finite and >= 0, got {v!r}")
+        _check(isinstance(self.revise_slip_deltas, bool), "revise_slip_deltas",
+               f"must be true or false, got {self.revise_slip_deltas!r}")
         _check(isinstance(self.gps_bias, bool), "gps_bias",
                f"must be true or false, got {self.gps_bias!r}")
         _check(isinstance(self.gps_bias_cap_by_fix, bool), "gps_bias_cap_by_fix",
