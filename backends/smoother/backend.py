@@ -860,7 +860,10 @@ class SmootherBackend:
             delta = gtsam.Pose3(gtsam.Rot3(w.R_O0_O1), np.asarray(w.p_O0_O1, dtype=np.float64))
             S = floor_covariance(cfg.wheel_cov_scale * np.asarray(w.covariance),
                                  cfg.wheel_cov_floor)
-            pose = self._pose.compose(delta)
+            # the initial value where the earlier poses' revision will put it: the
+            # front-end's delta, which carries the revisions' yaw
+            pose = self._pose.compose(delta if w is ev.wheel else gtsam.Pose3(
+                gtsam.Rot3(ev.wheel.R_O0_O1), np.asarray(ev.wheel.p_O0_O1, dtype=np.float64)))
             if restart:
                 # the previous pose is gone (failed update): restart from the prediction
                 C = floor_covariance(self._cov[:6, :6] + S, 1e-8)
