@@ -545,7 +545,8 @@ class Frontend:
         # from here on is the camera's, and their corrected deltas go out as revisions for a
         # back-end that can still replace them.
         dz = float(res.phi_O[2])
-        earlier = list(zip(list(self._slip_passed)[-run:-1], list(self._slip_deltas)[-run:-1]))
+        earlier = list(zip(list(self._slip_passed)[-run:-1], list(self._slip_deltas)[-run:-1],
+                           strict=True))
         self._revisions = tuple(
             WheelRevision(slip_corrected(d, x, 1, cfg.slip_rotation_sigma_rad,
                                          cfg.slip_translation_sigma_frac), x)
