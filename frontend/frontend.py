@@ -281,11 +281,10 @@ class Frontend:
         self._slip_kf_gate = 0.0
         # (phi_O, S_O) of the latest consecutive checked keyframes, newest last
         self._slip_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.slip_window)
-        # the yaw discrepancy (rad) each keyframe of the window passed on uncorrected: its
-        # phi_z, or 0 once corrected (slip) or taken for a camera error
-        self._slip_passed: deque[float] = deque(maxlen=cfg.slip_window)
-        # the wheel delta each of those keyframes was emitted with
-        self._slip_deltas: deque[WheelDelta] = deque(maxlen=cfg.slip_window)
+        # per keyframe of the window: the yaw discrepancy (rad) it passed on uncorrected (its
+        # phi_z, or 0 once corrected (slip) or taken for a camera error) and the wheel delta
+        # it was emitted with
+        self._slip_passed: deque[tuple[float, WheelDelta]] = deque(maxlen=cfg.slip_window)
         # the revisions of the earlier keyframes found by the latest slip check
         self._revisions: tuple[WheelRevision, ...] = ()
         # (wheel, camera) yaw rates of the previous checked keyframe and whether its own
@@ -491,7 +490,6 @@ class Frontend:
         """An unchecked keyframe: the summed test and the camera-jump rule start afresh."""
         self._slip_window.clear()
         self._slip_passed.clear()
-        self._slip_deltas.clear()
         self._slip_rates = None
 
     def _slip_check(self, wheel: WheelDelta, prev: tuple[int, np.ndarray, np.ndarray],
@@ -518,8 +516,7 @@ class Frontend:
         # chi² is frame-invariant: phi_O = R_O_C phi_C, S_O = cov_rot_O + sigma_c² I
         S_O = cov_rot_O + cfg.slip_rotation_sigma_rad**2 * np.eye(3)
         self._slip_window.append((np.asarray(res.phi_O, dtype=np.float64), S_O))
-        self._slip_passed.append(float(res.phi_O[2]))
-        self._slip_deltas.append(wheel)
+        self._slip_passed.append((float(res.phi_O[2]), wheel))
         dt = max((wheel.t1_ns - wheel.t0_ns) * 1e-9, 1e-9)
         w_rate = float(so3_log(np.asarray(wheel.R_O0_O1, dtype=np.float64))[2]) / dt
         rates = (w_rate, w_rate + float(res.phi_O[2]) / dt)
@@ -536,7 +533,7 @@ class Frontend:
             # camera's rate that jumped: a one-frame camera error, not slip -- the wheel
             # delta stands
             self._counts["slip_camera_outliers"] += 1
-            self._slip_passed[-1] = 0.0
+            self._slip_passed[-1] = (0.0, wheel)
             return wheel, False
         # slip: the yaw (about O's z) becomes the camera's -- roll and pitch, which the
         # wheel model gets from its zero-rate prior, are not what a slip corrupts. The
@@ -545,15 +542,14 @@ class Frontend:
         # from here on is the camera's, and their corrected deltas go out as revisions for a
         # back-end that can still replace them.
         dz = float(res.phi_O[2])
-        earlier = list(zip(list(self._slip_passed)[-run:-1], list(self._slip_deltas)[-run:-1],
-                           strict=True))
+        earlier = list(self._slip_passed)[-run:-1]   # run >= 1: the window fired
         self._revisions = tuple(
             WheelRevision(slip_corrected(d, x, 1, cfg.slip_rotation_sigma_rad,
                                          cfg.slip_translation_sigma_frac), x)
             for x, d in earlier if x != 0.0)
         dz_passed = float(sum(r.yaw_correction_rad for r in self._revisions))
         for i in range(1, run + 1):   # the window and _slip_passed have the same length
-            self._slip_passed[-i] = 0.0
+            self._slip_passed[-i] = (0.0, self._slip_passed[-i][1])
         out = slip_corrected(wheel, dz, 1 + len(self._revisions), cfg.slip_rotation_sigma_rad,
                              cfg.slip_translation_sigma_frac, extra_yaw_rad=dz_passed)
         self._counts["slip_keyframes"] += 1

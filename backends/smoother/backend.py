@@ -172,6 +172,11 @@ def _factor_keys(f: Any) -> list[int]:
     return [int(k) for k in f.keys()]
 
 
+def _delta_pose(d: WheelDelta) -> Any:
+    """``d``'s motion ``T_O0_O1`` as a ``gtsam.Pose3``."""
+    return gtsam.Pose3(gtsam.Rot3(d.R_O0_O1), np.asarray(d.p_O0_O1, dtype=np.float64))
+
+
 class SmootherBackend:
     """GTSAM fixed-lag smoother GPS-VWO: implements :class:`backends.base.Backend`.
 
@@ -857,23 +862,17 @@ class SmootherBackend:
             restart = self._dead_reckoning or self._latest[1] not in self._alive.values()
             if ev.wheel_revisions and not restart and self._reanchor is None:
                 w = self._revise_wheel(ev, graph, remove, added)
-            delta = gtsam.Pose3(gtsam.Rot3(w.R_O0_O1), np.asarray(w.p_O0_O1, dtype=np.float64))
-            S = floor_covariance(cfg.wheel_cov_scale * np.asarray(w.covariance),
-                                 cfg.wheel_cov_floor)
             # the initial value where the earlier poses' revision will put it: the
             # front-end's delta, which carries the revisions' yaw
-            pose = self._pose.compose(delta if w is ev.wheel else gtsam.Pose3(
-                gtsam.Rot3(ev.wheel.R_O0_O1), np.asarray(ev.wheel.p_O0_O1, dtype=np.float64)))
+            pose = self._pose.compose(_delta_pose(ev.wheel))
             if restart:
                 # the previous pose is gone (failed update): restart from the prediction
-                C = floor_covariance(self._cov[:6, :6] + S, 1e-8)
+                C = floor_covariance(self._cov[:6, :6] + self._wheel_cov(w), 1e-8)
                 graph.add(gtsam.PriorFactorPose3(key, pose,
                                                  gtsam.noiseModel.Gaussian.Covariance(C)))
                 self._c["restarts_from_prediction"] += 1
             else:
-                added.append((w.t0_ns, w.t1_ns, self._latest[1], key, graph.size(), delta))
-                graph.add(gtsam.BetweenFactorPose3(self._latest[1], key, delta,
-                                                   gtsam.noiseModel.Gaussian.Covariance(S)))
+                self._add_wheel_factor(graph, self._latest[1], key, w, added)
         values.insert(key, pose)
         t_s = self._t(stamp)
         stamps[key] = t_s
@@ -958,6 +957,21 @@ class SmootherBackend:
         self._t_kf.append(1e3 * (time.perf_counter() - t0))
         return self._estimate
 
+    def _wheel_cov(self, d: WheelDelta) -> F64:
+        """The wheel factor's covariance of ``d`` (scaled, eigenvalues floored)."""
+        cfg = self.config
+        return floor_covariance(cfg.wheel_cov_scale * np.asarray(d.covariance),
+                                cfg.wheel_cov_floor)
+
+    def _add_wheel_factor(self, graph: Any, k0: int, k1: int, d: WheelDelta,
+                          added: list[tuple[int, int, int, int, int, Any]]) -> None:
+        """Add the wheel factor of ``d`` between ``k0`` and ``k1`` to ``graph``, noted in
+        ``added`` (its stamps, keys, position in ``graph`` and measurement)."""
+        m = _delta_pose(d)
+        added.append((d.t0_ns, d.t1_ns, k0, k1, graph.size(), m))
+        graph.add(gtsam.BetweenFactorPose3(
+            k0, k1, m, gtsam.noiseModel.Gaussian.Covariance(self._wheel_cov(d))))
+
     def _revise_wheel(self, ev: KeyframeEvent, graph: Any, remove: list[int],
                       added: list[tuple[int, int, int, int, int, Any]]) -> WheelDelta:
         """Replace the wheel factors a late slip revises; return this keyframe's delta.
@@ -987,13 +1001,8 @@ class SmootherBackend:
                     or not f.measured().equals(meas, 1e-12)):
                 self._c["wheel_revisions_missed"] += 1     # gone (marginalized)
                 continue
-            m = gtsam.Pose3(gtsam.Rot3(d.R_O0_O1), np.asarray(d.p_O0_O1, dtype=np.float64))
-            S = floor_covariance(cfg.wheel_cov_scale * np.asarray(d.covariance),
-                                 cfg.wheel_cov_floor)
             remove.append(slot)
-            added.append((d.t0_ns, d.t1_ns, k0, k1, graph.size(), m))
-            graph.add(gtsam.BetweenFactorPose3(k0, k1, m,
-                                               gtsam.noiseModel.Gaussian.Covariance(S)))
+            self._add_wheel_factor(graph, k0, k1, d, added)
             dz += r.yaw_correction_rad
             var += float(d.covariance[2, 2])
         if not remove:
