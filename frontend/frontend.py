@@ -139,6 +139,11 @@ class FrontendConfig:
             bend at well under 1 rad/s²).
         slip_degraded_hold_s: keyframes within this long after the last slip carry
             ``wheel_degraded`` (status DEGRADED), s.
+        slip_bracket: a slip's first and last keyframes are rarely whole: a burst starts and
+            ends inside a keyframe interval, whose discrepancy then stays under the
+            keyframe's own gate. With this on, the checked keyframe just before a slip run
+            (when the summed test fires) and the one just after the last slip keyframe also
+            take the camera's yaw (docs/frontend.md "Wheel slip").
     """
 
     use_camera: bool = True
@@ -162,6 +167,7 @@ class FrontendConfig:
     slip_camera_jump_check: bool = True
     slip_max_yaw_accel_radps2: float = 2.0
     slip_degraded_hold_s: float = 1.0
+    slip_bracket: bool = True
 
     def __post_init__(self) -> None:
         def pos(name: str) -> None:
@@ -188,7 +194,7 @@ class FrontendConfig:
                               f"{self.max_buffer_segments!r}")
         if not isinstance(self.wheel_noise, WheelNoise):
             raise ConfigError("frontend.wheel_noise: expected a WheelNoise")
-        for name in ("slip_check", "slip_camera_jump_check"):
+        for name in ("slip_check", "slip_camera_jump_check", "slip_bracket"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"frontend.{name}: must be true or false, got "
                                   f"{getattr(self, name)!r}")
@@ -290,6 +296,8 @@ class Frontend:
         # (wheel, camera) yaw rates of the previous checked keyframe and whether its own
         # discrepancy was outside the keyframe gate (a disagreement already under way)
         self._slip_rates: tuple[float, float, bool] | None = None
+        # the previous checked keyframe was slip: this one holds the burst's end
+        self._after_slip = False
         if self._slip_on:
             from scipy.stats import chi2
 
@@ -310,8 +318,9 @@ class Frontend:
         ``wheel_other_kind_ignored``, ``wheel_overflow_dropped``, ...) and, with the slip
         check on, ``slip_checks`` (keyframes checked), ``slip_unchecked`` (too few shared
         tracks or a degenerate geometry), ``slip_keyframes`` (deltas corrected),
-        ``slip_episodes`` (runs of slip keyframes) and ``slip_camera_outliers`` (one-frame
-        camera errors, not taken as slip)."""
+        ``slip_episodes`` (runs of slip keyframes), ``slip_camera_outliers`` (one-frame
+        camera errors, not taken as slip) and ``slip_bracket_keyframes`` (the keyframes just
+        before and after a slip run that also took the camera's yaw)."""
         out: dict[str, int] = {"keyframes": 0, "keyframes_image": 0,
                                "keyframes_wheel_only": 0, "gps_events": 0}
         out.update(self._counts)
@@ -324,7 +333,7 @@ class Frontend:
             out.setdefault(f"wheel_{k}", 0)
         if self._slip_on:
             for k in ("slip_checks", "slip_unchecked", "slip_keyframes", "slip_episodes",
-                      "slip_camera_outliers"):
+                      "slip_camera_outliers", "slip_bracket_keyframes"):
                 out.setdefault(k, 0)
         return out
 
@@ -491,6 +500,7 @@ class Frontend:
         self._slip_window.clear()
         self._slip_passed.clear()
         self._slip_rates = None
+        self._after_slip = False
 
     def _slip_check(self, wheel: WheelDelta, prev: tuple[int, np.ndarray, np.ndarray],
                     ids: np.ndarray, xn: np.ndarray) -> tuple[WheelDelta, bool]:
@@ -521,11 +531,12 @@ class Frontend:
         w_rate = float(so3_log(np.asarray(wheel.R_O0_O1, dtype=np.float64))[2]) / dt
         rates = (w_rate, w_rate + float(res.phi_O[2]) / dt)
         prev_rates, self._slip_rates = self._slip_rates, (rates[0], rates[1], bool(res.slip))
+        tail, self._after_slip = self._after_slip and cfg.slip_bracket, False
         if not res.slip:   # inside the keyframe's own (lower) gate
-            return wheel, False
+            return self._slip_tail(wheel, float(res.phi_O[2])) if tail else (wheel, False)
         chi2_max, run = window_chi2_run(self._slip_window)
         if chi2_max <= self._slip_gate:
-            return wheel, False
+            return self._slip_tail(wheel, float(res.phi_O[2])) if tail else (wheel, False)
         if (cfg.slip_camera_jump_check and prev_rates is not None and not prev_rates[2]
                 and camera_jumped(prev_rates[:2], rates,
                                   cfg.slip_max_yaw_accel_radps2 * dt)):
@@ -540,16 +551,22 @@ class Frontend:
         # earlier keyframes of the run that made the summed test fire were emitted before it
         # fired, with their yaw error: this delta also takes that back, so that the heading
         # from here on is the camera's, and their corrected deltas go out as revisions for a
-        # back-end that can still replace them.
+        # back-end that can still replace them. With ``slip_bracket`` the run is taken one
+        # keyframe further back: the burst most likely began inside that interval.
         dz = float(res.phi_O[2])
-        earlier = list(self._slip_passed)[-run:-1]   # run >= 1: the window fired
+        head = 1 if cfg.slip_bracket else 0
+        n = min(run + head, len(self._slip_passed))   # run >= 1: the window fired
+        earlier = list(self._slip_passed)[-n:-1]
         self._revisions = tuple(
             WheelRevision(slip_corrected(d, x, 1, cfg.slip_rotation_sigma_rad,
                                          cfg.slip_translation_sigma_frac), x)
             for x, d in earlier if x != 0.0)
+        if n > run and earlier and earlier[0][0] != 0.0:
+            self._counts["slip_bracket_keyframes"] += 1
         dz_passed = float(sum(r.yaw_correction_rad for r in self._revisions))
-        for i in range(1, run + 1):   # the window and _slip_passed have the same length
+        for i in range(1, n + 1):   # the window and _slip_passed have the same length
             self._slip_passed[-i] = (0.0, self._slip_passed[-i][1])
+        self._after_slip = True
         out = slip_corrected(wheel, dz, 1 + len(self._revisions), cfg.slip_rotation_sigma_rad,
                              cfg.slip_translation_sigma_frac, extra_yaw_rad=dz_passed)
         self._counts["slip_keyframes"] += 1
@@ -565,6 +582,17 @@ class Frontend:
         self._slip_episode["n"] += 1
         self._slip_episode["max_deg"] = max(self._slip_episode["max_deg"], deg)
         return out, True
+
+    def _slip_tail(self, wheel: WheelDelta, dz: float) -> tuple[WheelDelta, bool]:
+        """The checked keyframe after a slip's last one (``slip_bracket``): the burst ended
+        inside its interval, so it takes the camera's yaw too, though its own discrepancy
+        passed. It is not a slip keyframe (its flag stays False and the hold is not
+        extended)."""
+        cfg = self.config
+        self._slip_passed[-1] = (0.0, self._slip_passed[-1][1])
+        self._counts["slip_bracket_keyframes"] += 1
+        return slip_corrected(wheel, dz, 1, cfg.slip_rotation_sigma_rad,
+                              cfg.slip_translation_sigma_frac), False
 
     def _delta(self, t0: int, t1: int) -> WheelDelta:
         begin = self.preintegrator.t_begin_ns

@@ -306,12 +306,79 @@ def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive):
     counts part of the correction twice: the heading then comes out of the burst further off
     than it went in."""
     turn = {}
-    for revise in (True, False):
+    for revise, bracket in ((True, False), (False, False), (True, True)):
         s = {"backend": "smoother", "smoother": {"variant": "vwo",
-                                                 "revise_slip_deltas": revise}}
+                                                 "revise_slip_deltas": revise},
+             "frontend": {"slip_bracket": bracket}}
         before, after = _yaw_error_deg(slip5_drive, s, (39.5, 45.0))
-        turn[revise] = after - before
-    print(f"heading turn through the burst: revised {turn[True]:+.2f} deg, "
-          f"taken back {turn[False]:+.2f} deg")
-    assert abs(turn[True]) < 0.6
-    assert abs(turn[True]) < abs(turn[False]) - 0.2
+        turn[revise, bracket] = after - before
+    print(f"heading turn through the burst, without the bracket: revised "
+          f"{turn[True, False]:+.2f} deg, taken back {turn[False, False]:+.2f} deg; with it "
+          f"(the default) {turn[True, True]:+.2f} deg")
+    # the revisions alone (the front-end's bracket off: the run as the summed test found it)
+    assert abs(turn[True, False]) < 0.6
+    assert abs(turn[True, False]) < abs(turn[False, False]) - 0.2
+    # the defaults: the bracket also takes back the keyframe where the burst began
+    assert abs(turn[True, True]) < 0.2
+
+
+@pytest.fixture(scope="module")
+def slip_edges_drive(slip_drive) -> Path:
+    """The same drive with a 5 % slip (the left wheel fast) that starts and ends inside
+    keyframe intervals: 40.07-41.27 s."""
+    folder = inject.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "edges")
+    inject.wheel_slip(folder, start_s=40.07, duration_s=1.2, fraction=-0.05)
+    return folder
+
+
+def _keyframes(folder: Path, frontend: dict, until_s: float, monkeypatch) -> list:
+    kfs: list = []
+    orig = Frontend.process
+
+    def process(self, m):
+        out = orig(self, m)
+        kfs.extend(e for e in out if isinstance(e, KeyframeEvent))
+        return out
+
+    with monkeypatch.context() as mp:
+        mp.setattr(Frontend, "process", process)
+        Estimator({"backend": "msckf", "tracker": "sim", "msckf": {"variant": "vwo"},
+                   "frontend": frontend, "run": {"max_seconds": until_s}}).run(folder)
+    return kfs
+
+
+def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends(
+        slip_edges_drive, monkeypatch):
+    """A burst that starts and ends inside keyframe intervals leaves part of its yaw in the
+    first and last keyframe, under their own gate. The bracket also gives those two the
+    camera's yaw: the emitted deltas then turn as the car did, where without it 1.4° of the
+    slip gets through."""
+    folder = slip_edges_drive
+    g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",")
+    t0 = inject.t0_ns(folder)
+    err = {}
+    for bracket in (True, False):
+        kfs = _keyframes(folder, {"slip_bracket": bracket}, 45.0, monkeypatch)
+        span = [e for e in kfs if t0 + int(39.5e9) < e.stamp_ns <= t0 + int(42.8e9)]
+        yaw = sum(float(so3_log(np.asarray(e.wheel.R_O0_O1))[2]) for e in span)
+        i0 = int(np.searchsorted(g[:, 0], span[0].wheel.t0_ns))
+        i1 = int(np.searchsorted(g[:, 0], span[-1].wheel.t1_ns))
+        R0, R1 = Rotation.from_quat(g[[i0, i1]][:, [5, 6, 7, 4]]).as_matrix()
+        err[bracket] = math.degrees(yaw - float(so3_log(R0.T @ R1)[2]))
+        slips = [i for i, e in enumerate(span) if e.wheel_slip]
+        assert slips, "the burst was not detected"
+        after = span[slips[-1] + 1]   # the keyframe after the last slip keyframe
+        tail_var = float(after.wheel.covariance[2, 2])
+        if bracket:
+            # the tail took the camera's yaw (its variance) without being a slip keyframe,
+            # and the slip keyframe's revisions reach one keyframe before the summed run
+            assert not after.wheel_slip and tail_var == pytest.approx(0.0075**2)
+            first = span[slips[0]]
+            assert first.wheel_revisions
+            assert first.wheel_revisions[0].delta.t1_ns == span[slips[0] - len(
+                first.wheel_revisions)].stamp_ns
+        else:
+            assert tail_var < 0.5 * 0.0075**2
+    print(f"yaw error over the burst: bracket {err[True]:+.2f} deg, without {err[False]:+.2f}")
+    assert abs(err[True]) < 0.4
+    assert abs(err[False]) > abs(err[True]) + 0.8
