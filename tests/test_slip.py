@@ -152,6 +152,8 @@ def test_frontend_slip_config_is_checked():
         FrontendConfig(slip_check="yes")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="slip_camera_jump_check"):
         FrontendConfig(slip_camera_jump_check=1)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="slip_bracket"):
+        FrontendConfig(slip_bracket="on")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="slip_window"):
         FrontendConfig(slip_window=0)
     with pytest.raises(ConfigError, match="slip_keyframe_chi2_prob"):
