@@ -232,12 +232,9 @@ def slip5_drive(slip_drive) -> Path:
     return folder
 
 
-def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip5_drive, monkeypatch):
-    """A 5 % slip of one wheel: ~1.9° of false yaw per keyframe, outside the keyframe's own
-    gate but under the one-keyframe gate, so the summed test fires only on the second
-    keyframe. The corrected delta also takes back the first one's error: over the burst the
-    emitted deltas turn as the car did, within a degree."""
-    folder = slip5_drive
+def _keyframes(folder: Path, monkeypatch, **settings) -> tuple[list, object]:
+    """Run the MSCKF's VWO on ``folder`` (``settings`` added to its config); return the
+    front-end's keyframe events and the run's result."""
     kfs: list = []
     orig = Frontend.process
 
@@ -246,11 +243,22 @@ def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip5_drive,
         kfs.extend(e for e in out if isinstance(e, KeyframeEvent))
         return out
 
-    monkeypatch.setattr(Frontend, "process", process)
+    with monkeypatch.context() as mp:
+        mp.setattr(Frontend, "process", process)
+        res = Estimator({"backend": "msckf", "tracker": "sim", "msckf": {"variant": "vwo"},
+                         **settings}).run(folder)
+    return kfs, res
+
+
+def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip5_drive, monkeypatch):
+    """A 5 % slip of one wheel: ~1.9° of false yaw per keyframe, outside the keyframe's own
+    gate but under the one-keyframe gate, so the summed test fires only on the second
+    keyframe. The corrected delta also takes back the first one's error: over the burst the
+    emitted deltas turn as the car did, within a degree."""
+    folder = slip5_drive
     o = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())["origin"]
-    res = Estimator({"backend": "msckf", "tracker": "sim", "msckf": {"variant": "vwo"},
-                     "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
-                                                        o["alt_m"]]}}).run(folder)
+    kfs, res = _keyframes(folder, monkeypatch, dataset={
+        "origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"], o["alt_m"]]})
     assert res.diagnostics["frontend"]["slip_episodes"] >= 1
     t0 = inject.t0_ns(folder)
     a, b = t0 + int(39.5e9), t0 + int(42.0e9)
@@ -333,22 +341,6 @@ def slip_edges_drive(slip_drive) -> Path:
     return folder
 
 
-def _keyframes(folder: Path, frontend: dict, until_s: float, monkeypatch) -> list:
-    kfs: list = []
-    orig = Frontend.process
-
-    def process(self, m):
-        out = orig(self, m)
-        kfs.extend(e for e in out if isinstance(e, KeyframeEvent))
-        return out
-
-    with monkeypatch.context() as mp:
-        mp.setattr(Frontend, "process", process)
-        Estimator({"backend": "msckf", "tracker": "sim", "msckf": {"variant": "vwo"},
-                   "frontend": frontend, "run": {"max_seconds": until_s}}).run(folder)
-    return kfs
-
-
 def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends(
         slip_edges_drive, monkeypatch):
     """A burst that starts and ends inside keyframe intervals leaves part of its yaw in the
@@ -360,7 +352,8 @@ def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends
     t0 = inject.t0_ns(folder)
     err = {}
     for bracket in (True, False):
-        kfs = _keyframes(folder, {"slip_bracket": bracket}, 45.0, monkeypatch)
+        kfs, _ = _keyframes(folder, monkeypatch, frontend={"slip_bracket": bracket},
+                            run={"max_seconds": 45.0})
         span = [e for e in kfs if t0 + int(39.5e9) < e.stamp_ns <= t0 + int(42.8e9)]
         yaw = sum(float(so3_log(np.asarray(e.wheel.R_O0_O1))[2]) for e in span)
         i0 = int(np.searchsorted(g[:, 0], span[0].wheel.t0_ns))
