@@ -1,9 +1,10 @@
-"""Test helpers: central-difference Jacobians on manifolds, to check analytic Jacobians.
+"""Test helpers: central-difference Jacobians on manifolds, and tolerances in units of rounding.
 
 Used by the tests of :mod:`gpsvwo.geometry` and of every measurement model::
 
     H_num = numerical_jacobian(lambda R: R @ p, R, retract=so3_retract, dim=3)
     H_num = numerical_jacobian(so3_exp, phi, local=so3_local)   # output on SO(3)
+    assert_close_ulps(se3_local(T, T), np.zeros(6), scale=T)    # zero, to rounding of |T|
 """
 
 from __future__ import annotations
@@ -14,7 +15,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["numerical_jacobian"]
+__all__ = ["ULPS", "assert_close_ulps", "numerical_jacobian", "ulp_tolerance"]
+
+#: Default tolerance of :func:`assert_close_ulps`, in units in the last place of the scale.
+#: Floating-point results of a few dozen operations differ between numpy/BLAS builds and
+#: CPUs by a few ulps each; 64 ulps (1.4e-14 of the magnitude) covers that and still fails
+#: on any real error.
+ULPS = 64
 
 
 def _tangent_dim(x: Any) -> int:
@@ -87,3 +94,37 @@ def numerical_jacobian(
         y_minus = f(ret(x, -d))
         J[:, i] = (_loc(y0, y_plus) - _loc(y0, y_minus)) / (2.0 * eps)
     return J
+
+
+def ulp_tolerance(*magnitudes: Any, ulps: float = ULPS) -> float:
+    """Absolute tolerance of ``ulps`` units in the last place of the largest magnitude.
+
+    Args:
+        magnitudes: arrays or numbers; the scale is the largest absolute value among them
+            (the size of what is compared, or of the inputs a zero result was computed from).
+        ulps: how many units of rounding (``eps * scale``) to allow.
+
+    A zero scale gives a zero tolerance: exact zeros carry no rounding. A result that is
+    zero by cancellation (``se3_local(T, T)``) is not: pass the inputs it came from.
+    """
+    scale = max((float(np.max(np.abs(np.asarray(m, dtype=np.float64)))) for m in magnitudes
+                 if np.size(m)), default=0.0)
+    return float(ulps) * float(np.finfo(np.float64).eps) * scale
+
+
+def assert_close_ulps(actual: Any, desired: Any, *, scale: Any = None, ulps: float = ULPS,
+                      err_msg: str = "") -> None:
+    """Assert ``|actual - desired| <= ulps * eps * scale`` elementwise.
+
+    The scale is the largest of ``|desired|`` and ``|scale|`` (an array, a number, or a
+    tuple of them): the magnitude of what is compared, or, for a result that should be
+    zero, of the inputs it was computed from.
+    The tolerance therefore follows the numbers, never drops below rounding, and does not
+    depend on one numpy/BLAS build.
+    """
+    d = np.asarray(desired, dtype=np.float64)
+    extra = () if scale is None else scale if isinstance(scale, tuple) else (scale,)
+    tol = ulp_tolerance(d, *extra, ulps=ulps)
+    note = err_msg or f"tolerance: {ulps:g} ulps of the scale, {tol:.3g}"
+    np.testing.assert_allclose(np.asarray(actual, dtype=np.float64), d, rtol=0.0, atol=tol,
+                               err_msg=note)

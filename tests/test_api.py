@@ -62,6 +62,7 @@ def test_every_public_name_resolves_and_is_listed():
         "INITIALIZING", "VWO_ONLY", "GPS_ALIGNED", "DEGRADED"]
 
 
+@pytest.mark.slow
 def test_mypy_strict_on_the_public_api():
     pytest.importorskip("mypy")
     files = ["tests/typing_client.py", "gpsvwo/__init__.py", "gpsvwo/pipeline.py",
@@ -262,6 +263,7 @@ def test_run_result_and_reading_it_back(tmp_path):
         gpsvwo.read_result(bad)
 
 
+@pytest.mark.slow
 def test_stream_of_a_simulated_drive_with_its_tracker_matches_the_batch_run(tmp_path):
     """start(dataset) builds the simulated tracker and measurements() adds its frames."""
     from gpsvwo.simulation.scenarios import scenario_config

@@ -93,6 +93,7 @@ def test_refuses_to_overwrite_without_force(tiny):
         run_bench(BenchSpec(out=tiny.out, scenarios=("city",)))
 
 
+@pytest.mark.slow
 def test_dask_localcluster_gives_the_same_numbers(tiny, tmp_path):
     pytest.importorskip("dask.distributed")
     seq_path = tiny.out / "sequences" / "city"

@@ -105,7 +105,7 @@ def test_tum_round_trip_is_faithful(tmp_path, seeded_rng):
     assert all(len(f[0].split(".")[1]) == 9 for f in body)
     assert float(body[5][0]) == pytest.approx(traj.stamps_ns[5] * 1e-9, abs=1e-6)
     w_first = np.array([float(f[7]) for f in body])
-    np.testing.assert_allclose(w_first, traj.q_A_B[:, 0], atol=1e-15)
+    np.testing.assert_array_equal(w_first, traj.q_A_B[:, 0])  # repr round-trips exactly
 
 
 def test_stamp_parsing_is_exact():

@@ -38,6 +38,7 @@ def test_planner_loop():
     assert "0 dropped as too late" in out
 
 
+@pytest.mark.slow
 def test_read_results(tmp_path):
     out = run_example("read_results.py")
     assert "poses of O in E" in out and "ATE" in out and "raw: 750 TUM rows" in out
@@ -55,6 +56,7 @@ def test_read_results(tmp_path):
     assert bad.returncode == 1 and "not a gpsvwo run folder" in bad.stderr
 
 
+@pytest.mark.slow
 def test_switch_backends():
     out = run_example("switch_backends.py")
     lines = [ln.split() for ln in out.splitlines()]

@@ -21,7 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "fau
 import inject  # noqa: E402
 from fault_runs import run_against_truth, white_city_drive  # noqa: E402
 
-BACKENDS = ["msckf", "smoother"]
+#: the smoother's runs of these fault tests are in the slow tier; the msckf's stay quick
+SMOOTHER_SLOW = pytest.param("smoother", marks=pytest.mark.slow)
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def _run(folder: Path, backend: str, max_seconds: float | None = None) -> dict:
                                       "run": {"max_seconds": max_seconds}})
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", ["msckf", SMOOTHER_SLOW])
 def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
     """A 200 m jump held for 10 s changes the estimate no more than losing those fixes."""
     folder = inject.copy_sequence(drive, tmp_path / "jump")
@@ -57,7 +58,7 @@ def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
     assert f["t"][-1] >= 123.0
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", ["msckf", SMOOTHER_SLOW])
 def test_120s_gps_outage_finishes_degraded(drive, tmp_path, backend) -> None:
     folder = inject.copy_sequence(drive, tmp_path / "outage")
     inject.gps_outage(folder, start_s=50.0, duration_s=120.0)
@@ -94,7 +95,7 @@ def test_time_going_backwards_is_skipped_and_counted(drive, tmp_path) -> None:
     assert f["skipped"].get("gps: stamp not increasing") == 15
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", ["msckf", SMOOTHER_SLOW])
 def test_wheel_slip_burst_without_camera_recovers_from_gps(drive, tmp_path, backend) -> None:
     """A 2 s burst of 15 % left-wheel slip turns the heading by tens of degrees; without a
     camera nothing sees it until the GPS fixes are rejected for the streak length. The
@@ -133,6 +134,7 @@ def camera_drive(tmp_path_factory) -> Path:
     return white_city_drive(tmp_path_factory.mktemp("faults_cam") / "base", 60.0, 3)
 
 
+@pytest.mark.slow
 def test_camera_blackout_is_reported_degraded(camera_drive, tmp_path) -> None:
     """Frames without features for 10 s: DEGRADED from 1 s in until the tracks return."""
     folder = inject.copy_sequence(camera_drive, tmp_path / "blind")

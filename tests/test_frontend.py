@@ -294,6 +294,7 @@ def test_frontend_config_validation_and_loading():
             from_dict(FrontendConfig, bad)
 
 
+@pytest.mark.slow
 def test_memory_stays_bounded_over_a_long_stream():
     fe = Frontend(Calibration(encoder=FINE), FrontendConfig(use_camera=False))
     n = 100_000

@@ -31,6 +31,7 @@ from gpsvwo.geodesy import (
     utm_to_geodetic,
     utm_trajectory_to_enu,
 )
+from gpsvwo.testing import assert_close_ulps, ulp_tolerance
 from gpsvwo.types import Trajectory
 
 DAEJEON = GeodeticPoint(36.3721, 127.3604, 70.0)
@@ -150,9 +151,10 @@ def test_R_ECEF_E_is_rotation_and_up_is_ellipsoid_normal() -> None:
     R = R_ECEF_E(lat, lon)
     assert R.shape == (5, 3, 3)
     np.testing.assert_allclose(
-        np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-15
+        np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape),
+        atol=ulp_tolerance(1.0),
     )
-    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-14)
+    assert_close_ulps(np.linalg.det(R), np.ones(5), ulps=128)
     assert R_ECEF_E(36.37, 127.36).shape == (3, 3)
     # up = d xyz / d h; north and east along increasing latitude / longitude
     for la, lo, Ri in zip(lat[1:4], lon[1:4], R[1:4], strict=True):
@@ -335,7 +337,8 @@ def test_utm_equator_symmetry() -> None:
     assert float(n1) == pytest.approx(-float(n2), abs=1e-9)
     assert float(e1) - 500000.0 == pytest.approx(500000.0 - float(e3), abs=1e-9)
     assert float(utm_convergence_deg(-10.0, 130.5, 52)) == pytest.approx(
-        -float(utm_convergence_deg(10.0, 130.5, 52)), abs=1e-14
+        -float(utm_convergence_deg(10.0, 130.5, 52)),
+        abs=ulp_tolerance(utm_convergence_deg(10.0, 130.5, 52), ulps=256),
     )
 
 

@@ -27,6 +27,7 @@ from gpsvwo.datasets.kaist_writer import (
     write_vrs_gps_csv,
 )
 from gpsvwo.errors import CalibrationError, DataFormatError, DatasetError
+from gpsvwo.testing import assert_close_ulps, ulp_tolerance
 from gpsvwo.types import (
     CameraCalibration,
     EncoderCalibration,
@@ -121,10 +122,10 @@ def test_vrs_values_18_and_17_columns(root: Path) -> None:
     assert a.source is GpsSource.VRS and a.status == 4 and b.status == 5
     assert a.lat_deg == float("37.398568123456789") and a.lon_deg == 127.10658898765432
     assert a.alt_m == 78.11 and b.alt_m == 78.13  # alt column, not altitude_orthometric
-    np.testing.assert_allclose(a.covariance_enu, np.diag([0.011**2, 0.012**2, 0.025**2]),
-                               rtol=0, atol=1e-15)
-    np.testing.assert_allclose(b.covariance_enu, np.diag([0.04**2, 0.05**2, 0.09**2]),
-                               rtol=0, atol=1e-15)
+    assert_close_ulps(a.covariance_enu, np.diag([0.011**2, 0.012**2, 0.025**2]),
+                               )
+    assert_close_ulps(b.covariance_enu, np.diag([0.04**2, 0.05**2, 0.09**2]),
+                               )
 
 
 def test_calibration_values(root: Path) -> None:
@@ -153,8 +154,8 @@ def test_ground_truth(root: Path) -> None:
                                              [353101.0, 4140300.75, 40.25]])
     c45, s45 = math.cos(math.pi / 4), math.sin(math.pi / 4)
     c15, s15 = math.cos(math.pi / 12), math.sin(math.pi / 12)
-    np.testing.assert_allclose(gt.q_A_B[0], [1, 0, 0, 0], atol=1e-15)
-    np.testing.assert_allclose(gt.q_A_B[1], [c45, 0, 0, s45], atol=1e-15)
+    assert_close_ulps(gt.q_A_B[0], [1, 0, 0, 0])
+    assert_close_ulps(gt.q_A_B[1], [c45, 0, 0, s45])
     np.testing.assert_allclose(gt.q_A_B[2], [c15, 0, 0, s15], atol=1e-6)
 
 
@@ -576,7 +577,7 @@ def test_writer_reader_round_trip(tmp_path: Path, rng: np.random.Generator) -> N
     assert [v.status for v in vrs] == [5, 4, 5, 4, 5]
     np.testing.assert_allclose([v.lon_deg for v in vrs], vlon, rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.stack([np.diag(v.covariance_enu) for v in vrs]),
-                               stds[:, [1, 0, 2]] ** 2, rtol=1e-15)
+                               stds[:, [1, 0, 2]] ** 2, rtol=ulp_tolerance(1.0))
     images = [m for m in ms if isinstance(m, Image)]
     assert [im.stamp_ns for im in images] == tc.tolist()
     for im, (b, g, r) in zip(images, colours, strict=True):
@@ -591,7 +592,7 @@ def test_writer_reader_round_trip(tmp_path: Path, rng: np.random.Generator) -> N
     assert cal.camera is not None
     np.testing.assert_array_equal(cal.camera.K, cam.K)
     np.testing.assert_array_equal(cal.camera.distortion, cam.distortion)
-    np.testing.assert_allclose(cal.R_O_C, R_O_C, atol=1e-15)
+    assert_close_ulps(cal.R_O_C, R_O_C)
     np.testing.assert_array_equal(cal.p_O_C, hm.T_PUBLISHED)
 
     gt = ds.ground_truth()

@@ -47,7 +47,7 @@ from gpsvwo.geometry import (
     so3_log,
     ypr_from_rot,
 )
-from gpsvwo.testing import numerical_jacobian
+from gpsvwo.testing import numerical_jacobian, ulp_tolerance
 from gpsvwo.types import Calibration, EstimateStatus
 
 
@@ -577,9 +577,11 @@ def test_visual_update_fej_flag_chooses_the_linearization_point(seeded_rng):
                             MsckfConfig(), fej=fej)
         assert res.accepted
         runs[name] = state
-    np.testing.assert_allclose(runs["current"].P, runs["fresh"].P, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(runs["current"].P, runs["fresh"].P, rtol=1e-9,
+                               atol=ulp_tolerance(runs["fresh"].P))
     np.testing.assert_allclose(runs["current"].p_V_O, runs["fresh"].p_V_O, atol=1e-9)
-    assert not np.allclose(runs["stale"].P, runs["current"].P, rtol=1e-6, atol=1e-15)
+    assert not np.allclose(runs["stale"].P, runs["current"].P, rtol=1e-6,
+                           atol=ulp_tolerance(runs["current"].P))
 
 
 @pytest.mark.parametrize("variant,fej_with_gps,after",
@@ -758,6 +760,7 @@ def test_gps_jump_is_rejected_and_counted():
     np.testing.assert_allclose(est_j[-1].covariance, est_d[-1].covariance, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_survives_a_60_s_gps_outage():
     drive = make_drive(SynthConfig(duration_s=110.0, seed=5, outage_s=(30.0, 90.0),
                                    landmarks_per_m=0.5))
@@ -798,6 +801,7 @@ def test_full_3dof_extrinsic_runs():
           np.degrees(s1))
 
 
+@pytest.mark.slow
 def test_nees_of_pose_and_yaw_within_chi2_bounds():
     """gps-vwo with camera: M runs, each its own drive, yaw start error ~ N(0, 5°)."""
     M, s0 = 8, 5.0

@@ -32,7 +32,7 @@ from gpsvwo.alignment import align_4dof, align_se3, alignment_covariance, alignm
 from gpsvwo.errors import ConfigError
 from gpsvwo.geodesy import LocalFrame
 from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
-from gpsvwo.testing import numerical_jacobian
+from gpsvwo.testing import assert_close_ulps, numerical_jacobian, ulp_tolerance
 from gpsvwo.types import EstimateStatus
 
 
@@ -109,7 +109,7 @@ def test_gps_residual_bias_jacobian(seeded_rng):
     g0 = gps_residual(z, Rk, pk, dR, dp, p_O_G, R_E_V, p_E_V, A)
     np.testing.assert_allclose(g.r, g0.r - b, atol=1e-12)          # z = h(x) + b + n
     for k in ("H_r_D_pose", "H_r_D_ext", "H_r_D_delta"):
-        np.testing.assert_allclose(getattr(g, k), getattr(g0, k), atol=0)
+        np.testing.assert_allclose(getattr(g, k), getattr(g0, k), atol=0)  # the same operations
 
 
 def test_gauss_markov_discretization_is_exact():
@@ -117,11 +117,11 @@ def test_gauss_markov_discretization_is_exact():
     P1, Q1 = gauss_markov_transition(7.0, sig, tau)
     P2, Q2 = gauss_markov_transition(13.0, sig, tau)
     P, Q = gauss_markov_transition(20.0, sig, tau)
-    np.testing.assert_allclose(P2 @ P1, P, atol=1e-14)
+    assert_close_ulps(P2 @ P1, P)
     np.testing.assert_allclose(P2 @ Q1 @ P2.T + Q2, Q, atol=1e-12)
     S = np.diag(sig**2)
     np.testing.assert_allclose(P @ S @ P.T + Q, S, atol=1e-12)     # stationary
-    np.testing.assert_allclose(P[0, 0], math.exp(-0.5), rtol=1e-14)
+    np.testing.assert_allclose(P[0, 0], math.exp(-0.5), rtol=ulp_tolerance(1.0))
     I, Z = gauss_markov_transition(0.0, sig, tau)
     assert np.array_equal(I, np.eye(3)) and not Z.any()
 
@@ -151,9 +151,8 @@ def test_alignment_gain_is_the_first_order_sensitivity(seeded_rng):
     assert np.abs(est.R - R).max() > 1e-7                         # (the error was not nil)
     # independent isotropic errors: the sandwich is the classic covariance
     L0, _ = alignment_gain(src, dst, align_se3(src, dst), None)
-    np.testing.assert_allclose(np.einsum("njk,nlk->jl", L0, L0),
-                               alignment_covariance(src, dst, align_se3(src, dst), 1.0),
-                               atol=1e-14)
+    C_classic = alignment_covariance(src, dst, align_se3(src, dst), 1.0)
+    assert_close_ulps(np.einsum("njk,nlk->jl", L0, L0), C_classic, ulps=1024)  # two solves
     flat = src * [1.0, 1.0, 0.0]
     a4 = align_4dof(flat, flat @ R.T + t)
     assert alignment_gain(flat, flat @ R.T + t, a4)[0].shape == (25, 4, 3)
@@ -185,6 +184,7 @@ def _aligner_yaw_errors(rng, bias: bool, n_trials: int, jump: float = 0.0):
     return out
 
 
+@pytest.mark.slow
 def test_alignment_yaw_sigma_is_honest_with_a_gauss_markov_gps_error(seeded_rng):
     """Normalized yaw errors ~N(0, 1) with the bias model; white noise claims too little."""
     honest = _aligner_yaw_errors(seeded_rng, True, 300)
@@ -211,6 +211,7 @@ def test_alignment_drops_a_multipath_jump(seeded_rng):
     assert np.sqrt(np.mean(z**2)) < 1.5
 
 
+@pytest.mark.slow
 def test_alignment_waits_for_a_small_yaw_sigma(seeded_rng):
     """``max_yaw_sigma_deg``: deferred while the yaw sigma is large, solved once the track
     is long enough, and solved anyway past ``max_distance_m``."""
@@ -310,6 +311,7 @@ def test_persistent_disagreement_is_recovered_and_short_jumps_are_not(biased, ca
     assert be_n.diagnostics()["gps_rejected"] > 200
 
 
+@pytest.mark.slow
 def test_bias_cap_follows_the_reported_level_not_a_brief_optimism(biased):
     """An optimistic report (sigma ×0.3 for 20 s) collapses a cap by the latest fix; the
     windowed cap (the largest sigma reported over ``gps_bias_cap_window_s``) keeps the

@@ -21,6 +21,7 @@ from gpsvwo.observability.filter_check import (
     synthetic_drive,
 )
 from gpsvwo.observability_command import MsckfProbe, msckf_filter_check, to_event
+from gpsvwo.testing import ulp_tolerance
 
 ALL = ("yaw", "pitch", "roll", "3dof")
 G1 = "jointly with the {0} of E_V (1 DoF)"  # the global angle of V traded with the extrinsic's
@@ -99,10 +100,10 @@ def test_the_anchor_copy_changes_nothing_in_the_filter():
     a, b = probe.backend.estimate(), plain.estimate()
     assert a is not None and b is not None
     assert np.allclose(a.T_E_O, b.T_E_O, atol=1e-9)
-    assert np.allclose(a.covariance, b.covariance, rtol=1e-7, atol=1e-14)
+    assert np.allclose(a.covariance, b.covariance, rtol=1e-7, atol=ulp_tolerance(b.covariance))
     na, nb = probe.backend.nees_inputs(), plain.nees_inputs()
     assert na is not None and nb is not None
-    assert np.allclose(na.P_pose_ext, nb.P_pose_ext, rtol=1e-7, atol=1e-14)
+    assert np.allclose(na.P_pose_ext, nb.P_pose_ext, rtol=1e-7, atol=ulp_tolerance(nb.P_pose_ext))
     assert probe.backend.diagnostics()["visual_updates"] > 20  # the camera was on
     assert c.report.full_rank
 

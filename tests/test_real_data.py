@@ -50,6 +50,7 @@ def plaza1_300s(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_plaza1_gps_vwo_beats_gps(plaza1_300s):
     from gpsvwo.pipeline import Estimator
 

@@ -201,6 +201,7 @@ def _run(folder: Path, backend: str, extra: dict | None = None) -> dict:
     return run_against_truth(folder, {"backend": backend, "tracker": "sim", **(extra or {})})
 
 
+@pytest.mark.slow
 def test_slip_burst_with_camera_is_detected_and_bridged(slip_drive):
     """With the camera the slip is seen at once: the estimate never diverges, the status is
     DEGRADED while it lasts, and the slip is counted by the front-end and the back-end."""
@@ -216,6 +217,7 @@ def test_slip_burst_with_camera_is_detected_and_bridged(slip_drive):
     assert np.max(r["err"][after]) < 4.0, np.max(r["err"][after])
 
 
+@pytest.mark.slow
 def test_slip_check_off_reproduces_the_divergence(slip_drive):
     """The same drive with the check off: the heading error makes the position run away
     (what the check prevents)."""
@@ -250,6 +252,7 @@ def _keyframes(folder: Path, monkeypatch, **settings) -> tuple[list, object]:
     return kfs, res
 
 
+@pytest.mark.slow
 def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip5_drive, monkeypatch):
     """A 5 % slip of one wheel: ~1.9° of false yaw per keyframe, outside the keyframe's own
     gate but under the one-keyframe gate, so the summed test fires only on the second
@@ -309,6 +312,7 @@ def _yaw_error_deg(folder: Path, settings: dict, at_s: tuple[float, ...]) -> lis
     return [rows[int(np.searchsorted(t, s))][1] for s in at_s]
 
 
+@pytest.mark.slow
 def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive):
     """The 5 % slip is found late, so the smoother replaces the wheel factors of the
     keyframes it let pass (still in its window) instead of taking their yaw back in the slip
@@ -341,6 +345,7 @@ def slip_edges_drive(slip_drive) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends(
         slip_edges_drive, monkeypatch):
     """A burst that starts and ends inside keyframe intervals leaves part of its yaw in the

@@ -46,7 +46,7 @@ from gpsvwo.geometry import (
     so3_exp,
     ypr_from_rot,
 )
-from gpsvwo.testing import numerical_jacobian
+from gpsvwo.testing import assert_close_ulps, numerical_jacobian
 from gpsvwo.types import EstimateStatus
 
 
@@ -144,7 +144,7 @@ def _check_gps_yaw_error(rng: np.random.Generator) -> None:
     v = rng.normal(size=3)
     yaw, pitch, roll = rng.uniform(-math.pi, math.pi), *rng.normal(size=2) * 0.1
     R_pr, p_E_V, z = rot_pr(pitch, roll), rng.normal(size=3), rng.normal(size=3) * 10
-    np.testing.assert_allclose(R_pr, rot_from_ypr(0.0, pitch, roll), atol=1e-15)
+    assert_close_ulps(R_pr, rot_from_ypr(0.0, pitch, roll))
 
     def e(X: np.ndarray, y: float, w: np.ndarray) -> np.ndarray:
         return gps_yaw_error(z, X[:3, :3], X[:3, 3], w, y, R_pr, p_E_V).e
@@ -217,7 +217,7 @@ def test_pose_in_E_jacobian_with_the_p_E_V_offset(seeded_rng):
     R_E_V, p_E_V = rot_from_ypr(0.8, 0.03, -0.02), rng.normal(size=3)
     T, J = pose_in_E(R, p, R_E_V, p_E_V, offset=True)
     assert J.shape == (6, 10)
-    np.testing.assert_allclose(J[:, :7], pose_in_E(R, p, R_E_V, p_E_V)[1], atol=1e-15)
+    assert_close_ulps(J[:, :7], pose_in_E(R, p, R_E_V, p_E_V)[1])
     Jt = numerical_jacobian(lambda d: pose_in_E(R, p, R_E_V, p_E_V + d)[0], np.zeros(3),
                             local=se3_local)
     np.testing.assert_allclose(J[:, 7:], Jt, atol=1e-6)
@@ -231,10 +231,10 @@ def test_yaw_translation_cov_keeps_the_cross_covariance(seeded_rng):
         R = rot_from_ypr(1.1, pitch, roll)
         C4 = yaw_translation_cov(R, C)
         assert C4[0, 0] == pytest.approx(yaw_sigma_of_rotation_cov(R, C[:3, :3]) ** 2)
-        np.testing.assert_allclose(C4[1:, 1:], C[3:, 3:], atol=1e-15)
+        assert_close_ulps(C4[1:, 1:], C[3:, 3:])
         if pitch == 0.0:
             # a level R: the yaw is the rotation about z, so its cross terms are C's row 2
-            np.testing.assert_allclose(C4[0, 1:], C[2, 3:], atol=1e-15)
+            assert_close_ulps(C4[0, 1:], C[2, 3:], scale=C)
         # Monte Carlo: the yaw of R Exp(δθ) against δt
         S = rng.multivariate_normal(np.zeros(6), C, size=20000)
         yaws = np.array([ypr_from_rot(R @ so3_exp(s[:3]))[0] for s in S]) - 1.1
@@ -294,6 +294,7 @@ def city_runs(city: SynthDrive) -> dict[str, tuple[Backend, list]]:
             "fixed": run(city, replace(s, variant=Variant.GPS_VWO_FIXED), truth=False)}
 
 
+@pytest.mark.slow
 def test_ate_is_at_least_as_good_as_the_msckf(city, city_runs):
     s_raw, s_al = ate(city, city_runs["smoother"][1])
     m_raw, m_al = ate(city, city_runs["msckf"][1])
@@ -350,6 +351,7 @@ def test_without_holding_the_gps_poses_a_short_lag_locks_the_yaw():
     assert abs(yaw_error_deg(be, drive)) > 5.0
 
 
+@pytest.mark.slow
 def test_a_levelled_off_yaw_sigma_releases_the_held_gps_poses():
     """A yaw sigma that stops shrinking above the threshold ends the hold (the Husky case).
 
@@ -385,6 +387,7 @@ def test_gps_jump_is_rejected_and_counted():
     np.testing.assert_allclose(est_j[-1].T_E_O, est_d[-1].T_E_O, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_survives_a_60_s_gps_outage():
     drive = make_drive(SynthConfig(duration_s=110.0, seed=5, outage_s=(30.0, 90.0),
                                    landmarks_per_m=0.5))
@@ -476,6 +479,7 @@ def test_recovers_from_failures_without_crashing():
     assert ate(drive, ests_dr)[0] < 1.5 * ate(drive, ref_ests)[0] + 0.3
 
 
+@pytest.mark.slow
 def test_batch_smoother_and_planar_prior_run():
     drive = make_drive(SynthConfig(duration_s=20.0, seed=4, landmarks_per_m=0.4))
     inc, ei = run(drive, SmootherConfig(init_yaw_error_deg=10.0))

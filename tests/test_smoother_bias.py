@@ -333,6 +333,7 @@ def test_blow_up_is_undone(start):
     assert ate_E(drive, ests)[0] < 1.5 * ate_E(drive, e_ref)[0] + 0.3
 
 
+@pytest.mark.slow
 def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
     """White fixes reported honestly: the bias (and the alignment's yaw sigma) stay at their level.
 
@@ -418,6 +419,7 @@ def test_gps_factors_with_the_p_E_V_offset(seeded_rng):
         np.testing.assert_allclose(A, np.hstack(want), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_p_E_V_offset_takes_the_alignment_error_out_of_the_bias():
     """Aligned from the fixes (no truth), the alignment's p_E_V error is either held by the
     GPS bias (a trajectory offset in E) or carried as δt, which the zero-mean bias lets the

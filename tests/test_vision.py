@@ -739,3 +739,38 @@ def test_track_command_needs_a_camera_calibration(tmp_path, seeded_rng):
     with pytest.raises(CalibrationError, match="no camera calibration"):
         run(parse(str(seq), "--out", str(tmp_path / "t.csv")))
     assert not (tmp_path / "t.csv").exists()
+
+
+@pytest.mark.parametrize("chunk_bytes", [64, 1000, 1 << 20])
+def test_sim_tracker_reads_the_same_in_any_block_size(tmp_path, monkeypatch, chunk_bytes):
+    # numpy parses whole blocks; a block with a bad line is read line by line, and its skips
+    # are reported when a row-by-row reader would meet them, whatever the block size
+    import frontend.vision.sim_tracker as st
+
+    rows = [f"{t},{k},{100.0 + k + 0.001 * t:.6f},{50.5 + k:.3f}"
+            for t in range(100, 400, 10) for k in range(5)]
+    rows[7] = "110,3,oops,1.0"                         # bad number inside frame 110
+    rows[33] = rows[32]                                 # a repeated id in frame 160
+    rows.insert(60, "# a comment")
+    rows.insert(90, "160,1,2.0,3.0")                    # stamp decreases
+    rows.insert(120, "")                                # a blank line
+    f = tmp_path / "features.csv"
+    f.write_text("t_ns,landmark_id,u_px,v_px\n" + "\n".join(rows) + "\n")
+    monkeypatch.setattr(st, "_CHUNK_BYTES", chunk_bytes)
+    sim = SimTracker(f, CameraModel(KAIST_LEFT))
+    frames = {s: sim.process(s) for s in (110, 160, 175, 300, 390)}
+    assert frames[110].track_ids.tolist() == [0, 1, 3, 4]
+    assert frames[160].track_ids.tolist() == [0, 1, 2, 4]
+    assert len(frames[175]) == 0
+    assert frames[300].uv_px[2].tolist() == [102.3, 52.5]
+    assert dict(sim.skips) == {"features: bad number": 1,
+                               "features: repeated landmark id in one frame": 1,
+                               "features: stamp decreases": 1}
+    assert f"{f}:9:" in sim.skip_examples["features: bad number"][0]
+    assert f"{f}:92:" in sim.skip_examples["features: stamp decreases"][0]
+    # strict: the first bad line is met by the call that reaches it, not before
+    strict = SimTracker(f, CameraModel(KAIST_LEFT), strict=True)
+    strict.process(100)
+    with pytest.raises(DataFormatError) as e:
+        strict.process(110)
+    assert e.value.line == 9

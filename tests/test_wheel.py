@@ -27,7 +27,7 @@ from gpsvwo.geometry import (
     se3_retract,
     se3_right_jacobian,
 )
-from gpsvwo.testing import numerical_jacobian
+from gpsvwo.testing import assert_close_ulps, numerical_jacobian, ulp_tolerance
 from gpsvwo.types import EncoderCalibration, WheelAngles, WheelTicks, WheelTwist
 
 KAIST = EncoderCalibration(4096, 0.623479, 0.622806, 1.52439)
@@ -305,7 +305,8 @@ def test_interpolation_at_both_ends_equals_integrating_finer_data(seeded_rng):
     fill(fine, ts, tw, q, cuts=(t0, t1))
     d_c, d_f = coarse.delta(t0, t1), fine.delta(t0, t1)
     np.testing.assert_allclose(d_c.T_O0_O1, d_f.T_O0_O1, atol=1e-12)
-    np.testing.assert_allclose(d_c.covariance, d_f.covariance, rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(d_c.covariance, d_f.covariance, rtol=1e-10,
+                               atol=ulp_tolerance(d_f.covariance))
     # data 5× finer everywhere: same motion, covariance equal to second order in the step
     finer = WheelPreintegrator()
     cuts = [int(a) + j * 2 * MS for a in ts[:-1] for j in range(1, 5)] + [t0, t1]
@@ -336,7 +337,7 @@ def test_composition_of_deltas_and_of_their_covariances(seeded_rng):
         P = A @ P @ A.T + B @ np.diag(q) @ B.T / ((b - a) * 1e-9)
     A, B = step_jacobians(tw[95], 7e-3)
     P = A @ P @ A.T + B @ np.diag(q) @ B.T / 7e-3
-    np.testing.assert_allclose(P, pre.delta(t0, t2).covariance, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(P, pre.delta(t0, t2).covariance, rtol=1e-9, atol=ulp_tolerance(P))
 
 
 def test_zero_length_delta_and_out_of_buffer_errors():
@@ -440,8 +441,8 @@ def test_batched_right_jacobian_matches_geometry(seeded_rng):
     Jr, Q = se3_right_jacobian_batch(xs)
     for x, J, Qk in zip(xs, Jr, Q, strict=True):
         ref = se3_right_jacobian(x)
-        np.testing.assert_allclose(J, ref[:3, :3], atol=1e-14)
-        np.testing.assert_allclose(Qk, ref[3:, :3], atol=1e-13)
+        assert_close_ulps(J, ref[:3, :3])
+        assert_close_ulps(Qk, ref[3:, :3], scale=x, ulps=256)
 
 
 @pytest.mark.parametrize("twist", [[0, 0, 0.4, 9.0, 0, 0], [0.1, -0.2, 0.3, 2.0, 0.5, -0.4],
@@ -517,7 +518,7 @@ def test_discard_before_bounds_memory_and_keeps_deltas(seeded_rng):
     a, b = int(ts[-50]) + 3 * MS, int(ts[-2]) + 1 * MS
     np.testing.assert_allclose(pre.delta(a, b).T_O0_O1, fresh.delta(a, b).T_O0_O1, atol=1e-9)
     np.testing.assert_allclose(pre.delta(a, b).covariance, fresh.delta(a, b).covariance,
-                               rtol=1e-7, atol=1e-15)
+                               rtol=1e-7, atol=ulp_tolerance(fresh.delta(a, b).covariance))
     with pytest.raises(OutOfBufferError):
         pre.delta(int(ts[0]), int(ts[5]))
 
