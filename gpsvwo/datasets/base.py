@@ -13,6 +13,7 @@ from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -124,6 +125,67 @@ class SensorInfo:
         return (self.count - 1) / ((self.t1_ns - self.t0_ns) * 1e-9)
 
 
+#: The ``source`` of an :class:`Assumption` that was set in the configuration.
+FROM_CONFIG = "config"
+#: The ``source`` of an :class:`Assumption` that nobody set: gpsvwo's default.
+FROM_DEFAULT = "default"
+
+
+@dataclass(frozen=True)
+class Assumption:
+    """One calibration value a run relies on, and where it came from.
+
+    Attributes:
+        name: what it is, e.g. ``"GPS lever arm p_O_G"``.
+        value: the value as plain data (a number, a string or a list of numbers).
+        unit: its unit (``"m"``, ``"s"``, ``""``).
+        source: the file it was read from (relative to the data set folder, or
+            ``bag:topic``), :data:`FROM_CONFIG` or :data:`FROM_DEFAULT`.
+        set_by: the configuration key that sets it, or None when there is none.
+        note: what the value stands for, e.g. which car a default describes.
+    """
+
+    name: str
+    value: Any
+    unit: str
+    source: str
+    set_by: str | None = None
+    note: str = ""
+
+    @property
+    def assumed(self) -> bool:
+        """True when the value comes from the configuration or a default, not the data."""
+        return self.source in (FROM_CONFIG, FROM_DEFAULT)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``metrics.json`` entry: ``name``, ``value``, ``unit``, ``source``, ``set_by``,
+        ``note``."""
+        return {"name": self.name, "value": self.value, "unit": self.unit,
+                "source": self.source, "set_by": self.set_by, "note": self.note}
+
+    def format(self) -> str:
+        """One line, e.g. ``GPS lever arm p_O_G = (-0.32, 0, 1.75) m (default ...)``."""
+        v = self.value
+        if isinstance(v, list | tuple):
+            text = "(" + ", ".join(f"{x:.6g}" for x in v) + ")"
+        elif isinstance(v, float):
+            text = f"{v:.6g}"
+        else:
+            text = str(v)
+        if self.unit:
+            text += f" {self.unit}"
+        note = f"{self.note}; " if self.note else ""
+        if self.source == FROM_DEFAULT:
+            how = (f"set {self.set_by} in a config" if self.set_by
+                   else "gpsvwo has no setting for it")
+            where = f"default: {note}{how}"
+        elif self.source == FROM_CONFIG:
+            where = f"{note}config {self.set_by}" if self.set_by else f"{note}config"
+        else:
+            where = f"{note}from {self.source}"
+        return f"{self.name} = {text} ({where})"
+
+
 class Dataset(abc.ABC):
     """One recorded (or simulated) sequence.
 
@@ -132,6 +194,8 @@ class Dataset(abc.ABC):
         name: short name (folder or bag stem).
         skips: the skip counter shared by every pass over the data.
         warnings: human-readable notes, e.g. a missing optional sensor.
+        assumptions: where each calibration value came from (a file of the data set, the
+            configuration or a default), as the reader found it.
     """
 
     def __init__(self, path: Path, *, strict: bool = False) -> None:
@@ -139,6 +203,7 @@ class Dataset(abc.ABC):
         self.name = self.path.stem if self.path.is_file() else self.path.name
         self.skips = SkipLog(strict=strict)
         self.warnings: list[str] = []
+        self.assumptions: list[Assumption] = []
 
     def warn(self, message: str) -> None:
         """Record and log a warning about the data set as a whole."""
@@ -170,3 +235,13 @@ class Dataset(abc.ABC):
     @abc.abstractmethod
     def ground_truth(self) -> Trajectory | None:
         """Ground-truth poses of O in the data set's native frame, or None."""
+
+    def source_of(self, sensor: str) -> str | None:
+        """Where ``sensor``'s records come from (a file of the folder, ``bag:topic``), for
+        messages; None when unknown."""
+        return None
+
+    def duration_hint_s(self) -> float | None:
+        """The recording's length, s, when it is known without reading the data (for a
+        progress bar's total); None otherwise."""
+        return None

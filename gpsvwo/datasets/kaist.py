@@ -46,7 +46,15 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from gpsvwo.datasets.base import GPS_MAX_VARIANCE_M2, SENSOR_NAMES, Dataset, gps_covariance_problem
+from gpsvwo.datasets.base import (
+    FROM_CONFIG,
+    FROM_DEFAULT,
+    GPS_MAX_VARIANCE_M2,
+    SENSOR_NAMES,
+    Assumption,
+    Dataset,
+    gps_covariance_problem,
+)
 from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError, DatasetError
 from gpsvwo.types import (
     Calibration,
@@ -76,6 +84,14 @@ GLOBAL_POSE_CSV = "global_pose.csv"
 ENCODER_PARAMETER_TXT = "calibration/EncoderParameter.txt"
 VEHICLE2STEREO_TXT = "calibration/Vehicle2Stereo.txt"
 LEFT_YAML = "calibration/left.yaml"
+#: Written first by ``gpsvwo simulate`` into the folder it fills and removed last: a folder
+#: holding it is an interrupted simulation, which the reader refuses.
+INCOMPLETE_SIMULATION_MARKER = "SIMULATION_INCOMPLETE"
+#: The GPS lever arm ``p_O_G`` of the KAIST car, m: the default of KAIST-format folders,
+#: which hold no file for it (``dataset.gps_lever_arm_m`` overrides it).
+KAIST_GPS_LEVER_ARM_M: tuple[float, float, float] = (-0.32, 0.0, 1.75)
+#: The feature side file of a simulated drive without images (``gpsvwo simulate``).
+SIMULATED_FEATURES_CSV = "simulation/features.csv"
 
 #: data_stamp.csv sensor name -> our sensor name (other data_stamp names are ignored).
 DATA_STAMP_SENSORS: dict[str, str] = {
@@ -615,26 +631,35 @@ class KaistDataset(Dataset):
     Args:
         path: the sequence folder (the one holding ``sensor_data/``).
         strict: raise :class:`DataFormatError` at the first bad record instead of skipping.
-        gps_lever_arm_m: GPS antenna ``p_O_G`` in the vehicle frame, m (not in the data set).
+        gps_lever_arm_m: GPS antenna ``p_O_G`` in the vehicle frame, m (not in the data set);
+            None: the KAIST car's, :data:`KAIST_GPS_LEVER_ARM_M` (recorded as a default in
+            :attr:`assumptions`).
 
     Raises:
-        DatasetError: not a KAIST folder, or none of the sensor files is present.
+        DatasetError: not a KAIST folder, none of the sensor files is present, or the folder
+            is an interrupted simulation (it holds :data:`INCOMPLETE_SIMULATION_MARKER`).
         CalibrationError: a calibration file needed by a present sensor is missing or bad
             (EncoderParameter.txt for encoder.csv; left.yaml and Vehicle2Stereo.txt for
             images).
     """
 
     def __init__(self, path: str | os.PathLike[str], *, strict: bool = False,
-                 gps_lever_arm_m: Iterable[float] = (-0.32, 0.0, 1.75)) -> None:
+                 gps_lever_arm_m: Iterable[float] | None = None) -> None:
         super().__init__(Path(path), strict=strict)
         root = self.path
         if not root.exists():
             raise DatasetError(f"{root}: no such folder")
+        if (root / INCOMPLETE_SIMULATION_MARKER).exists():
+            raise DatasetError(
+                f"{root}: incomplete simulation (interrupted?): {INCOMPLETE_SIMULATION_MARKER} "
+                "is still there; run gpsvwo simulate again (with --force)")
         if not is_kaist_folder(root):
             raise DatasetError(
                 f"{root}: not a KAIST-format folder (expected sensor_data/, calibration/, "
                 f"image/stereo_left/ or global_pose.csv)")
-        lever = np.asarray(tuple(gps_lever_arm_m), dtype=np.float64)
+        self._lever_from_config = gps_lever_arm_m is not None
+        lever = np.asarray(tuple(KAIST_GPS_LEVER_ARM_M if gps_lever_arm_m is None
+                                 else gps_lever_arm_m), dtype=np.float64)
         if lever.shape != (3,) or not np.all(np.isfinite(lever)):
             raise ConfigError(f"dataset.gps_lever_arm_m: expected 3 finite values, got {lever}")
 
@@ -659,8 +684,13 @@ class KaistDataset(Dataset):
             else:
                 self.warn(f"{rel} not found: {what} disabled")
         img_dir = root / STEREO_LEFT_DIR
+        #: a feature-level simulation: no images, its camera is the simulator's feature file
+        #: (read by the simulated tracker), so "camera disabled" would be false
+        self.feature_level_simulation = (root / SIMULATED_FEATURES_CSV).is_file()
         if img_dir.is_dir() and (self.stereo_stamp_path is not None or _has_png(img_dir)):
             self.files["camera"] = img_dir
+        elif self.feature_level_simulation:
+            pass
         elif img_dir.is_dir():
             self.warn(f"{STEREO_LEFT_DIR}/ holds no PNG and there is no {STEREO_STAMP_CSV}: "
                       f"camera disabled")
@@ -724,6 +754,30 @@ class KaistDataset(Dataset):
             self._ground_truth_read = True
         return self._ground_truth
 
+    def source_of(self, sensor: str) -> str | None:
+        """The file (or folder) ``sensor`` is read from, relative to the folder; for the
+        camera of a feature-level simulation its feature file."""
+        if sensor == "camera" and "camera" not in self.files and self.feature_level_simulation:
+            return SIMULATED_FEATURES_CSV
+        if sensor == "camera" and self.stereo_stamp_path is not None and "camera" in self.files:
+            return STEREO_STAMP_CSV
+        f = self.files.get(sensor)
+        if f is None:
+            return None
+        rel = f.relative_to(self.path).as_posix()
+        return rel + "/" if f.is_dir() else rel
+
+    def duration_hint_s(self) -> float | None:
+        """First to last stamp of ``data_stamp.csv`` (else of ``encoder.csv``), read from the
+        two ends of the file only; None when neither is there or readable."""
+        for path in (self.data_stamp_path, self.files.get("wheel")):
+            if path is None:
+                continue
+            ends = _first_and_last_stamp(path)
+            if ends is not None and ends[1] >= ends[0]:
+                return (ends[1] - ends[0]) * 1e-9
+        return None
+
     # ------------------------------------------------------------------ internals
     def _skip(self, reason: str, detail: str, file: str | None, line: int | None) -> None:
         key = (reason, file, line)
@@ -772,8 +826,34 @@ class KaistDataset(Dataset):
                     R_O_C, p_O_C = read_vehicle2stereo(ext_path)
             except CalibrationError as e:
                 self.warn(f"ignoring the camera calibration: {e}")
+        self._record_assumptions(encoder, camera, R_O_C, p_O_C, lever)
         return Calibration(encoder=encoder, camera=camera, R_O_C=R_O_C, p_O_C=p_O_C,
                            p_O_G=lever)
+
+    def _record_assumptions(self, encoder: EncoderCalibration | None,
+                            camera: CameraCalibration | None, R_O_C: FloatArray | None,
+                            p_O_C: FloatArray | None, lever: FloatArray) -> None:
+        """Fill :attr:`assumptions`: the calibration files read, and the lever arm."""
+        a = self.assumptions
+        if encoder is not None:
+            a.append(Assumption("wheel encoder (resolution, left/right diameter, wheel base)",
+                                [encoder.resolution, encoder.left_diameter_m,
+                                 encoder.right_diameter_m, encoder.wheelbase_m], "",
+                                ENCODER_PARAMETER_TXT))
+        if camera is not None:
+            a.append(Assumption("camera intrinsics (fx, fy, cx, cy)",
+                                [camera.fx, camera.fy, camera.cx, camera.cy], "px", LEFT_YAML))
+        if R_O_C is not None and p_O_C is not None:
+            a.append(Assumption("camera position p_O_C", [float(x) for x in p_O_C], "m",
+                                VEHICLE2STEREO_TXT, note="with its rotation R_O_C"))
+        if self._lever_from_config:
+            a.append(Assumption("GPS lever arm p_O_G", [float(x) for x in lever], "m",
+                                FROM_CONFIG, "dataset.gps_lever_arm_m"))
+        else:
+            a.append(Assumption("GPS lever arm p_O_G", [float(x) for x in lever], "m",
+                                FROM_DEFAULT, "dataset.gps_lever_arm_m",
+                                "the KAIST car's antenna, as KAIST-format folders hold no "
+                                "lever arm"))
 
     def _generator(self, sensor: str) -> Iterator[_Rec]:
         if sensor == "wheel":
@@ -1168,6 +1248,31 @@ class KaistDataset(Dataset):
         return Trajectory(stamps_ns=np.frombuffer(stamps, dtype=np.int64)[keep].copy(),
                           p_A_B=T[keep, :, 3], q_A_B=rotmat_to_quat_wxyz(R[keep]),
                           parent="UTM", child="O")
+
+
+def _first_and_last_stamp(path: Path) -> tuple[int, int] | None:
+    """The stamps (first column) of the first and the last line of a CSV, reading only a few
+    kB at each end; None when either does not parse."""
+
+    def stamp(line: bytes) -> int | None:
+        head = line.split(b",", 1)[0].strip()
+        try:
+            return int(head)
+        except ValueError:
+            return None
+
+    try:
+        with open(path, "rb") as fh:
+            first = next((ln for ln in fh.read(4096).splitlines() if ln.strip()), b"")
+            fh.seek(0, os.SEEK_END)
+            size = fh.tell()
+            fh.seek(max(0, size - 4096))
+            tail = [ln for ln in fh.read().splitlines() if ln.strip()]
+    except OSError:
+        return None
+    a = stamp(first)
+    b = stamp(tail[-1]) if tail else None
+    return None if a is None or b is None else (a, b)
 
 
 def _has_png(folder: Path) -> bool:

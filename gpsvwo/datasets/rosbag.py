@@ -27,7 +27,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.config import RosbagConfig
-from gpsvwo.datasets.base import SENSOR_NAMES, Dataset, gps_covariance_problem
+from gpsvwo.datasets.base import (
+    FROM_CONFIG,
+    FROM_DEFAULT,
+    SENSOR_NAMES,
+    Assumption,
+    Dataset,
+    gps_covariance_problem,
+)
 from gpsvwo.errors import DataFormatError, DatasetError
 from gpsvwo.types import (
     Calibration,
@@ -176,7 +183,8 @@ class RosbagDataset(Dataset):
         path: the ``.bag`` file or the ROS2 bag folder.
         config: topic selection (default: detect everything).
         strict: turn every skipped message into a :class:`DataFormatError`.
-        gps_lever_arm_m: antenna position ``p_O_G`` in the odometer frame, m (bags carry none).
+        gps_lever_arm_m: antenna position ``p_O_G`` in the odometer frame, m (bags carry
+            none); None: zero (recorded as a default in :attr:`assumptions`).
 
     Raises:
         DatasetError: the bag cannot be opened, a configured topic is missing or has the
@@ -189,7 +197,7 @@ class RosbagDataset(Dataset):
 
     def __init__(self, path: str | Path, *, config: RosbagConfig | None = None,
                  strict: bool = False,
-                 gps_lever_arm_m: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+                 gps_lever_arm_m: Sequence[float] | None = None) -> None:
         super().__init__(Path(path), strict=strict)
         if not self.path.exists():
             raise DatasetError(f"{self.path}: no such file or folder")
@@ -199,14 +207,20 @@ class RosbagDataset(Dataset):
                 "metadata.yaml and .db3/.mcap files)")
         self.config = config if config is not None else RosbagConfig()
         self.is_ros2 = self.path.is_dir()
-        p_O_G = np.asarray(gps_lever_arm_m, dtype=np.float64)
+        p_O_G = np.asarray((0.0, 0.0, 0.0) if gps_lever_arm_m is None else gps_lever_arm_m,
+                           dtype=np.float64)
         if p_O_G.shape != (3,):
             raise DatasetError(f"gps_lever_arm_m must have 3 values, got {p_O_G.shape}")
 
+        self._span_ns: tuple[int, int] | None = None
         with self._open() as reader:
             self.topic_types: dict[str, str] = {
                 name: str(info.msgtype) for name, info in reader.topics.items()
                 if info.msgtype is not None}
+            try:
+                self._span_ns = (int(reader.start_time), int(reader.end_time))
+            except Exception:  # an empty or odd bag: no duration hint
+                self._span_ns = None
             self._resolve_topics()
             camera = self._read_camera_info(reader) if self.camera_info_topic else None
 
@@ -221,6 +235,24 @@ class RosbagDataset(Dataset):
                           "rosbag.wheelbase_m are not set: no encoder calibration")
         self._calibration = Calibration(encoder=encoder, camera=camera, p_O_G=p_O_G)
         self._joint_names_warned = False
+        if encoder is not None:
+            self.assumptions.append(Assumption(
+                "wheel radius and wheel base", [self.config.wheel_radius_m,
+                                                self.config.wheelbase_m], "m", FROM_CONFIG,
+                "dataset.rosbag.wheel_radius_m, dataset.rosbag.wheelbase_m",
+                f"for the wheel angles of {self.joint_state_topic}"))
+        if camera is not None:
+            self.assumptions.append(Assumption(
+                "camera intrinsics (fx, fy, cx, cy)", [camera.fx, camera.fy, camera.cx,
+                                                       camera.cy], "px",
+                f"{self.path.name}:{self.camera_info_topic}"))
+        lever = [float(x) for x in p_O_G]
+        self.assumptions.append(
+            Assumption("GPS lever arm p_O_G", lever, "m", FROM_CONFIG, "dataset.gps_lever_arm_m")
+            if gps_lever_arm_m is not None else
+            Assumption("GPS lever arm p_O_G", lever, "m", FROM_DEFAULT,
+                       "dataset.gps_lever_arm_m",
+                       "the antenna at the vehicle origin, as ROS bags hold no lever arm"))
 
     # ----------------------------------------------------------------------- opening
     @contextmanager
@@ -375,6 +407,18 @@ class RosbagDataset(Dataset):
     def ground_truth(self) -> Trajectory | None:
         """Always None: bags carry no ground truth."""
         return None
+
+    def source_of(self, sensor: str) -> str | None:
+        """``bag:topic`` of ``sensor`` (None when it has no topic)."""
+        topic = {"wheel": self.odom_topic or self.joint_state_topic, "gps": self.gps_topic,
+                 "camera": self.image_topic}.get(sensor)
+        return None if topic is None else f"{self.path.name}:{topic}"
+
+    def duration_hint_s(self) -> float | None:
+        """The bag's span from its metadata (first to last message), s."""
+        if self._span_ns is None or self._span_ns[1] < self._span_ns[0]:
+            return None
+        return (self._span_ns[1] - self._span_ns[0]) * 1e-9
 
     def stream(self, sensors: Iterable[str] | None = None) -> Iterator[Measurement]:
         """Yield every valid measurement sorted by stamp (ties keep bag order).
