@@ -87,8 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     from gpsvwo import run_command
 
     p = sub.add_parser("run", help="run an estimator (msckf or smoother) on a data set",
-                       description="Run an estimator on a data set and write trajectory.tum "
-                       "(pose of O in E), extrinsic.csv and metrics.json.")
+                       description="Run an estimator on a data set and write "
+                       f"{', '.join(run_command.RUN_OUTPUTS)} (trajectory.tum: the pose of O "
+                       "in E).")
     run_command.add_arguments(p)
     _add_common(p)
     p.set_defaults(func=run_command.run)

@@ -19,7 +19,9 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
+from gpsvwo.datasets.base import SENSOR_NAMES
 from gpsvwo.errors import ConfigError, DatasetError, GpsvwoError
+from gpsvwo.outputs import RUN_OUTPUTS_REQUIRED
 from gpsvwo.run_config import Config, TrackerKind, load_config
 from gpsvwo.types import (
     Calibration,
@@ -70,7 +72,8 @@ class Result:
             poses before the GPS alignment, expressed in E through the initial alignment.
         extrinsic: the extrinsic history.
         metrics: the ``metrics.json`` content (accuracy when the data set has ground truth,
-            counts, timings).
+            counts, timings, ``sensor_spans_s``, ``trajectory_span_s``, ``warnings`` and
+            ``assumptions``; docs/data_formats.md).
         diagnostics: the front-end's and back-end's counters (``frontend``, ``backend``,
             ``dataset_skipped``, ``status_counts``, ``tracker``, ``poses_left_in_V``,
             ``camera_blind``).
@@ -578,6 +581,7 @@ class Estimator:
         n_seen = 0
 
         first_kf: list[int] = []                   # stamp of the first keyframe (V = O there)
+        spans: dict[str, list[int]] = {}           # sensor -> [first, last] stamp streamed
 
         def handle(est: Estimate) -> None:
             nonlocal n_est
@@ -615,6 +619,7 @@ class Estimator:
                         frame_ms.append(acc_ms)
                         acc_ms = 0.0
 
+        completed = False
         try:
             for m in stream:
                 n_seen += 1
@@ -623,6 +628,12 @@ class Estimator:
                 if max_ns is not None and m.stamp_ns - t_first > max_ns:
                     break
                 t_last = m.stamp_ns
+                kind = _SENSOR_OF.get(type(m), "camera")
+                span = spans.get(kind)
+                if span is None:
+                    spans[kind] = [m.stamp_ns, m.stamp_ns]
+                else:
+                    span[1] = m.stamp_ns
                 c0 = time.perf_counter()
                 events = self._frontend.process(m)
                 acc_ms += 1e3 * (time.perf_counter() - c0)
@@ -635,9 +646,10 @@ class Estimator:
                 if progress is not None and n_seen % 500 == 0:
                     progress((m.stamp_ns - t_first) * 1e-9)
             process_events(self._frontend.flush())
+            completed = True
         finally:
             if writer:
-                writer.close()
+                writer.close(complete=completed)
         runtime_s = time.perf_counter() - wall0
         if pending_V:
             log.warning("GPS alignment never happened: %d poses stayed in V and are not "
@@ -652,6 +664,19 @@ class Estimator:
                 "poses_left_in_V": len(pending_V), "camera_blind": self._blind.stats()}
         metrics = self._metrics(dataset, traj, ext, gt_E, origin, duration_s, runtime_s,
                                 frame_ms, diag, first_kf[0] if first_kf else None)
+        source_of = getattr(dataset, "source_of", lambda _sensor: None)
+        in_use = {"wheel", "gps"} | ({"camera"} if tracker_kind is not TrackerKind.NONE
+                                     else set())
+        coverage = _coverage({k: (v[0], v[1]) for k, v in spans.items()}, t_first,
+                             traj.stamps_ns, in_use=in_use,
+                             ground_truth_ns=None if gt_E is None or not len(gt_E) else
+                             (int(gt_E.stamps_ns[0]), int(gt_E.stamps_ns[-1])),
+                             sources={k: source_of(k) for k in SENSOR_NAMES})
+        for w in coverage["warnings"]:
+            log.warning("%s: %s", dataset.name, w)
+        metrics.update(coverage)
+        metrics["assumptions"] = [a.to_dict() for a in self._assumptions(dataset, origin, gt_E,
+                                                                          diag)]
         if out_dir is not None:
             _write_extrinsic_csv(out_dir / "extrinsic.csv", ext)
             (out_dir / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2)
@@ -667,6 +692,51 @@ class Estimator:
         return Result(traj, ext, metrics, diag, n_est, timings)
 
     # ------------------------------------------------------------------ helpers
+    def _assumptions(self, dataset: Any, origin: Any, gt_E: Trajectory | None,
+                     diag: dict[str, Any]) -> list[Any]:
+        """The calibration values this run took and where from: the reader's (files, the
+        lever arm) and the run's own (origin of E, UTM zone, GPS noise, time offsets)."""
+        from gpsvwo.config import DatasetConfig
+        from gpsvwo.datasets.base import FROM_CONFIG, FROM_DEFAULT, Assumption
+
+        out = list(getattr(dataset, "assumptions", []))
+        dcfg = self.config.dataset
+        if dcfg.origin_lat_lon_alt is not None:
+            out.append(Assumption("origin of E (lat, lon, alt)", list(dcfg.origin_lat_lon_alt),
+                                  "deg, deg, m", FROM_CONFIG, "dataset.origin_lat_lon_alt"))
+        elif origin is not None:
+            out.append(Assumption("origin of E (lat, lon, alt)",
+                                  [origin.lat_deg, origin.lon_deg, origin.alt_m], "deg, deg, m",
+                                  getattr(dataset, "source_of", lambda _s: None)("gps")
+                                  or "the GPS data",
+                                  "dataset.origin_lat_lon_alt", "its first fix"))
+        if gt_E is not None:
+            gt = dataset.ground_truth()
+            if gt is not None and gt.parent.upper().startswith("UTM"):
+                d = DatasetConfig()
+                zone = f"{dcfg.utm_zone}{'N' if dcfg.utm_northern else 'S'}"
+                default = (dcfg.utm_zone, dcfg.utm_northern) == (d.utm_zone, d.utm_northern)
+                out.append(Assumption(
+                    "UTM zone of the ground truth", zone, "",
+                    FROM_DEFAULT if default else FROM_CONFIG,
+                    "dataset.utm_zone, dataset.utm_northern",
+                    "KAIST's, as the ground-truth file does not name its zone" if default
+                    else ""))
+        sec = self.config.backend_options
+        n_cfg = int(diag.get("backend", {}).get("gps_covariance_from_config", 0))
+        if sec.gps_covariance == "config" or n_cfg:
+            sigma = [float(x) for x in sec.gps_sigma_m]
+            default = tuple(sigma) == tuple(type(sec)().gps_sigma_m)
+            why = (f"for every fix ({self.config.backend}.gps_covariance: config)"
+                   if sec.gps_covariance == "config" else
+                   f"for the {n_cfg} fixes whose receiver reported no usable covariance")
+            out.append(Assumption("GPS noise sigma (east, north, up)", sigma, "m",
+                                  FROM_DEFAULT if default else FROM_CONFIG,
+                                  f"{self.config.backend}.gps_sigma_m", why))
+        out.append(Assumption("time offsets between the sensors", 0.0, "s", FROM_DEFAULT, None,
+                              "every stamp is taken as one clock"))
+        return out
+
     def _truth_extrinsic(self, gt_E: Trajectory | None, stamp_ns: int | None
                          ) -> tuple[F64, F64] | None:
         """True ``(R_E_V, p_E_V)``: V is O at the first keyframe, so T_E_V = T_E_O_gt(t0)."""
@@ -754,6 +824,79 @@ class Estimator:
                     m["final_yaw_error_deg"] = (err + 180.0) % 360.0 - 180.0
                     m["final_yaw_sigma_deg"] = math.degrees(ext.sigma_rad[-1, 0])
         return m
+
+
+#: Sensor name of each measurement type of the stream (VRS fixes are never streamed).
+_SENSOR_OF: dict[type, str] = {WheelTicks: "wheel", WheelTwist: "wheel", WheelAngles: "wheel",
+                               GpsFix: "gps", Image: "camera"}
+
+#: A sensor whose data starts or ends more than this far from the other sensors' is a
+#: warning of the run (a truncated file, a late start), s.
+COVERAGE_TOLERANCE_S = 2.0
+
+
+def _coverage(spans_ns: Mapping[str, tuple[int, int]], t0_ns: int | None,
+              trajectory_ns: np.ndarray, *, in_use: set[str],
+              ground_truth_ns: tuple[int, int] | None = None,
+              sources: Mapping[str, str | None] | None = None) -> dict[str, Any]:
+    """What each sensor covered and which ones start late or end early.
+
+    Args:
+        spans_ns: sensor -> (first, last) stamp of what the run streamed, ns.
+        t0_ns: the first stamp streamed (the data set's start for this run), ns.
+        trajectory_ns: the estimate's stamps, ns.
+        in_use: the sensors the run used (a streamed camera without a tracker is not).
+        ground_truth_ns: (first, last) stamp of the ground truth, or None.
+        sources: sensor -> its file or topic, named in the warnings.
+
+    Returns:
+        ``sensor_spans_s`` (sensor -> [first, last], s after ``t0_ns``; ground truth
+        included), ``trajectory_span_s`` ([first, last] or None) and ``warnings``: a sensor
+        in use whose first stamp is more than :data:`COVERAGE_TOLERANCE_S` after the
+        earliest first stamp of the other sensors in use, or whose last stamp is more than
+        that before their latest last stamp; the ground truth likewise against all the
+        sensors in use.
+    """
+    sources = sources or {}
+    t0 = 0 if t0_ns is None else int(t0_ns)
+
+    def rel(ns: int) -> float:
+        return round((int(ns) - t0) * 1e-9, 3)
+
+    spans_s = {k: [rel(a), rel(b)] for k, (a, b) in spans_ns.items()}
+    if ground_truth_ns is not None:
+        spans_s["ground_truth"] = [rel(ground_truth_ns[0]), rel(ground_truth_ns[1])]
+    traj = (None if len(trajectory_ns) == 0
+            else [rel(trajectory_ns[0]), rel(trajectory_ns[-1])])
+    warnings: list[str] = []
+    used = [k for k in spans_s if k in in_use]
+
+    def check(name: str, first: float, last: float, others: list[list[float]],
+              against: str) -> None:
+        src = sources.get(name)
+        label = f"{name.replace('_', ' ')} data" + (f" ({src})" if src else "")
+        file_hint = src is not None and ":" not in src
+        start, end = min(o[0] for o in others), max(o[1] for o in others)
+        if last < end - COVERAGE_TOLERANCE_S:
+            hint = (f"truncated {Path(src).name}?" if file_hint and src
+                    else "did its recording stop early?")
+            warnings.append(f"{label} ends at {last:.1f} s, {end - last:.1f} s before "
+                            f"{against} ({hint})")
+        if first > start + COVERAGE_TOLERANCE_S:
+            hint = (f"the start of {Path(src).name} missing?" if file_hint and src
+                    else "did its recording start late?")
+            warnings.append(f"{label} starts at {first:.1f} s, {first - start:.1f} s after "
+                            f"{against} ({hint})")
+
+    for k in used:
+        others = [spans_s[o] for o in used if o != k]
+        if others:
+            check(k, spans_s[k][0], spans_s[k][1], others, "the other sensors")
+    if "ground_truth" in spans_s and used:
+        gt_first, gt_last = spans_s["ground_truth"]
+        check("ground_truth", gt_first, gt_last, [spans_s[o] for o in used],
+              "the sensors: the accuracy covers only its span")
+    return {"sensor_spans_s": spans_s, "trajectory_span_s": traj, "warnings": warnings}
 
 
 def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any,
@@ -845,8 +988,7 @@ def read_result(out_dir: str | Path) -> Result:
     from gpsvwo.evaluation.trajectory_io import read_tum
 
     d = Path(out_dir)
-    missing = [n for n in ("trajectory.tum", "extrinsic.csv", "metrics.json")
-               if not (d / n).is_file()]
+    missing = [n for n in RUN_OUTPUTS_REQUIRED if not (d / n).is_file()]
     if missing:
         raise DatasetError(f"{d}: not a gpsvwo run folder (missing {', '.join(missing)})")
     traj = read_tum(d / "trajectory.tum", strict=True, parent="E", child="O")
@@ -910,14 +1052,16 @@ class _OutputWriter:
 
     Poses are kept as whole lines and written together at each flush (at least every
     ``flush_every_s`` of wall time), so a killed process leaves a file of complete lines
-    holding every pose up to the last flush.
+    holding every pose up to the last flush. The file is created with the first pose (or
+    by a run that completes without any): a run that fails before its first pose leaves
+    none, not a header-only file that would pass for an empty result.
     """
 
     def __init__(self, out_dir: Path, flush_every_s: float) -> None:
         out_dir.mkdir(parents=True, exist_ok=True)
-        self._fh: TextIO = open(out_dir / "trajectory.tum", "w", encoding="utf-8")  # noqa: SIM115
-        self._fh.write("# stamp_s x y z qx qy qz qw  (pose of O in E; gpsvwo)\n")
-        self._fh.flush()
+        self._path = out_dir / "trajectory.tum"
+        self._path.unlink(missing_ok=True)   # never an earlier run's poses next to this run
+        self._fh: TextIO | None = None
         self._every = flush_every_s
         self._last = time.monotonic()
         self._last_stamp: int | None = None
@@ -932,11 +1076,18 @@ class _OutputWriter:
         self._lines.append(f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d} {p[0]:.6f} {p[1]:.6f} "
                            f"{p[2]:.6f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n")
 
+    def _open(self) -> TextIO:
+        if self._fh is None:
+            self._fh = open(self._path, "w", encoding="utf-8")  # noqa: SIM115
+            self._fh.write("# stamp_s x y z qx qy qz qw  (pose of O in E; gpsvwo)\n")
+        return self._fh
+
     def _write(self) -> None:
         if self._lines:
-            self._fh.write("".join(self._lines))
+            self._open().write("".join(self._lines))
             self._lines.clear()
-        self._fh.flush()
+        if self._fh is not None:
+            self._fh.flush()
 
     def maybe_flush(self) -> None:
         now = time.monotonic()
@@ -944,6 +1095,11 @@ class _OutputWriter:
             self._write()
             self._last = now
 
-    def close(self) -> None:
+    def close(self, complete: bool = True) -> None:
+        """Write what is pending and close; ``complete``: the run finished, so the file
+        exists even without a pose."""
+        if complete:
+            self._open()
         self._write()
-        self._fh.close()
+        if self._fh is not None:
+            self._fh.close()

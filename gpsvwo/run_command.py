@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from gpsvwo.errors import ConfigError, GpsvwoError
+from gpsvwo.outputs import RUN_OUTPUTS
 
 VARIANTS = ("vwo", "gps-vwo-fixed", "gps-vwo")
 EXTRINSICS = ("yaw", "pitch", "roll", "3dof")
@@ -24,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", metavar="DATASET",
                    help="KAIST-format folder (real or simulated), ROS1 bag or ROS2 bag folder")
     p.add_argument("--out", required=True, type=Path, metavar="DIR",
-                   help="output folder: trajectory.tum, extrinsic.csv, metrics.json")
+                   help=f"output folder: {', '.join(RUN_OUTPUTS)}")
     p.add_argument("--backend", choices=("msckf", "smoother"), default=None,
                    help="estimator (default: the config's, msckf)")
     p.add_argument("--variant", choices=VARIANTS, default=None,
@@ -86,13 +87,10 @@ def build_config(args: argparse.Namespace) -> Any:
     return dataclasses.replace(cfg, **changes)
 
 
-#: The files ``gpsvwo run`` writes in ``--out`` (``--force`` removes them first, so that an
-#: interrupted new run never leaves an earlier run's metrics next to its own trajectory).
-RUN_OUTPUTS = ("trajectory.tum", "extrinsic.csv", "metrics.json")
-
-
 def _prepare_out(out: Path, force: bool) -> None:
-    """Refuse a non-empty ``out`` unless ``force``; with it, remove the earlier outputs."""
+    """Refuse a non-empty ``out`` unless ``force``; with it, remove the earlier outputs
+    (:data:`RUN_OUTPUTS`), so that an interrupted new run never leaves an earlier run's
+    metrics next to its own trajectory."""
     if out.exists() and not out.is_dir():
         raise GpsvwoError(f"--out {out} exists and is not a folder")
     if out.exists() and any(out.iterdir()):
@@ -105,7 +103,7 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
+def sigterm_as_interrupt() -> Iterator[None]:
     """Treat SIGTERM like Ctrl-C while running: the trajectory is flushed and closed."""
 
     def handler(signum: int, frame: Any) -> None:
@@ -143,11 +141,16 @@ def format_summary(metrics: dict[str, Any], out: Path,
             return "n/a"
         return f"{v:{fmt}}{unit}"
 
+    span = metrics.get("trajectory_span_s")
+    estimate = ("none" if not span else f"{span[0]:.1f}-{span[1]:.1f} s "
+                f"({span[1] - span[0]:.1f} s)") if "trajectory_span_s" in metrics else None
     lines = [
         f"gpsvwo run: {metrics.get('dataset')}  backend={metrics.get('backend')}  "
         f"variant={metrics.get('variant')}  extrinsic={metrics.get('extrinsic')}  "
         f"tracker={metrics.get('tracker')}",
-        f"  data {f('duration_s', ' s', '.1f')}   runtime {f('runtime_s', ' s', '.1f')}   "
+        f"  data {f('duration_s', ' s', '.1f')}"
+        + (f", estimate {estimate}" if estimate is not None else "")
+        + f"   runtime {f('runtime_s', ' s', '.1f')}   "
         f"realtime x{f('realtime_factor', '', '.1f')}   frames {metrics.get('frames')}   "
         f"ms/frame median {f('ms_per_frame_median')} p99 {f('ms_per_frame_p99')}",
         f"  GPS fixes used {metrics.get('gps_fixes_used')}  rejected "
@@ -167,8 +170,48 @@ def format_summary(metrics: dict[str, Any], out: Path,
     if "final_yaw_error_deg" in metrics:
         lines.append(f"  final yaw error {f('final_yaw_error_deg', ' deg', '.3f')}"
                      f" (1σ {f('final_yaw_sigma_deg', ' deg', '.3f')})")
-    lines.append(f"  wrote {out}/trajectory.tum, extrinsic.csv, metrics.json")
+    lines.extend(format_assumptions(metrics.get("assumptions") or []))
+    lines.extend(f"  warning: {w}" for w in metrics.get("warnings") or [])
+    lines.append(f"  wrote {out}/{', '.join(RUN_OUTPUTS)}")
     return "\n".join(lines)
+
+
+def format_assumptions(assumptions: list[dict[str, Any]]) -> list[str]:
+    """Summary lines of a run's ``assumptions`` (``metrics.json``): one ``assumed:`` line per
+    value set by the configuration or a default, then one line naming the calibration files
+    (or topics) the other values were read from."""
+    from gpsvwo.datasets.base import Assumption
+
+    out: list[str] = []
+    files: list[str] = []
+    for d in assumptions:
+        a = Assumption(**d)
+        if a.assumed:
+            out.append(f"  assumed: {a.format()}")
+        elif a.source not in files:
+            files.append(a.source)
+    if files:
+        out.append(f"  read from the data: {', '.join(files)}")
+    return out
+
+
+def progress_bar_options(desc: str, total_s: float | None) -> dict[str, Any]:
+    """tqdm options of the run's progress bar (seconds of data): with a known ``total_s`` it
+    shows the total, the fraction and the time left; without, the seconds done only."""
+    if total_s is not None and math.isfinite(total_s) and total_s > 0:
+        return {"desc": desc, "total": total_s, "unit": " s", "leave": False,
+                "bar_format": "{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s of data "
+                "[{elapsed}<{remaining}]"}
+    return {"desc": desc, "unit": " s", "leave": False,
+            "bar_format": "{desc}: {n:.0f} s of data [{elapsed}, {rate_fmt}]"}
+
+
+def progress_total_s(duration_hint_s: float | None, max_seconds: float | None) -> float | None:
+    """Seconds of data the run will process: the recording's length, at most
+    ``--max-seconds``; None when neither is known."""
+    if duration_hint_s is None:
+        return max_seconds
+    return duration_hint_s if max_seconds is None else min(duration_hint_s, max_seconds)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -185,16 +228,16 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_progress and sys.stderr.isatty():
         from tqdm import tqdm
 
-        bar = tqdm(desc=f"{cfg.backend} {ds.name}", unit=" s", file=sys.stderr, leave=False,
-                   bar_format="{desc}: {n:.0f} s of data [{elapsed}, {rate_fmt}]")
+        total = progress_total_s(ds.duration_hint_s(), cfg.run.max_seconds)
+        bar = tqdm(file=sys.stderr, **progress_bar_options(f"{cfg.backend} {ds.name}", total))
 
     def progress(t_s: float) -> None:
         if bar is not None:
-            bar.n = t_s
+            bar.n = min(t_s, bar.total) if bar.total else t_s
             bar.refresh()
 
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             res = Estimator(cfg).run(ds, out_dir=args.out, ground_truth_extrinsic=perturbed,
                                      progress=progress)
     except KeyboardInterrupt:
