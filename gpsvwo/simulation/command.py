@@ -128,13 +128,20 @@ class _Bar:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``gpsvwo simulate``; prints a summary on stdout and returns the exit code (0)."""
+    from gpsvwo.run_command import sigterm_as_interrupt
     from gpsvwo.simulation.simulate import simulate
 
     cfg = config_from_args(args)
     bar = _Bar(not args.no_progress and not getattr(args, "quiet", False))
     try:
-        report = simulate(cfg, Path(args.out), images=args.images, force=args.force,
-                          progress=bar)
+        with sigterm_as_interrupt():
+            report = simulate(cfg, Path(args.out), images=args.images, force=args.force,
+                              progress=bar)
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"gpsvwo simulate: stopped; {args.out} is as it was (the partial drive was "
+              "removed)", file=sys.stderr)
+        raise
     finally:
         bar.close()
     print(report.format_text())

@@ -25,10 +25,12 @@ function of the configuration alone, and the images do not change the other file
 from __future__ import annotations
 
 import math
+import os
+import secrets
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -211,21 +213,54 @@ def T_UTM_O_from_E(R_E_O: FloatArray, p_E_O: FloatArray, origin_lat_lon_alt:
     return out
 
 
-def _prepare_out(out: Path, force: bool) -> None:
+def _check_out(out: Path, force: bool) -> None:
+    """Refuse a file, or a non-empty folder without ``force`` (nothing is removed yet)."""
     if out.exists() and not out.is_dir():
         raise OutputExistsError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise OutputExistsError(
-                f"{out} is not empty; refusing to overwrite it (use force=True / --force, or "
-                "choose another folder)")
-        for name in _OUTPUTS:
-            p = out / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
-    out.mkdir(parents=True, exist_ok=True)
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise OutputExistsError(
+            f"{out} is not empty; refusing to overwrite it (use force=True / --force, or "
+            "choose another folder)")
+
+
+def _remove(p: Path) -> None:
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p)
+    elif p.exists() or p.is_symlink():
+        p.unlink()
+
+
+def _publish(work: Path, out: Path) -> None:
+    """Move the finished drive from ``work`` to ``out``.
+
+    An absent or empty ``out`` is replaced by one rename (atomic). Over a non-empty ``out``
+    (``force``) the marker goes into ``out`` first, the entries an earlier simulation wrote
+    are removed, the new ones renamed in, and the marker removed last: an interruption in
+    between leaves a folder the readers refuse as an incomplete simulation.
+    """
+    from gpsvwo.datasets.kaist import INCOMPLETE_SIMULATION_MARKER
+
+    (work / INCOMPLETE_SIMULATION_MARKER).unlink()
+    if not out.exists() or not any(out.iterdir()):
+        try:
+            os.replace(work, out)
+            return
+        except OSError:
+            if out.exists() and not out.is_dir():
+                raise
+    marker = out / INCOMPLETE_SIMULATION_MARKER
+    marker.write_text(_MARKER_TEXT, encoding="utf-8")
+    for name in _OUTPUTS:
+        _remove(out / name)
+    for entry in sorted(work.iterdir()):
+        _remove(out / entry.name)
+        os.replace(entry, out / entry.name)
+    work.rmdir()
+    marker.unlink()
+
+
+_MARKER_TEXT = ("gpsvwo simulate is writing this folder, or was interrupted while writing it;\n"
+                "the readers refuse a folder holding this file. Simulate again (--force).\n")
 
 
 def _quat_wxyz(R: FloatArray) -> FloatArray:
@@ -262,13 +297,20 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
              force: bool = False, progress: Progress | None = None) -> SimulationReport:
     """Simulate one drive and write it as a KAIST-format folder (see the module docstring).
 
+    The drive is written into a hidden folder beside ``out`` (``.NAME.incomplete-*``,
+    holding the marker :data:`gpsvwo.datasets.kaist.INCOMPLETE_SIMULATION_MARKER`) and
+    moved to ``out`` once complete, so an interrupted simulation never leaves a half-written
+    ``out``: on an exception or Ctrl-C the hidden folder is removed; a killed process
+    leaves it (marked, refused by the readers) and ``out`` untouched.
+
     Args:
         config: the drive, world and sensors (``config.seed`` fixes every random choice).
         out: the output folder (created).
         images: render ``image/stereo_left/<ns>.png`` with
             :func:`gpsvwo.simulation.render.render_frames` (slow); the feature side file is
             written either way.
-        force: overwrite a non-empty folder (only the entries simulate writes are removed).
+        force: overwrite a non-empty folder (only the entries simulate writes are replaced,
+            once the new drive is complete).
         progress: called as ``progress(stage, done, total)`` while working; stages are
             ``build``, ``sensors``, ``camera``, ``images`` and ``write``.
 
@@ -279,6 +321,28 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
         OutputExistsError: ``out`` is not empty and ``force`` is False.
         ConfigError: the drive cannot be built from ``config``.
     """
+    from gpsvwo.datasets.kaist import INCOMPLETE_SIMULATION_MARKER
+
+    t_start = time.perf_counter()
+    out = Path(out)
+    _check_out(out, force)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # mkdir (not mkdtemp, whose 0700 the published folder would keep): the umask applies
+    work = out.parent / f".{out.name}.incomplete-{os.getpid()}-{secrets.token_hex(4)}"
+    work.mkdir()
+    try:
+        (work / INCOMPLETE_SIMULATION_MARKER).write_text(_MARKER_TEXT, encoding="utf-8")
+        report = _simulate_into(config, work, images=images, progress=progress)
+        _publish(work, out)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return replace(report, out=out, wall_time_s=time.perf_counter() - t_start)
+
+
+def _simulate_into(config: SimulationConfig, out: Path, *, images: bool,
+                   progress: Progress | None) -> SimulationReport:
+    """The body of :func:`simulate`: write the drive into the (new, empty) folder ``out``."""
     from gpsvwo import __version__
     from gpsvwo.datasets.kaist_writer import KaistWriter
     from gpsvwo.geodesy import GeodeticPoint, LocalFrame, geodetic_to_utm
@@ -286,8 +350,6 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
 
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
-    out = Path(out)
-    _prepare_out(out, force)
 
     def tick(stage: str, done: int, total: int) -> None:
         if progress is not None:
