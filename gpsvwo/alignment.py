@@ -14,7 +14,10 @@ the centred scatter matrix of each point set (RMS spread along its principal axe
 
 * coincident: ``sigma_1 <= COINCIDENT_RTOL * max(1, |centroid|)``;
 * collinear (SE(3)/Sim(3) only): ``sigma_2 <= COLLINEAR_RTOL * sigma_1``, which leaves the
-  rotation about the line unobservable;
+  rotation about the line unobservable. This is a numerical guard for the solver only: a
+  nearly straight track passes it and still leaves that rotation to the noise. The ATE
+  (:func:`gpsvwo.evaluation.metrics.align_for_ate`) judges the geometry against the
+  residual error instead and falls back to 4-DoF;
 * 4-DoF needs only a non-zero horizontal (xy) spread, so collinear tracks are fine unless
   they are vertical.
 
@@ -56,7 +59,9 @@ __all__ = [
 COINCIDENT_RTOL: float = 1e-9
 """Points whose RMS spread is below this fraction of max(1 m, |centroid|) are coincident."""
 COLLINEAR_RTOL: float = 1e-6
-"""Points whose second principal spread is below this fraction of the first are collinear."""
+"""Points whose second principal spread is below this fraction of the first are collinear
+(a numerical guard; :data:`gpsvwo.evaluation.metrics.SE3_MIN_CONDITIONING` is the test of a
+meaningful SE(3) alignment)."""
 _SINGULAR_RTOL = 1e-12  # smallest/largest eigenvalue of the Jacobi-scaled normal matrix
 
 
@@ -196,8 +201,8 @@ def _check_geometry(p: FloatArray, w: FloatArray, name: str, need_2d: bool) -> N
     if need_2d and sig[1] <= COLLINEAR_RTOL * sig[0]:
         raise AlignmentError(
             f"{name} points are collinear (principal spreads {sig[0]:.3g} m, {sig[1]:.3g} m): "
-            "the rotation about the line is unobservable; use AlignMode.FOUR_DOF for "
-            "gravity-aligned frames"
+            "the rotation about the line is unobservable; a 4-DoF alignment (yaw + "
+            "translation) needs only horizontal motion and suits gravity-aligned frames"
         )
 
 
@@ -408,7 +413,7 @@ def alignment_residuals(
     if R_.shape != (3, 3) or t_.shape != (3,):
         raise AlignmentError(f"R must be (3, 3) and t (3,), got {R_.shape} and {t_.shape}")
     if mode is AlignMode.NONE:
-        raise AlignmentError("AlignMode.NONE has no parameters to differentiate")
+        raise AlignmentError("the identity alignment (none) has no parameters to differentiate")
     n = s.shape[0]
     Rs = s @ R_.T  # (N, 3) rows R src_i
     r = d - scale * Rs - t_

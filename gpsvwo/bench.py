@@ -495,7 +495,9 @@ def _describe(seq: SequenceSpec, out: Path, cfg: Any, max_seconds: float | None
         if gps is not None and len(gps) >= 3:
             try:
                 g_true = _antenna_truth(gt, p_O_G)
-                rec["gps_ate_rmse_m"] = float(ate(gps, g_true, "se3").rmse)
+                g_ate = ate(gps, g_true, "se3")   # the rule of every ATE: 4-DoF if degenerate
+                rec["gps_ate_rmse_m"] = float(g_ate.rmse)
+                rec["gps_ate_alignment"] = g_ate.mode.value
                 rec["gps_ate_rmse_unaligned_m"] = float(ate(gps, g_true, "none").rmse)
             except GpsvwoError as e:
                 rec["gps_ate_error"] = _error_text(e)
@@ -1074,6 +1076,13 @@ ATE_KEYS: dict[str, tuple[str, str, str]] = {
 }
 
 
+#: the footnote of an ATE cell whose SE(3) alignment fell back to 4-DoF
+#: (:func:`gpsvwo.evaluation.metrics.align_for_ate`)
+FALLBACK_NOTE = ("4-DoF-aligned (yaw + translation): the geometry leaves the SE(3) "
+                 "alignment's rotation about the direction of travel undetermined "
+                 "(docs/evaluation.md)")
+
+
 #: where ``results.json`` keeps the goals of each alignment
 GOALS_KEY: dict[str, str] = {"se3": "goals", "none": "goals_in_E"}
 
@@ -1264,7 +1273,9 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
     Columns: ID, length (km), GPS, VWO, GPS-VWO-fixed, GPS-VWO (msckf), GPS-VWO (smoother)
     (any further back-end gets its own GPS-VWO column, and the non-primary back-ends' VWO and
     GPS-VWO-fixed runs get theirs), then per requested back-end the median ms per frame and
-    the realtime factor of its GPS-VWO run. ATE is the SE(3)-aligned RMSE in metres. A failed
+    the realtime factor of its GPS-VWO run. ATE is the SE(3)-aligned RMSE in metres (4-DoF,
+    with a footnote, where :func:`gpsvwo.evaluation.metrics.align_for_ate` finds SE(3)
+    degenerate). A failed
     run is ``× [k]`` with footnote k giving the reason; ``–`` is not run. Footer: the means,
     the means over GPS, then the mean ratio GPS-VWO / GPS and the goals (met/missed).
     """
@@ -1284,7 +1295,11 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
         if r.get("status") != "ok":
             k = notes.setdefault(str(r.get("error") or "failed"), len(notes) + 1)
             return f"× [{k}]", None
-        val = _num((r.get("metrics") or {}).get(ix.ate_key))
+        m = r.get("metrics") or {}
+        val = _num(m.get(ix.ate_key))
+        if alignment == "se3" and val is not None and m.get("ate_alignment") not in (None, "se3"):
+            k = notes.setdefault(FALLBACK_NOTE, len(notes) + 1)
+            return f"{_fmt(val)} [{k}]", val
         return _fmt(val), val
 
     def metric(sid: str, b: str, key: str) -> float | None:
@@ -1307,7 +1322,11 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
         return fn
 
     def gps_col(s: Mapping[str, Any]) -> Cell:
-        return _gps_cell(ix, s, notes)
+        text, val = _gps_cell(ix, s, notes)
+        if alignment == "se3" and val is not None and s.get("gps_ate_alignment") not in (
+                None, "se3"):
+            text += f" [{notes.setdefault(FALLBACK_NOTE, len(notes) + 1)}]"
+        return text, val
 
     cols: list[tuple[str, ColFn]] = [("GPS", gps_col)]
     for v in ("vwo", "gps-vwo-fixed"):
@@ -1402,7 +1421,8 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
     if notes:
         out.append("")
         for msg, k in notes.items():
-            out.append(f"[{k}] {msg}" if msg.startswith("finished") else f"[{k}] failed: {msg}")
+            out.append(f"[{k}] {msg}" if msg.startswith("finished") or msg == FALLBACK_NOTE
+                       else f"[{k}] failed: {msg}")
     return "\n".join(out) + "\n"
 
 

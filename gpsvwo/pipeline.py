@@ -549,7 +549,8 @@ class Estimator:
             from gpsvwo.evaluation.ground_truth import ground_truth_in_E
 
             gt_E = ground_truth_in_E(dataset, origin=origin,
-                                     utm_zone=self.config.dataset.utm_zone)
+                                     utm_zone=self.config.dataset.utm_zone,
+                                     utm_northern=self.config.dataset.utm_northern)
         # the true extrinsic of a perturbed start is known only at the first keyframe
         # (V = O there): the back-end is then built when that keyframe arrives
         defer = ground_truth_extrinsic and initial_extrinsic is None
@@ -735,15 +736,23 @@ class Estimator:
         if gt_E is not None and len(traj) >= 3:
             from gpsvwo.evaluation.metrics import ate
 
-            try:
-                a, m["ate_alignment"] = _ate_se3(traj, gt_E)
+            try:   # the alignment rule of gpsvwo eval (align_for_ate): SE(3) or 4-DoF
+                a = ate(traj, gt_E, "se3")
+                m["ate_alignment"] = a.mode.value
+                m["ate_alignment_requested"] = a.requested_mode.value
+                m["ate_alignment_warning"] = a.warning
                 m["ate_rmse_m"] = a.rmse
+                m["ate_horizontal_rmse_m"] = a.horizontal_rmse
                 m["ate_matched"] = a.matched
-                m["ate_rmse_unaligned_m"] = ate(traj, gt_E, "none").rmse
+                u = ate(traj, gt_E, "none")
+                m["ate_rmse_unaligned_m"] = u.rmse
+                m["ate_horizontal_rmse_unaligned_m"] = u.horizontal_rmse
             except GpsvwoError as e:
                 m["ate_error"] = str(e)
             span = (int(traj.stamps_ns[0]), int(traj.stamps_ns[-1]))
-            m["gps_ate_rmse_m"] = _gps_ate(dataset, gt_E, origin, span)
+            g = _gps_ate(dataset, gt_E, origin, span)
+            m["gps_ate_rmse_m"] = None if g is None else g.rmse
+            m["gps_ate_alignment"] = None if g is None else g.mode.value
             if len(ext.stamps_ns) and first_keyframe_ns is not None:
                 true = self._truth_extrinsic(gt_E, first_keyframe_ns)
                 if true is not None:
@@ -757,8 +766,10 @@ class Estimator:
 
 
 def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any,
-             span_ns: tuple[int, int] | None = None) -> float | None:
-    """ATE of the raw consumer-GPS fixes against the ground-truth antenna, SE(3)-aligned.
+             span_ns: tuple[int, int] | None = None) -> Any:
+    """ATE (:class:`gpsvwo.evaluation.metrics.AteResult`, or None) of the raw consumer-GPS
+    fixes against the ground-truth antenna, SE(3)-aligned by the rule of every ATE
+    (:func:`gpsvwo.evaluation.metrics.align_for_ate`: 4-DoF when SE(3) is degenerate).
 
     Only the fixes inside ``span_ns`` (the processed part of the data) count.
     """
@@ -785,24 +796,12 @@ def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any,
     keep = np.concatenate([[True], np.diff(s) > 0])
     est = Trajectory(s[keep], np.asarray(pts)[keep], np.tile([1.0, 0, 0, 0], (int(keep.sum()), 1)),
                      "E", "G")
-    try:
-        return float(_ate_se3(est, gt_G)[0].rmse)
-    except GpsvwoError:
-        return None
-
-
-def _ate_se3(est: Trajectory, gt: Trajectory) -> tuple[Any, str]:
-    """SE(3)-aligned ATE; 4-DoF when the reference is collinear (a straight drive leaves
-    the rotation about the line unobservable, and E is gravity-aligned), with the mode used."""
-    from gpsvwo.alignment import COLLINEAR_RTOL
     from gpsvwo.evaluation.metrics import ate
 
-    p = np.asarray(gt.p_A_B, dtype=np.float64)
-    if len(p) >= 3:
-        sig = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
-        if sig[0] > 0 and sig[1] <= COLLINEAR_RTOL * sig[0] * 10.0:
-            return ate(est, gt, "4dof"), "4dof"
-    return ate(est, gt, "se3"), "se3"
+    try:
+        return ate(est, gt_G, "se3")
+    except GpsvwoError:
+        return None
 
 
 def _trajectory(poses: list[tuple[int, F64]]) -> Trajectory:

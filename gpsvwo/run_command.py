@@ -160,10 +160,17 @@ def format_summary(metrics: dict[str, Any], out: Path,
         lines.append(f"  GPS alignment never happened ({metrics.get('poses_left_in_V')} poses "
                      "stayed in V and were not written): too few fixes or too little travel")
     if "ate_rmse_m" in metrics:
+        used = str(metrics.get("ate_alignment") or "se3")
+        asked = str(metrics.get("ate_alignment_requested") or used)
+        how = f"{used}-aligned" + ("" if asked == used else f", {asked} was degenerate")
         lines.append(
-            f"  ATE ({str(metrics.get('ate_alignment') or 'se3').upper()}-aligned) "
-            f"{f('ate_rmse_m', ' m')}   unaligned "
-            f"{f('ate_rmse_unaligned_m', ' m')}   GPS ATE {f('gps_ate_rmse_m', ' m')}")
+            f"  ATE ({how}) {f('ate_rmse_m', ' m')} (horizontal "
+            f"{f('ate_horizontal_rmse_m', ' m')})   unaligned "
+            f"{f('ate_rmse_unaligned_m', ' m')} (horizontal "
+            f"{f('ate_horizontal_rmse_unaligned_m', ' m')})   GPS ATE "
+            f"{f('gps_ate_rmse_m', ' m')}")
+        if metrics.get("ate_alignment_warning"):
+            lines.append(f"  warning: {metrics['ate_alignment_warning']}")
     if "final_yaw_error_deg" in metrics:
         lines.append(f"  final yaw error {f('final_yaw_error_deg', ' deg', '.3f')}"
                      f" (1σ {f('final_yaw_sigma_deg', ' deg', '.3f')})")

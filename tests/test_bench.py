@@ -221,6 +221,32 @@ def test_goals_and_table_in_E_use_the_unaligned_ates():
         build_table(res, "4dof")
 
 
+def test_table_footnotes_an_ate_that_fell_back_to_4dof():
+    """A run (or the GPS row) whose SE(3) alignment was degenerate is 4-DoF-aligned
+    (gpsvwo.evaluation.metrics.align_for_ate); the table says so at that cell."""
+    from gpsvwo.bench import FALLBACK_NOTE
+
+    res = _results([("a", 2.5, 10.0, _ates(30.0, 6.0, 5.0, 4.0), {}),
+                    ("b", 0.2, 9.0, _ates(30.0, 6.0, 5.0, 4.0), {"gps_ate_alignment": "4dof"})])
+    for r in res["runs"]:
+        r["metrics"]["ate_alignment"] = "4dof" if (r["sequence"], r["variant"]) == (
+            "b", "gps-vwo") else "se3"
+    table = build_table(res)
+    row_a = next(ln for ln in table.splitlines() if ln.startswith("| a |"))
+    row_b = next(ln for ln in table.splitlines() if ln.startswith("| b |"))
+    cells = [c.strip() for c in row_b.strip("|").split("|")]
+    hdr = _header(table)
+    assert cells[hdr.index("GPS")] == "9.00 [1]"
+    assert cells[hdr.index("GPS-VWO (msckf)")] == "5.00 [1]"
+    assert cells[hdr.index("VWO")] == "30.00"
+    assert "[" not in row_a
+    assert f"[1] {FALLBACK_NOTE}" in table and "failed: 4-DoF" not in table
+    # in E there is no alignment, hence no footnote
+    for r in res["runs"]:
+        r["metrics"]["ate_rmse_unaligned_m"] = 7.0
+    assert FALLBACK_NOTE not in build_table(res, "none")
+
+
 def test_retable_describes_the_sequences_again(tiny):
     res = json.loads((tiny.out / "results.json").read_text())
     for s in res["sequences"]:

@@ -11,7 +11,10 @@ Conventions (docs/evaluation.md):
   same Umeyama/Horn solvers the estimators' initialization uses): ``SE3`` (Umeyama without
   scale, the paper's metric), ``FOUR_DOF`` (yaw + translation, for gravity-aligned frames)
   or ``NONE`` (compare in E as they are). The per-pose error is
-  ``e_i = || q_i - (s R p_i + t) ||`` (m).
+  ``e_i = || q_i - (s R p_i + t) ||`` (m). Which alignment is used follows one rule,
+  :func:`align_for_ate`, for every ATE gpsvwo reports (``gpsvwo run``'s metrics, ``gpsvwo
+  eval``, the benchmark): an SE(3) alignment whose rotation about the direction of travel
+  the geometry does not determine falls back to 4-DoF, and says so.
 * RPE compares relative motions, which no global alignment changes: with
   ``E_ij = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j)``, the translational error is ``||t(E_ij)||`` and
   the rotational error the angle of ``R(E_ij)``. :func:`rpe_kitti` uses pairs at path
@@ -31,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from gpsvwo.alignment import Alignment, AlignMode, align
+from gpsvwo.alignment import COINCIDENT_RTOL, COLLINEAR_RTOL, Alignment, AlignMode, align
 from gpsvwo.errors import AlignmentError, GpsvwoError
 from gpsvwo.geometry import interpolate_pose
 from gpsvwo.types import Trajectory
@@ -43,11 +46,14 @@ __all__ = [
     "DEFAULT_MAX_GAP_S",
     "KITTI_LENGTHS_M",
     "Association",
+    "AlignmentChoice",
     "AteResult",
     "ErrorSeries",
     "ErrorStats",
     "KittiRpeResult",
     "RpeResult",
+    "SE3_MIN_CONDITIONING",
+    "align_for_ate",
     "associate",
     "ate",
     "distance_error_series",
@@ -61,6 +67,12 @@ DEFAULT_MAX_GAP_S: float = 0.5
 """Largest reference gap (s) an estimate stamp may be interpolated across."""
 KITTI_LENGTHS_M: tuple[float, ...] = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 """The segment lengths of the KITTI odometry benchmark, m."""
+SE3_MIN_CONDITIONING: float = 5.0
+"""Smallest conditioning ``kappa = rho_perp / rmse_se3`` at which an ATE keeps its SE(3)
+alignment (:func:`align_for_ate`). ``rho_perp`` is the RMS distance of the points from their
+principal axis, ``rmse_se3`` the RMS residual of the SE(3) fit. Residual errors of RMS
+``rmse_se3`` can tilt the alignment about that axis by up to about ``1 / kappa`` rad, so 5
+bounds the tilt the errors can induce to 0.2 rad (11 deg); docs/evaluation.md derives it."""
 _NS = 1e9
 
 
@@ -268,6 +280,20 @@ def associate(estimate: Trajectory, reference: Trajectory, *,
                        int(np.count_nonzero(inside & ~ok_gap)))
 
 
+def _no_overlap(estimate: Trajectory, reference: Trajectory) -> str:
+    """Why no estimate pose was paired: an empty trajectory, or time spans that miss."""
+    if len(estimate) == 0 or len(reference) == 0:
+        which = "the estimate" if len(estimate) == 0 else "the reference"
+        return f"{which} holds no poses"
+
+    def span(t: Trajectory) -> str:
+        return f"{t.stamps_ns[0] * 1e-9:.3f} to {t.stamps_ns[-1] * 1e-9:.3f} s"
+
+    return (f"no estimate pose lies inside the reference's time span (estimate: "
+            f"{len(estimate)} poses, {span(estimate)}; reference: {len(reference)} poses, "
+            f"{span(reference)}); are the stamps in the same clock?")
+
+
 def _associated(estimate: Trajectory, reference: Trajectory, max_gap_s: float,
                 association: Association | None) -> Association:
     return association if association is not None else associate(
@@ -275,6 +301,146 @@ def _associated(estimate: Trajectory, reference: Trajectory, max_gap_s: float,
 
 
 # --------------------------------------------------------------------------- ATE
+@dataclass(frozen=True, slots=True)
+class AlignmentChoice:
+    """Which alignment an ATE was asked for, which one it used, and why.
+
+    Attributes:
+        requested: the mode asked for.
+        used: the mode applied (``FOUR_DOF`` when an SE(3) request fell back).
+        conditioning: ``kappa = rho_perp / rmse`` of the check (:func:`align_for_ate`):
+            for SE(3) the spread about the principal axis over the SE(3) residual, for 4-DoF
+            the horizontal spread over the 4-DoF residual; ``inf`` for an exact fit, None
+            when not computed (``NONE``, or numerically collinear points).
+        warning: a sentence saying what was degenerate and what was done, or None.
+    """
+
+    requested: AlignMode
+    used: AlignMode
+    conditioning: float | None = None
+    warning: str | None = None
+
+    @property
+    def fell_back(self) -> bool:
+        """Whether the alignment used differs from the one requested."""
+        return self.used is not self.requested
+
+
+def _spread_about_axis(p: FloatArray) -> tuple[float, float]:
+    """``(sigma_1, rho_perp)``: the RMS spread along the principal axis of ``p`` (N, 3) and
+    the RMS distance of the points from that axis, ``sqrt(sigma_2^2 + sigma_3^2)``, m."""
+    c = p - p.mean(axis=0)
+    ev = np.clip(np.linalg.eigvalsh(c.T @ c / max(p.shape[0], 1)), 0.0, None)
+    return float(math.sqrt(ev[2])), float(math.sqrt(ev[0] + ev[1]))
+
+
+def _horizontal_spread(p: FloatArray) -> float:
+    """RMS horizontal (xy) distance of ``p`` (N, 3) from its centroid, m."""
+    c = p[:, :2] - p[:, :2].mean(axis=0)
+    return float(math.sqrt(np.mean(np.sum(c * c, axis=1)))) if p.shape[0] else 0.0
+
+
+def _kappa(spread_m: float, rmse_m: float) -> float:
+    return math.inf if rmse_m <= 0.0 else spread_m / rmse_m
+
+
+def _align_4dof_checked(s: FloatArray, d: FloatArray) -> tuple[Alignment, AlignmentChoice]:
+    """The 4-DoF alignment, with a warning when only the errors determine its yaw."""
+    al = align(s, d, AlignMode.FOUR_DOF)
+    spread = min(_horizontal_spread(s), _horizontal_spread(d))
+    kappa = _kappa(spread, al.rmse_m)
+    warning = None
+    if kappa < SE3_MIN_CONDITIONING:
+        warning = (f"the 4-DoF alignment's yaw is poorly determined: the points spread only "
+                   f"{spread:.3g} m horizontally against a residual of {al.rmse_m:.3g} m "
+                   f"(conditioning {kappa:.2g} < {SE3_MIN_CONDITIONING:g}); the yaw may fit "
+                   "the errors")
+    return al, AlignmentChoice(AlignMode.FOUR_DOF, AlignMode.FOUR_DOF, kappa, warning)
+
+
+def align_for_ate(src: ArrayLike, dst: ArrayLike, mode: AlignMode | str = AlignMode.SE3, *,
+                  fallback: bool = True) -> tuple[Alignment, AlignmentChoice]:
+    """The alignment rule of every ATE gpsvwo reports (``gpsvwo run``, ``gpsvwo eval``, bench).
+
+    ``SE3`` and ``SIM3`` need the points to extend sideways from their principal axis: a
+    rotation ``dtheta`` about that axis moves point ``i`` by ``dtheta |c_i,perp|``, so residual
+    errors of RMS ``rmse`` can mimic a rotation of up to ``rmse / rho_perp`` rad
+    (Cauchy-Schwarz; no discount for the number of poses, since trajectory errors are
+    correlated in time). The SE(3) alignment is kept when the conditioning
+    ``kappa = rho_perp / rmse_se3 >= SE3_MIN_CONDITIONING`` (``rho_perp`` the smaller of the
+    two point sets'); otherwise, or when the points are numerically collinear, it is
+    degenerate. A degenerate ``SE3`` falls back to ``FOUR_DOF`` (yaw + translation, which
+    needs only horizontal motion and is exact for gravity-aligned frames such as E and V)
+    and the choice carries a warning; a degenerate ``SIM3`` raises (a 4-DoF alignment has
+    no scale). ``FOUR_DOF`` is checked the same way with the horizontal spread: a poorly
+    determined yaw gives a warning (there is nothing simpler to fall back to). ``NONE`` is
+    the identity.
+
+    Args:
+        src: (N, 3) estimate positions.
+        dst: (N, 3) reference positions.
+        mode: the requested :class:`AlignMode` or its value (``"se3"``, ``"4dof"``, ...).
+        fallback: False raises on a degenerate ``SE3`` instead of falling back.
+
+    Returns:
+        the alignment applied and the :class:`AlignmentChoice` describing it.
+
+    Raises:
+        AlignmentError: too few points, NaN, coincident points, no horizontal motion for
+            the 4-DoF alignment, a degenerate ``SIM3``, or a degenerate ``SE3`` with
+            ``fallback=False``.
+    """
+    requested = parse_align_mode(mode)
+    s = np.asarray(src, dtype=np.float64)
+    d = np.asarray(dst, dtype=np.float64)
+    if requested is AlignMode.NONE:
+        return align(s, d, requested), AlignmentChoice(requested, requested)
+    if requested is AlignMode.FOUR_DOF:
+        return _align_4dof_checked(s, d)
+    name = "SE(3)" if requested is AlignMode.SE3 else "Sim(3)"
+    valid = (s.ndim == 2 and s.ndim == d.ndim and s.shape == d.shape and s.shape[-1] == 3
+             and s.shape[0] >= 3 and bool(np.all(np.isfinite(s)) and np.all(np.isfinite(d))))
+    if not valid:
+        return align(s, d, requested), AlignmentChoice(requested, requested)  # raises
+    (sig_s, rho_s), (sig_d, rho_d) = _spread_about_axis(s), _spread_about_axis(d)
+    scale_m = max(1.0, float(np.linalg.norm(s.mean(axis=0))), float(np.linalg.norm(d.mean(0))))
+    if min(sig_s, sig_d) <= COINCIDENT_RTOL * scale_m:
+        return align(s, d, requested), AlignmentChoice(requested, requested)  # raises
+    rho = min(rho_s, rho_d)
+    reason: str | None = None
+    kappa: float | None = None
+    al: Alignment | None = None
+    if rho_s <= COLLINEAR_RTOL * sig_s or rho_d <= COLLINEAR_RTOL * sig_d:
+        reason = (f"the points lie on a line ({rho:.3g} m from their principal axis, "
+                  f"{min(sig_s, sig_d):.3g} m along it), so the rotation about the line is "
+                  "undetermined")
+    else:
+        try:
+            al = align(s, d, requested)
+        except AlignmentError as e:   # the solver's rank test on the cross-covariance
+            reason = str(e)
+        if al is not None:
+            kappa = _kappa(rho, al.rmse_m)
+            if kappa < SE3_MIN_CONDITIONING:
+                tilt = math.degrees(1.0 / kappa) if kappa > 0 else math.inf
+                reason = (f"the points extend only {rho:.3g} m sideways from their principal "
+                          f"axis against a residual of {al.rmse_m:.3g} m of the {name} fit "
+                          f"(conditioning {kappa:.2g} < {SE3_MIN_CONDITIONING:g}), so the "
+                          "rotation about the direction of travel would fit the errors "
+                          f"(by up to {min(tilt, 180.0):.0f} deg)")
+    if reason is None and al is not None:
+        return al, AlignmentChoice(requested, requested, kappa)
+    if requested is AlignMode.SIM3 or not fallback:
+        hint = ("a 4-DoF alignment (yaw + translation) does not need that rotation but has "
+                "no scale" if requested is AlignMode.SIM3 else
+                "a 4-DoF alignment (yaw + translation) does not need that rotation")
+        raise AlignmentError(f"the {name} alignment is degenerate: {reason}; {hint}")
+    al4 = align(s, d, AlignMode.FOUR_DOF)
+    warning = (f"the {name} alignment is degenerate: {reason}; used the 4-DoF alignment "
+               "(yaw + translation; E is gravity-aligned) instead")
+    return al4, AlignmentChoice(requested, AlignMode.FOUR_DOF, kappa, warning)
+
+
 @dataclass(frozen=True, eq=False)
 class AteResult:
     """Absolute trajectory error after an alignment.
@@ -288,7 +454,7 @@ class AteResult:
         std: population standard deviation of the position errors, m.
         matched: number of estimate poses paired with the reference.
         alignment: the transform applied to the estimate (``dst = s R src + t``, identity
-            for ``NONE``); its ``mode`` says which.
+            for ``NONE``); its ``mode`` says which (the mode used, see ``choice``).
         errors: (M,) position error per pose ``||q_i - (s R p_i + t)||``, m.
         stamps_ns: (M,) stamps of the pairs, ns.
         rot_errors_deg: (M,) rotation error per pose, the angle of
@@ -296,6 +462,8 @@ class AteResult:
         aligned: the aligned estimate at the matched stamps (positions and orientations).
         reference: the reference interpolated at the matched stamps.
         dropped: estimate poses not matched (outside the reference span or in a gap).
+        choice: the requested and the used alignment and any warning
+            (:func:`align_for_ate`); None means the alignment was used as requested.
     """
 
     rmse: float
@@ -312,22 +480,49 @@ class AteResult:
     aligned: Trajectory
     reference: Trajectory
     dropped: int = 0
+    choice: AlignmentChoice | None = None
 
     @property
     def mode(self) -> AlignMode:
-        """The alignment mode."""
+        """The alignment mode used."""
         return self.alignment.mode
+
+    @property
+    def requested_mode(self) -> AlignMode:
+        """The alignment mode asked for (differs from :attr:`mode` after a fallback)."""
+        return self.choice.requested if self.choice is not None else self.alignment.mode
+
+    @property
+    def warning(self) -> str | None:
+        """What was degenerate about the requested alignment and what was done, or None."""
+        return self.choice.warning if self.choice is not None else None
+
+    @property
+    def horizontal_errors(self) -> FloatArray:
+        """(M,) horizontal (east/north) part of each position error after the alignment, m."""
+        d = self.reference.p_A_B[:, :2] - self.aligned.p_A_B[:, :2]
+        return np.asarray(np.linalg.norm(d, axis=1), dtype=np.float64)
+
+    @property
+    def horizontal_rmse(self) -> float:
+        """RMS of the horizontal (east/north) position errors after the alignment, m."""
+        return ErrorStats.of(self.horizontal_errors).rmse
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data summary (no per-pose arrays) with the ``ate_*_m`` keys of ``gpsvwo eval``."""
         R = self.alignment.R
         yaw = math.degrees(math.atan2(R[1, 0], R[0, 0]))
         rot = ErrorStats.of(self.rot_errors_deg)
+        kappa = self.choice.conditioning if self.choice is not None else None
         return {
             "alignment": self.alignment.mode.value,
+            "alignment_requested": self.requested_mode.value,
+            "alignment_warning": self.warning,
+            "alignment_conditioning": None if kappa is None else _json_float(kappa),
             "matched": self.matched,
             "dropped": self.dropped,
             "ate_rmse_m": _json_float(self.rmse),
+            "ate_horizontal_rmse_m": _json_float(self.horizontal_rmse),
             "ate_mean_m": _json_float(self.mean),
             "ate_median_m": _json_float(self.median),
             "ate_max_m": _json_float(self.max),
@@ -343,13 +538,14 @@ class AteResult:
 
 
 def ate(estimate: Trajectory, reference: Trajectory, align_mode: AlignMode | str = AlignMode.SE3,
-        *, max_gap_s: float = DEFAULT_MAX_GAP_S,
-        association: Association | None = None) -> AteResult:
+        *, max_gap_s: float = DEFAULT_MAX_GAP_S, association: Association | None = None,
+        fallback: bool = True) -> AteResult:
     """Absolute trajectory error of ``estimate`` against ``reference``.
 
-    The estimate's positions are aligned onto the reference's with ``align_mode``
-    (:func:`gpsvwo.alignment.align`: ``SE3`` = Umeyama without scale, ``FOUR_DOF`` = yaw +
-    translation, ``NONE`` = as they are, in E; ``SIM3`` is accepted too), then
+    The estimate's positions are aligned onto the reference's by the rule of
+    :func:`align_for_ate` (``SE3`` = Umeyama without scale, ``FOUR_DOF`` = yaw +
+    translation, ``NONE`` = as they are, in E; ``SIM3`` is accepted too; a degenerate
+    ``SE3`` falls back to ``FOUR_DOF`` with a warning in ``choice``), then
     ``e_i = ||q_i - (s R p_i + t)||``.
 
     Args:
@@ -359,23 +555,22 @@ def ate(estimate: Trajectory, reference: Trajectory, align_mode: AlignMode | str
         align_mode: :class:`AlignMode` or its value (``"se3"``, ``"4dof"``, ``"none"``).
         max_gap_s: see :func:`associate`.
         association: reuse a precomputed association (then ``max_gap_s`` is ignored).
+        fallback: False raises on a degenerate ``SE3`` instead of falling back to 4-DoF.
 
     Returns:
         the statistics, per-pose errors and aligned trajectory.
 
     Raises:
         AlignmentError: no pose matched, or degenerate geometry for the alignment (fewer
-            than 3 pairs, collinear points for SE(3), no horizontal motion for 4-DoF).
+            than 3 pairs, coincident points, no horizontal motion for 4-DoF, a degenerate
+            Sim(3); a degenerate SE(3) with ``fallback=False``).
     """
     mode = parse_align_mode(align_mode)
     a = _associated(estimate, reference, max_gap_s, association)
     if a.matched == 0:
-        raise AlignmentError(
-            f"no estimate pose lies inside the reference's time span (estimate: "
-            f"{len(estimate)} poses, reference: {len(reference)} poses); are the stamps in "
-            "the same clock?")
+        raise AlignmentError(_no_overlap(estimate, reference))
     src, dst = a.estimate.p_A_B, a.reference.p_A_B
-    al = align(src, dst, mode)
+    al, choice = align_for_ate(src, dst, mode, fallback=fallback)
     p_al = al.scale * src @ al.R.T + al.t
     errors = np.linalg.norm(dst - p_al, axis=1)
     R_est = _rotations(a.estimate.q_A_B)
@@ -386,7 +581,7 @@ def ate(estimate: Trajectory, reference: Trajectory, align_mode: AlignMode | str
     st = ErrorStats.of(errors)
     return AteResult(st.rmse, st.mean, st.median, st.max, st.min, st.std, a.matched, al,
                      errors, a.stamps_ns.copy(), rot_err, aligned, a.reference,
-                     a.dropped_outside + a.dropped_gap)
+                     a.dropped_outside + a.dropped_gap, choice)
 
 
 # --------------------------------------------------------------------------- RPE

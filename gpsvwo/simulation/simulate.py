@@ -248,14 +248,12 @@ def _write_csv_rows(path: Path, fmt: str, cols: list[Any], chunk: int = 50_000) 
 
 
 def _aligned_rmse(src: Any, dst: Any) -> float:
-    """SE(3)-aligned RMSE of ``src`` against ``dst``; 4-DoF when ``dst`` is collinear (a
-    straight drive: the rotation about the line is unobservable, E is gravity-aligned)."""
-    from gpsvwo.alignment import align_4dof, align_se3
-    from gpsvwo.errors import AlignmentError
-    try:
-        return float(align_se3(src, dst).rmse_m)
-    except AlignmentError:
-        return float(align_4dof(src, dst).rmse_m)
+    """SE(3)-aligned RMSE of ``src`` against ``dst`` by the rule of every ATE
+    (:func:`gpsvwo.evaluation.metrics.align_for_ate`): 4-DoF when SE(3) is degenerate (a
+    straight drive: the rotation about the line is undetermined, E is gravity-aligned)."""
+    from gpsvwo.evaluation.metrics import align_for_ate
+
+    return float(align_for_ate(src, dst, "se3")[0].rmse_m)
 
 
 def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
