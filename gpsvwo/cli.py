@@ -75,6 +75,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.set_defaults(func=eval_command.run)
 
+    from gpsvwo import groundtruth_command
+
+    p = sub.add_parser("groundtruth", help="write a data set's ground truth as a TUM file "
+                       "(in E or UTM)",
+                       description="Write the ground truth of a data set as a TUM file: in E, "
+                       "the frame gpsvwo run evaluates in (for gpsvwo eval --gt or evo_ape), "
+                       "or in UTM as the data set holds it.")
+    groundtruth_command.add_arguments(p)
+    _add_common(p)
+    p.set_defaults(func=groundtruth_command.run)
+
     from gpsvwo import track_command
 
     p = sub.add_parser("track", help="run the visual front-end on a data set and write the tracks",

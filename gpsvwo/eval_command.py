@@ -2,7 +2,7 @@
 
 Usage::
 
-    gpsvwo eval EST.tum --gt DATASET_OR_TUM [--align se3|4dof|none] [--json] [--rpe]
+    gpsvwo eval EST.tum --gt DATASET_OR_TUM [--align se3|4dof|none|sim3] [--json] [--rpe]
                 [--plot OUT.png] [--max-gap S] [--config FILE] [--strict]
 
 ``--gt`` is a TUM file (taken to be in E) or any data set :func:`gpsvwo.datasets.open_dataset`
@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from typing import Any
 
 __all__ = ["add_arguments", "evaluate", "format_report", "run"]
@@ -32,8 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "ROS bag) whose ground truth is converted to E")
     parser.add_argument("--align", choices=ALIGN_CHOICES, default="se3",
                         help="alignment of the estimate before the ATE: se3 (Umeyama without "
-                        "scale, the paper's metric; default), 4dof (yaw + translation), "
-                        "none (compare in E), sim3 (with scale)")
+                        "scale, the paper's metric; default; replaced by 4dof, with a warning, "
+                        "where the drive is too straight to determine it), 4dof (yaw + "
+                        "translation), none (compare in E), sim3 (with scale)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--rpe", action="store_true",
                         help="also compute the KITTI relative pose error over 100-800 m")
@@ -66,13 +68,16 @@ def evaluate(estimate_path: str, gt_path: str, *, align: str = "se3", rpe: bool 
         plot: write :func:`gpsvwo.evaluation.plots.plot_ate` there.
 
     Returns:
-        a dict with ``ate_rmse_m``, ``ate_mean_m``, ``ate_median_m``, ``ate_max_m``,
-        ``matched`` and more (see docs/evaluation.md).
+        a dict with ``ate_rmse_m``, ``ate_horizontal_rmse_m``, ``ate_mean_m``,
+        ``ate_median_m``, ``ate_max_m``, ``matched``, ``alignment`` (used),
+        ``alignment_requested``, ``alignment_warning`` and more (see docs/evaluation.md).
 
     Raises:
-        GpsvwoError: unreadable input, no overlap, degenerate alignment.
+        GpsvwoError: unreadable input (naming the file), no overlap, a degenerate alignment
+            that has no fallback (``sim3``, or ``4dof`` without horizontal motion).
     """
     from gpsvwo.datasets.base import SkipLog
+    from gpsvwo.errors import AlignmentError, DataFormatError, DatasetError
     from gpsvwo.evaluation.ground_truth import load_reference
     from gpsvwo.evaluation.metrics import DEFAULT_MAX_GAP_S, associate, ate, rpe_kitti
     from gpsvwo.evaluation.trajectory_io import read_tum
@@ -84,9 +89,27 @@ def evaluate(estimate_path: str, gt_path: str, *, align: str = "se3", rpe: bool 
     est_skips = SkipLog(strict=strict)
     gt_skips = SkipLog(strict=strict)
     est = read_tum(estimate_path, skips=est_skips)
-    ref, ref_desc = load_reference(gt_path, config=cfg.dataset, strict=strict, skips=gt_skips)
+    if len(est) == 0:
+        raise DatasetError(f"{estimate_path}: holds no poses (an empty TUM file?)")
+    try:
+        ref, ref_desc = load_reference(gt_path, config=cfg.dataset, strict=strict,
+                                       skips=gt_skips)
+    except DataFormatError:
+        raise
+    except DatasetError as e:
+        raise DatasetError(f"--gt {e}") from e
     assoc = associate(est, ref, max_gap_s=gap)
-    res = ate(est, ref, align, association=assoc)
+    if assoc.matched == 0:
+        raise AlignmentError(
+            f"no pose of {estimate_path} ({_span(est)}) lies inside the time span of the "
+            f"ground truth {gt_path} ({_span(ref)}); are the stamps in the same clock?")
+    try:
+        res = ate(est, ref, align, association=assoc)
+    except AlignmentError as e:
+        alternatives = ("--align none compares in E as they are" if align == "4dof" else
+                        "--align 4dof aligns yaw + translation only; --align none compares "
+                        "in E as they are")
+        raise AlignmentError(f"--align {align}: {e} ({alternatives})") from e
     report: dict[str, Any] = {
         "estimate": str(estimate_path),
         "ground_truth": str(gt_path),
@@ -113,6 +136,12 @@ def evaluate(estimate_path: str, gt_path: str, *, align: str = "se3", rpe: bool 
     return report
 
 
+def _span(traj: Any) -> str:
+    """``"N poses, t0 to t1 s"`` of a non-empty trajectory."""
+    return (f"{len(traj)} poses, {traj.stamps_ns[0] * 1e-9:.3f} to "
+            f"{traj.stamps_ns[-1] * 1e-9:.3f} s")
+
+
 def _f(v: Any, spec: str = ".3f") -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "n/a"
@@ -127,13 +156,21 @@ def format_report(r: dict[str, Any]) -> str:
         f"{_f(r['path_length_m'] / 1000.0)} km matched)",
         f"matched       {r['matched']} poses  (dropped: {r['dropped_outside_gt']} outside the "
         f"ground truth, {r['dropped_gt_gap']} in gaps > {r['max_gap_s']:g} s)",
-        f"alignment     {r['alignment']}  (rotation {_f(r['alignment_rotation_deg'])} deg, "
+        f"alignment     {r['alignment']}"
+        + (f" (--align {r['alignment_requested']} was degenerate)"
+           if r.get("alignment_requested", r["alignment"]) != r["alignment"] else "")
+        + f"  (rotation {_f(r['alignment_rotation_deg'])} deg, "
         f"yaw {_f(r['alignment_yaw_deg'])} deg, t = "
         f"[{', '.join(_f(v) for v in r['alignment_t_m'])}] m"
         + (f", scale {r['alignment_scale']:.6f}" if r['alignment'] == "sim3" else "") + ")",
+    ]
+    if r.get("alignment_warning"):
+        lines.append(f"warning       {r['alignment_warning']}")
+    lines += [
         "",
         f"ATE [m]   rmse {_f(r['ate_rmse_m'])}   mean {_f(r['ate_mean_m'])}   median "
         f"{_f(r['ate_median_m'])}   max {_f(r['ate_max_m'])}   std {_f(r['ate_std_m'])}",
+        f"ATE horizontal (east/north) rmse {_f(r.get('ate_horizontal_rmse_m'))} m",
         f"ATE rot   rmse {_f(r['ate_rot_rmse_deg'])} deg",
     ]
     rpe = r.get("rpe")
@@ -163,6 +200,8 @@ def run(args: argparse.Namespace) -> int:
                       rpe_step=args.rpe_step, max_gap_s=args.max_gap, config=args.config,
                       strict=args.strict, plot=args.plot)
     if args.json:
+        if report.get("alignment_warning"):
+            print(f"gpsvwo eval: warning: {report['alignment_warning']}", file=sys.stderr)
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
         print(format_report(report))

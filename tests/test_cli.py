@@ -11,7 +11,8 @@ from kaist_handmade import R_PUBLISHED, T_PUBLISHED, make_handmade
 
 from gpsvwo.cli import _PLANNED, main
 
-COMMANDS = ["info", "simulate", "track", "run", "eval", "bench", "demo", "observability"]
+COMMANDS = ["info", "simulate", "track", "run", "eval", "groundtruth", "bench", "demo",
+            "observability"]
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:

@@ -5,9 +5,11 @@ The public names are loaded lazily (PEP 562), so ``import gpsvwo.evaluation`` co
 
 * :mod:`~gpsvwo.evaluation.trajectory_io`: :func:`read_tum`, :func:`write_tum`,
   :func:`read_kitti`, :func:`write_kitti`.
-* :mod:`~gpsvwo.evaluation.metrics`: :func:`associate`, :func:`ate`, :func:`rpe_kitti`,
-  :func:`rpe_delta`, :func:`distance_error_series`, :func:`gps_outages`.
-* :mod:`~gpsvwo.evaluation.ground_truth`: :func:`ground_truth_in_E`, :func:`load_reference`.
+* :mod:`~gpsvwo.evaluation.metrics`: :func:`associate`, :func:`ate` (by the alignment rule of
+  :func:`align_for_ate`), :func:`rpe_kitti`, :func:`rpe_delta`,
+  :func:`distance_error_series`, :func:`gps_outages`.
+* :mod:`~gpsvwo.evaluation.ground_truth`: :func:`ground_truth_in_E`, :func:`load_reference`,
+  :func:`export_ground_truth`.
 * :mod:`~gpsvwo.evaluation.plots`: :func:`plot_trajectories` (Fig. 5),
   :func:`plot_distance_error` (Fig. 6), :func:`plot_extrinsic_yaw` (Fig. 4),
   :func:`plot_ate`.
@@ -29,6 +31,8 @@ _EXPORTS: dict[str, str] = {
     # metrics
     "DEFAULT_MAX_GAP_S": "metrics",
     "KITTI_LENGTHS_M": "metrics",
+    "SE3_MIN_CONDITIONING": "metrics",
+    "AlignmentChoice": "metrics",
     "Association": "metrics",
     "AteResult": "metrics",
     "ErrorSeries": "metrics",
@@ -36,6 +40,7 @@ _EXPORTS: dict[str, str] = {
     "KittiRpeResult": "metrics",
     "RpeResult": "metrics",
     "associate": "metrics",
+    "align_for_ate": "metrics",
     "ate": "metrics",
     "distance_error_series": "metrics",
     "gps_outages": "metrics",
@@ -43,6 +48,8 @@ _EXPORTS: dict[str, str] = {
     "rpe_delta": "metrics",
     "rpe_kitti": "metrics",
     # ground truth
+    "GroundTruthExport": "ground_truth",
+    "export_ground_truth": "ground_truth",
     "first_gps_fix": "ground_truth",
     "ground_truth_in_E": "ground_truth",
     "load_reference": "ground_truth",
@@ -54,17 +61,22 @@ _EXPORTS: dict[str, str] = {
 }
 
 __all__ = [
+    "AlignmentChoice",
     "Association",
     "AteResult",
     "DEFAULT_MAX_GAP_S",
     "ErrorSeries",
     "ErrorStats",
+    "GroundTruthExport",
     "KITTI_LENGTHS_M",
     "KittiRpeResult",
     "RpeResult",
+    "SE3_MIN_CONDITIONING",
+    "align_for_ate",
     "associate",
     "ate",
     "distance_error_series",
+    "export_ground_truth",
     "first_gps_fix",
     "format_stamp",
     "gps_outages",
@@ -85,16 +97,25 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
-    from gpsvwo.evaluation.ground_truth import first_gps_fix, ground_truth_in_E, load_reference
+    from gpsvwo.evaluation.ground_truth import (
+        GroundTruthExport,
+        export_ground_truth,
+        first_gps_fix,
+        ground_truth_in_E,
+        load_reference,
+    )
     from gpsvwo.evaluation.metrics import (
         DEFAULT_MAX_GAP_S,
         KITTI_LENGTHS_M,
+        SE3_MIN_CONDITIONING,
+        AlignmentChoice,
         Association,
         AteResult,
         ErrorSeries,
         ErrorStats,
         KittiRpeResult,
         RpeResult,
+        align_for_ate,
         associate,
         ate,
         distance_error_series,

@@ -148,6 +148,11 @@ def read_tum(path: PathLike, *, strict: bool = False, skips: SkipLog | None = No
     mode): ``"tum: wrong column count"``, ``"tum: bad number"``, ``"tum: zero quaternion"``,
     ``"tum: stamp not increasing"``. Quaternions are normalized and made canonical (w >= 0).
 
+    A file that is not a TUM trajectory at all is an error, not a list of skips: when no
+    line is a pose (a 7-column file, a JSON file), or when most lines go back in time (a
+    reversed file), :class:`gpsvwo.errors.DatasetError` names the file, the first bad line
+    and the problem.
+
     Args:
         path: the file.
         strict: raise :class:`gpsvwo.errors.DataFormatError` (``file:line: reason``) at the
@@ -161,7 +166,8 @@ def read_tum(path: PathLike, *, strict: bool = False, skips: SkipLog | None = No
         the trajectory: stamps (N,) int64 ns, ``p_A_B`` (N, 3) m, ``q_A_B`` (N, 4) ``wxyz``.
 
     Raises:
-        DatasetError: the file does not exist or is not text.
+        DatasetError: the file does not exist or is not text; no line of it is a pose;
+            most of its stamps are not increasing.
         DataFormatError: a bad line in strict mode.
     """
     p = Path(path)
@@ -170,33 +176,41 @@ def read_tum(path: PathLike, *, strict: bool = False, skips: SkipLog | None = No
     pos: list[list[float]] = []
     quat: list[list[float]] = []
     where = str(p)
+    n_lines = 0
+    first_bad: dict[str, tuple[int, str]] = {}   # reason -> (line, detail), for the summary
+    bad_count: dict[str, int] = {}
+    first_fields: list[str] | None = None
+
+    def skip(reason: str, detail: str, line: int) -> None:
+        first_bad.setdefault(reason, (line, detail))
+        bad_count[reason] = bad_count.get(reason, 0) + 1
+        log.skip(reason, detail, file=where, line=line)
+
     for line, fields in _lines(p):
+        n_lines += 1
+        if first_fields is None:
+            first_fields = fields
         if len(fields) != 8:
-            log.skip("tum: wrong column count",
-                     f"expected 8 fields 'stamp x y z qx qy qz qw', got {len(fields)}",
-                     file=where, line=line)
+            skip("tum: wrong column count", _column_detail(len(fields)), line)
             continue
         try:
             t = parse_stamp_ns(fields[0])
         except ValueError:
-            log.skip("tum: bad number", f"stamp {fields[0]!r} is not a number", file=where,
-                     line=line)
+            skip("tum: bad number", f"stamp {fields[0]!r} is not a number", line)
             continue
         vals = _floats(fields[1:])
         if vals is None:
-            log.skip("tum: bad number", "a pose field is not a finite number", file=where,
-                     line=line)
+            skip("tum: bad number", "a pose field is not a finite number", line)
             continue
         x, y, z, qx, qy, qz, qw = vals
         n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
         if n < 1e-9:
-            log.skip("tum: zero quaternion", "the quaternion has zero norm", file=where,
-                     line=line)
+            skip("tum: zero quaternion", "the quaternion has zero norm", line)
             continue
         if stamps and t <= stamps[-1]:
-            log.skip("tum: stamp not increasing",
-                     f"stamp {fields[0]} is not after the previous one "
-                     f"({format_stamp(stamps[-1])})", file=where, line=line)
+            skip("tum: stamp not increasing",
+                 f"stamp {fields[0]} is not after the previous pose's "
+                 f"({format_stamp(stamps[-1])})", line)
             continue
         q = [qw / n, qx / n, qy / n, qz / n]
         if q[0] < 0.0:
@@ -204,7 +218,47 @@ def read_tum(path: PathLike, *, strict: bool = False, skips: SkipLog | None = No
         stamps.append(t)
         pos.append([x, y, z])
         quat.append(q)
+    _check_tum_summary(where, n_lines, len(stamps), first_bad, bad_count, first_fields)
     return _trajectory(stamps, pos, quat, parent, child)
+
+
+_TUM_LINE = "a TUM line holds 8 fields: stamp x y z qx qy qz qw"
+
+
+def _column_detail(n: int) -> str:
+    """The skip detail of a TUM line with ``n`` fields."""
+    hint = ""
+    if n == 7:
+        hint = " (one is missing: the stamp, or qw of 'stamp x y z qx qy qz'?)"
+    elif n in (3, 4):
+        hint = " (a position only, 'x y z' or 'stamp x y z'?)"
+    return f"{_TUM_LINE}, this one has {n}{hint}"
+
+
+def _check_tum_summary(where: str, n_lines: int, n_poses: int,
+                       first_bad: dict[str, tuple[int, str]], bad_count: dict[str, int],
+                       first_fields: list[str] | None) -> None:
+    """Raise when the file as a whole is not a TUM trajectory (see :func:`read_tum`)."""
+    if n_lines == 0:
+        return
+    back = bad_count.get("tum: stamp not increasing", 0)
+    if back * 2 > n_lines:
+        line, detail = first_bad["tum: stamp not increasing"]
+        raise DatasetError(
+            f"{where}: stamps are not increasing (reversed file?): {back} of its {n_lines} "
+            f"lines are not later than the pose before them, the first at line {line} "
+            f"({detail}); a TUM trajectory lists its poses in time order (sort it by the "
+            "first column)")
+    if n_poses > 0:
+        return
+    reason = max(bad_count, key=lambda k: (bad_count[k], k))
+    line, detail = first_bad[reason]
+    looks_json = first_fields is not None and first_fields[0][:1] in ("{", "[")
+    raise DatasetError(
+        f"{where}: not a TUM trajectory: none of its {n_lines} lines is a pose"
+        + (" (it looks like JSON, e.g. a run's metrics.json)" if looks_json else "")
+        + f"; {bad_count[reason]} x {reason}, the first at line {line}: {detail}"
+        + ("" if reason == "tum: wrong column count" else f" ({_TUM_LINE})"))
 
 
 def write_tum(path: PathLike, trajectory: Trajectory, *, header: str | None = None) -> Path:
