@@ -675,6 +675,8 @@ class Estimator:
                              sources={k: source_of(k) for k in SENSOR_NAMES})
         for w in coverage["warnings"]:
             log.warning("%s: %s", dataset.name, w)
+        if metrics.get("ate_alignment_warning"):        # the fallback of a degenerate SE(3)
+            coverage["warnings"].append(metrics["ate_alignment_warning"])
         metrics.update(coverage)
         metrics["assumptions"] = [a.to_dict() for a in self._assumptions(dataset, origin, gt_E,
                                                                           diag)]

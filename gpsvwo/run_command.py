@@ -172,8 +172,6 @@ def format_summary(metrics: dict[str, Any], out: Path,
             f"{f('ate_rmse_unaligned_m', ' m')} (horizontal "
             f"{f('ate_horizontal_rmse_unaligned_m', ' m')})   GPS ATE "
             f"{f('gps_ate_rmse_m', ' m')}")
-        if metrics.get("ate_alignment_warning"):
-            lines.append(f"  warning: {metrics['ate_alignment_warning']}")
     if "final_yaw_error_deg" in metrics:
         lines.append(f"  final yaw error {f('final_yaw_error_deg', ' deg', '.3f')}"
                      f" (1σ {f('final_yaw_sigma_deg', ' deg', '.3f')})")

@@ -102,8 +102,9 @@ def test_truncated_encoder_is_a_warning_of_the_run(tmp_path, drive, capsys, capl
     rc, summary, log = _run(capsys, caplog, str(seq), "--out", str(out), "--no-camera")
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())
-    (w,) = m["warnings"]
-    assert "encoder.csv" in w and "ends at 10.0 s" in w and "before the other sensors" in w
+    # (10 s of a nearly straight start: the ATE's SE(3) fit may also fall back, a 2nd warning)
+    (w,) = [x for x in m["warnings"] if "encoder.csv" in x]
+    assert "ends at 10.0 s" in w and "before the other sensors" in w
     assert w in log                                    # logged during the run
     assert f"warning: {w}" in summary                  # and in the summary
     spans = m["sensor_spans_s"]
