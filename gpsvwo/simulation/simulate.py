@@ -219,8 +219,8 @@ def _check_out(out: Path, force: bool) -> None:
         raise OutputExistsError(f"{out} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise OutputExistsError(
-            f"{out} is not empty; refusing to overwrite it (use force=True / --force, or "
-            "choose another folder)")
+            f"{out} is not empty; refusing to overwrite it (use --force, or choose another "
+            "folder)")
 
 
 def _remove(p: Path) -> None:
