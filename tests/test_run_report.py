@@ -41,7 +41,9 @@ def _run(capsys, caplog, *args: str) -> tuple[int, str, str]:
     """``gpsvwo run ARGS`` in-process: exit code, stdout, and the log (warnings)."""
     capsys.readouterr()
     caplog.clear()
-    with caplog.at_level(logging.WARNING):
+    # the reader's logger too: an in-process `gpsvwo info` of an earlier test sets it to ERROR
+    with caplog.at_level(logging.WARNING), \
+            caplog.at_level(logging.WARNING, logger="gpsvwo.datasets"):
         rc = main(["run", *args, "--no-progress"])
     out = capsys.readouterr()
     return rc, out.out, caplog.text + out.err
@@ -231,7 +233,8 @@ def test_feature_level_simulation_does_not_say_camera_disabled(tmp_path, drive, 
 def test_a_camera_less_kaist_folder_still_says_camera_disabled(tmp_path, caplog) -> None:
     from gpsvwo.data import sample_dataset_path
 
-    with caplog.at_level(logging.WARNING):
+    # (an in-process CLI call of an earlier test may have left the reader's logger at ERROR)
+    with caplog.at_level(logging.WARNING, logger="gpsvwo.datasets"):
         ds = open_dataset(sample_dataset_path())
     assert any("camera disabled" in w for w in ds.warnings)
     assert "camera disabled" in caplog.text
