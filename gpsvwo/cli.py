@@ -16,10 +16,13 @@ from typing import Any
 from gpsvwo import __version__
 from gpsvwo.errors import GpsvwoError
 
-#: Exit codes.
+#: Exit codes. A GpsvwoError exits with its ``exit_code``: EXIT_ERROR, or EXIT_USAGE for a
+#: request that cannot be run as given (a scenario too short for its events); argparse's
+#: own usage errors exit 2 as well.
 EXIT_OK = 0
 EXIT_ERROR = 1
 EXIT_NOT_AVAILABLE = 2
+EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 #: Commands that later issues build: name -> (one-line help, where it is planned).
@@ -236,7 +239,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except GpsvwoError as e:
         print(f"gpsvwo {args.command}: error: {e}", file=sys.stderr)
-        return EXIT_ERROR
+        return int(getattr(e, "exit_code", EXIT_ERROR))
     except KeyboardInterrupt:
         print(f"gpsvwo {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -1,18 +1,33 @@
 """Typed errors: every failure gpsvwo reports derives from :class:`GpsvwoError`.
 
 Library code raises these and never exits the process; the CLI turns them into a one-line
-message and a non-zero exit code.
+message and exits with the error's :attr:`GpsvwoError.exit_code` (1, or 2 for a request
+that cannot be run as given, like argparse's usage errors).
 """
 
 from __future__ import annotations
 
 
 class GpsvwoError(Exception):
-    """Root of every error gpsvwo raises on purpose."""
+    """Root of every error gpsvwo raises on purpose.
+
+    Attributes:
+        exit_code: the CLI's exit status for this error (1; a subclass may say otherwise).
+    """
+
+    exit_code: int = 1
 
 
 class ConfigError(GpsvwoError):
     """A configuration value or key is invalid (names the key and the valid choices)."""
+
+
+class ScenarioDurationError(ConfigError):
+    """A simulated drive is too short for its scenario's defining events (e.g. the outages
+    of ``outage``); the message names the scenario and the shortest drive that holds them.
+    The CLI exits with 2."""
+
+    exit_code = 2
 
 
 class DatasetError(GpsvwoError):

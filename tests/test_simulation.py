@@ -534,6 +534,49 @@ def test_cli_simulate(tmp_path, capsys):
     assert "gps.rate_hz" in capsys.readouterr().err
 
 
+def test_a_scenario_too_short_for_its_outages_is_an_error_with_exit_2(tmp_path, capsys):
+    from gpsvwo.cli import main
+
+    out = tmp_path / "short"
+    assert main(["simulate", "--scenario", "outage", "--duration-s", "60", "--out",
+                 str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "scenario 'outage'" in err and "at least 311 s" in err and "lasts 60 s" in err
+    assert "--duration-s 311" in err and "Traceback" not in err
+    assert not out.exists()  # refused before anything was written
+    # a length too short for them is refused the same way (the route alone is built)
+    assert main(["simulate", "--scenario", "outage", "--length-km", "0.5", "--out",
+                 str(out), "--no-progress"]) == 2
+    assert "scenario 'outage'" in capsys.readouterr().err and not out.exists()
+
+
+def test_outage_minimum_duration_holds_the_outages_wherever_they_fall():
+    from gpsvwo.errors import ScenarioDurationError
+    from gpsvwo.simulation.scenarios import check_scenario_duration
+
+    cfg = scenario_config("outage")
+    # 2 × 45 s margin + 20 s + (75 + 20 + 20) + (45 + 20 + 20) s blocked by the two longer
+    need = cfg.gps.outages_min_duration_s()
+    assert need == 311.0
+    with pytest.raises(ScenarioDurationError, match=r"'outage' needs .* at least 311 s"):
+        check_scenario_duration(cfg, 310.0)
+    check_scenario_duration(cfg, 311.0)
+    check_scenario_duration(scenario_config("city"), 5.0)  # no defining event: no minimum
+    # at that duration every outage is placed, for any seed: with 200 random draws alone
+    # seeds 170, 303 and 1019 (of the first 1100) missed one
+    for seed in range(1100):
+        windows, missed = sn.plan_outages(cfg.gps, need, 4.0, np.random.default_rng(seed))
+        assert not missed, seed
+        assert sorted(d for _, d in windows) == [20.0, 45.0, 75.0]
+        assert windows[0][0] >= 45.0 and windows[-1][0] + windows[-1][1] <= need - 45.0
+        for (a, d), (b, _) in zip(windows, windows[1:], strict=False):
+            assert a + d + 10.0 <= b + 1e-9
+    # an explicit window has to end inside the drive
+    explicit = GpsConfig(outages=((100.0, 30.0),))
+    assert explicit.outages_min_duration_s() == 130.0
+    assert GpsConfig().outages_min_duration_s() == 0.0
+
+
 def test_kaist_writer_register_image(tmp_path):
     with KaistWriter(tmp_path / "w") as w:
         png = tmp_path / "w" / "image" / "stereo_left" / "100.png"

@@ -25,12 +25,15 @@ __all__ = [
     "SimulationConfig",
     "DEFAULT_ORIGIN_LAT_LON_ALT",
     "DEFAULT_START_TIME_NS",
+    "OUTAGE_SPACING_S",
 ]
 
 #: Default origin of the world frame E: near KAIST, Daejeon (deg, deg, m ellipsoidal).
 DEFAULT_ORIGIN_LAT_LON_ALT: tuple[float, float, float] = (36.3721, 127.3604, 60.0)
 #: Default first stamp: 2018-04-17 21:20:00 UTC in Unix ns (KAIST recorded in 2017-2018).
 DEFAULT_START_TIME_NS: int = 1_524_000_000_000_000_000
+#: Least time between two GPS outages placed at random, s.
+OUTAGE_SPACING_S: float = 10.0
 
 
 def _check(cond: bool, key: str, msg: str) -> None:
@@ -377,6 +380,26 @@ class GpsConfig:
                    f"{p}.outages[{i}]", f"must be [start_s >= 0, duration_s > 0], got {w}")
         for i, d in enumerate(self.outage_durations_s):
             _positive(f"{p}.outage_durations_s[{i}]", d)
+
+    def outages_min_duration_s(self) -> float:
+        """The shortest drive, s, that holds every explicit and every placed outage.
+
+        An explicit window ``[start_s, duration_s]`` must end inside the drive. The placed
+        ones (``outage_durations_s``) go longest first, each at least ``outage_margin_s``
+        from both ends and :data:`OUTAGE_SPACING_S` from every other window; a drive longer
+        than the value returned always has room for the next one, wherever the earlier ones
+        fell (each earlier window of length ``w`` rules out at most ``w + d + 2 spacing`` of
+        the start times of a window of length ``d``). 0 when there is no such outage. The
+        random ones (``outage_rate_per_km``) scale with the drive and are not counted.
+        """
+        need = max((float(a) + float(d) for a, d in self.outages), default=0.0)
+        placed = sorted((float(d) for d in self.outage_durations_s), reverse=True)
+        taken = [float(d) for _, d in self.outages]
+        for d in placed:
+            blocked = sum(w + d + 2.0 * OUTAGE_SPACING_S for w in taken)
+            need = max(need, math.floor(2.0 * self.outage_margin_s + d + blocked) + 1.0)
+            taken.append(d)
+        return need
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,13 @@
 A preset is plain data (nested dicts), merged under the user's YAML overrides and the command
 line, then validated by :func:`gpsvwo.config.from_dict`. Importing this module is cheap (no
 numpy), so the CLI can list the presets for ``--help``.
+
+A preset's **defining events** are the ones its overrides place at fixed times or with fixed
+lengths: today the GPS outages (``gps.outages``, ``gps.outage_durations_s``; ``outage``
+declares three). :func:`check_scenario_duration` refuses a drive too short to hold them
+(:class:`~gpsvwo.errors.ScenarioDurationError`, exit 2 in the CLI) instead of simulating a
+drive without them. Events given as rates (wheel-slip bursts per km, multipath jumps per
+minute, random outages per km) scale with the drive and are not checked.
 """
 
 from __future__ import annotations
@@ -11,10 +18,10 @@ import copy
 from collections.abc import Mapping
 from typing import Any
 
-from gpsvwo.errors import ConfigError
+from gpsvwo.errors import ConfigError, ScenarioDurationError
 
 __all__ = ["SCENARIOS", "scenario_names", "scenario_overrides", "merge_overrides",
-           "scenario_config"]
+           "scenario_config", "scenario_events", "check_scenario_duration"]
 
 #: name -> (one-line description, overrides of the SimulationConfig defaults).
 SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -92,3 +99,55 @@ def scenario_config(name: str = "city", overrides: Mapping[str, Any] | None = No
     data = merge_overrides(data, top)
     data.setdefault("scenario", name)
     return from_dict(SimulationConfig, data)
+
+
+def scenario_events(cfg: Any) -> str:
+    """The defining events of a :class:`~gpsvwo.simulation.config.SimulationConfig`, in
+    words (empty when it has none), e.g. ``GPS outages of 75, 45 and 20 s``."""
+    gps = cfg.gps
+    parts = []
+    if gps.outage_durations_s:
+        ds = sorted((float(d) for d in gps.outage_durations_s), reverse=True)
+        parts.append(f"GPS outage{'s' if len(ds) > 1 else ''} of {_join(ds)} s (each at "
+                     f"least {gps.outage_margin_s:g} s from either end of the drive and "
+                     "10 s from the others)")
+    if gps.outages:
+        ends = ", ".join(f"{float(d):g} s at {float(a):g} s" for a, d in gps.outages)
+        parts.append(f"GPS outage{'s' if len(gps.outages) > 1 else ''} of {ends}")
+    return " and ".join(parts)
+
+
+def _join(xs: list[float]) -> str:
+    words = [f"{x:g}" for x in xs]
+    return words[0] if len(words) == 1 else ", ".join(words[:-1]) + " and " + words[-1]
+
+
+def check_scenario_duration(cfg: Any, duration_s: float | None = None) -> None:
+    """Refuse a drive too short for the defining events of its scenario.
+
+    Args:
+        cfg: the :class:`~gpsvwo.simulation.config.SimulationConfig` (its ``scenario`` names
+            the preset in the message).
+        duration_s: the drive's duration, s (None: ``trajectory.duration_s``, or the
+            duration of ``trajectory.length_km``, for which the route is built).
+
+    Raises:
+        ScenarioDurationError: the drive is shorter than
+            :meth:`~gpsvwo.simulation.config.GpsConfig.outages_min_duration_s`; the message
+            names the scenario, its events and that shortest duration.
+    """
+    need = cfg.gps.outages_min_duration_s()
+    if need <= 0:
+        return
+    if duration_s is None:
+        from gpsvwo.simulation.simulate import drive_duration_s
+
+        duration_s = drive_duration_s(cfg)
+    if duration_s >= need:
+        return
+    how = ("" if cfg.trajectory.duration_s is not None
+           else f" ({cfg.trajectory.length_km:g} km)")
+    raise ScenarioDurationError(
+        f"scenario '{cfg.scenario}' needs a drive of at least {need:.0f} s for its "
+        f"{scenario_events(cfg)}, but this drive lasts {duration_s:.0f} s{how}: give "
+        f"--duration-s {need:.0f} or more, or leave the preset's length")

@@ -31,7 +31,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from gpsvwo.camera import in_image, pixels_to_normalized, project
 from gpsvwo.geometry import project_to_so3
-from gpsvwo.simulation.config import GpsConfig, GpsModel, VrsConfig, WheelConfig
+from gpsvwo.simulation.config import (
+    OUTAGE_SPACING_S,
+    GpsConfig,
+    GpsModel,
+    VrsConfig,
+    WheelConfig,
+)
 from gpsvwo.simulation.scene import QuadKind, Scene
 from gpsvwo.simulation.trajectory import DriveTrajectory
 from gpsvwo.types import CameraCalibration, EncoderCalibration
@@ -203,32 +209,69 @@ def plan_outages(cfg: GpsConfig, duration_s: float, length_km: float,
                  rng: np.random.Generator) -> tuple[list[tuple[float, float]], list[float]]:
     """Outage windows ``(start_s, duration_s)``: explicit, placed and random ones.
 
-    Placed and random windows keep ``outage_margin_s`` from both ends of the drive and 10 s
-    from every other window.
+    Placed and random windows keep ``outage_margin_s`` from both ends of the drive and
+    :data:`~gpsvwo.simulation.config.OUTAGE_SPACING_S` (10 s) from every other window. The
+    placed ones (``outage_durations_s``) go first, longest first, then the random ones. A
+    start is drawn uniformly; after 200 draws that all collide, it is drawn uniformly from
+    the start times still free (computed exactly), so a drive of at least
+    :meth:`GpsConfig.outages_min_duration_s` always holds every placed outage.
 
     Returns:
         the windows sorted by start, and the durations that could not be placed.
     """
     windows = [(float(a), float(d)) for a, d in cfg.outages if a < duration_s]
-    wanted = [float(d) for d in cfg.outage_durations_s]
+    wanted = sorted((float(d) for d in cfg.outage_durations_s), reverse=True)
     if cfg.outage_rate_per_km > 0:
         n = int(rng.poisson(cfg.outage_rate_per_km * length_km))
-        wanted += rng.uniform(cfg.random_outage_s[0], cfg.random_outage_s[1], size=n).tolist()
+        wanted += sorted(rng.uniform(cfg.random_outage_s[0], cfg.random_outage_s[1],
+                                     size=n).tolist(), reverse=True)
     missed: list[float] = []
     lo, hi = cfg.outage_margin_s, duration_s - cfg.outage_margin_s
-    for d in sorted(wanted, reverse=True):
+    gap = OUTAGE_SPACING_S
+    for d in wanted:
         ok = False
         for _ in range(200):
             if hi - d <= lo:
                 break
             a = float(rng.uniform(lo, hi - d))
-            if all(a + d + 10.0 <= w0 or w0 + wd + 10.0 <= a for w0, wd in windows):
+            if all(a + d + gap <= w0 or w0 + wd + gap <= a for w0, wd in windows):
                 windows.append((a, d))
                 ok = True
                 break
+        if not ok and hi - d > lo:
+            a_free = _free_start(lo, hi - d, [(w0 - d - gap, w0 + wd + gap)
+                                              for w0, wd in windows], rng)
+            if a_free is not None:
+                windows.append((a_free, d))
+                ok = True
         if not ok:
             missed.append(d)
     return sorted(windows), missed
+
+
+def _free_start(lo: float, hi: float, blocked: list[tuple[float, float]],
+                rng: np.random.Generator) -> float | None:
+    """A start drawn uniformly from ``[lo, hi)`` minus the open intervals ``blocked``."""
+    free: list[tuple[float, float]] = []
+    at = lo
+    for b0, b1 in sorted(blocked):
+        if b0 > at:
+            free.append((at, min(b0, hi)))
+        at = max(at, b1)
+        if at >= hi:
+            break
+    if at < hi:
+        free.append((at, hi))
+    free = [(a, b) for a, b in free if b > a]
+    total = sum(b - a for a, b in free)
+    if total <= 0:
+        return None
+    u = float(rng.uniform(0.0, total))
+    for a, b in free:
+        if u < b - a:
+            return a + u
+        u -= b - a
+    return free[-1][1] - 1e-9 * total
 
 
 def _in_windows(t: ArrayLike, windows: list[tuple[float, float]]) -> NDArray[np.bool_]:

@@ -43,7 +43,7 @@ from gpsvwo.simulation.trajectory import DriveTrajectory
 FloatArray = NDArray[np.float64]
 
 __all__ = ["OutputExistsError", "SimulationReport", "Simulation", "build_simulation",
-           "simulate", "camera_stamps_ns", "T_UTM_O_from_E", "SIDE_DIR"]
+           "drive_duration_s", "simulate", "camera_stamps_ns", "T_UTM_O_from_E", "SIDE_DIR"]
 
 #: Folder of the side files (ground truth and feature-level camera) inside a drive.
 SIDE_DIR = "simulation"
@@ -141,18 +141,33 @@ class Simulation:
     generators: dict[str, np.random.Generator]
 
 
+def _build_trajectory(config: SimulationConfig,
+                      s_traj: np.random.SeedSequence) -> DriveTrajectory:
+    from gpsvwo.simulation.trajectory import build_trajectory
+
+    w = config.wheel
+    return build_trajectory(config.trajectory, np.random.default_rng(s_traj),
+                            road_half_width_m=config.world.road_half_width_m,
+                            wheel_radius_m=0.25 * (w.left_diameter_m + w.right_diameter_m),
+                            wheel_track_m=w.wheelbase_m)
+
+
+def drive_duration_s(config: SimulationConfig) -> float:
+    """How long the drive of ``config`` lasts, s (``trajectory.duration_s``, or the duration
+    of its ``length_km``: the route alone is built, in milliseconds)."""
+    if config.trajectory.duration_s is not None:
+        return float(config.trajectory.duration_s)
+    s_traj = np.random.SeedSequence(config.seed).spawn(6)[0]
+    return float(_build_trajectory(config, s_traj).duration_s)
+
+
 def build_simulation(config: SimulationConfig) -> Simulation:
     """Build the drive and the city of ``config`` (deterministic in ``config.seed``)."""
-    from gpsvwo.simulation.trajectory import build_trajectory
     from gpsvwo.simulation.world import build_world
 
     ss = np.random.SeedSequence(config.seed)
     s_traj, s_world, s_wheel, s_gps, s_vrs, s_cam = ss.spawn(6)
-    w = config.wheel
-    traj = build_trajectory(config.trajectory, np.random.default_rng(s_traj),
-                            road_half_width_m=config.world.road_half_width_m,
-                            wheel_radius_m=0.25 * (w.left_diameter_m + w.right_diameter_m),
-                            wheel_track_m=w.wheelbase_m)
+    traj = _build_trajectory(config, s_traj)
     world_seed = int(s_world.generate_state(1, dtype=np.uint32)[0])
     scene = build_world(traj, config.world, world_seed)
     gens = {"wheel": np.random.default_rng(s_wheel), "gps": np.random.default_rng(s_gps),
@@ -283,10 +298,12 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
     from gpsvwo.datasets.kaist_writer import KaistWriter
     from gpsvwo.geodesy import GeodeticPoint, LocalFrame, geodetic_to_utm
     from gpsvwo.simulation import sensors as sn
+    from gpsvwo.simulation.scenarios import check_scenario_duration
 
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     out = Path(out)
+    check_scenario_duration(config)  # before anything is written or removed
     _prepare_out(out, force)
 
     def tick(stage: str, done: int, total: int) -> None:
