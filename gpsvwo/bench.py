@@ -45,9 +45,11 @@ log = logging.getLogger("gpsvwo.bench")
 
 __all__ = [
     "BACKEND_COLUMNS", "BenchReport", "BenchSpec", "BackendUnavailableError", "GoalCheck",
-    "SequenceSpec", "VARIANTS", "build_table", "evaluate_goals", "job_config",
+    "SequenceSpec", "StderrProgress", "VARIANTS", "build_table", "check_sequences",
+    "describe_sequence", "eta_s", "evaluate_goals", "figure_title", "job_config",
     "parse_dataset_arg", "parse_scenario_arg", "plot_sequence", "resolve_sequences",
-    "retable", "run_bench", "run_variant", "describe_sequence", "simulate_sequence",
+    "retable", "run_bench", "run_variant", "simulate_sequence", "simulation_config",
+    "stderr_progress",
 ]
 
 #: The variants of the paper's Sec. V, in table order.
@@ -87,6 +89,7 @@ class SequenceSpec:
         seed: simulation seed.
         duration_s: simulated duration override, s (None: the preset's length).
         images: simulate Bayer images (the KLT tracker then runs) instead of feature level.
+        length_km: simulated length override, km (None: the preset's; ``duration_s`` wins).
     """
 
     id: str
@@ -96,6 +99,7 @@ class SequenceSpec:
     seed: int | None = None
     duration_s: float | None = None
     images: bool = False
+    length_km: float | None = None
 
 
 @dataclass(frozen=True)
@@ -114,6 +118,10 @@ class BenchSpec:
         scheduler: Dask scheduler address (``tcp://host:8786``); None starts a LocalCluster.
         seed: seed of the scenarios without ``:SEED``.
         duration_s: simulated duration of every scenario, s (None: the preset's length).
+            A scenario too short for its defining events (the outages of ``outage``) is a
+            :class:`~gpsvwo.errors.ScenarioDurationError` before anything runs.
+        length_km: simulated length of every scenario, km, instead of ``duration_s``
+            (None: the preset's length; the same check).
         images: simulate images instead of feature level.
         config: root configuration (YAML path, mapping, Config or None for the defaults).
         max_seconds: process only the first S seconds of every sequence.
@@ -143,6 +151,7 @@ class BenchSpec:
     plots: bool = True
     dask_processes: bool = True
     time_budget_s: float | None = None
+    length_km: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -165,6 +174,10 @@ class BenchSpec:
             raise ConfigError("--scheduler needs --executor dask")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ConfigError(f"duration_s: must be > 0, got {self.duration_s}")
+        if self.length_km is not None and not self.length_km > 0:
+            raise ConfigError(f"length_km: must be > 0, got {self.length_km}")
+        if self.length_km is not None and self.duration_s is not None:
+            raise ConfigError("give either a duration or a length of the scenarios, not both")
         if self.max_seconds is not None and not self.max_seconds > 0:
             raise ConfigError(f"max_seconds: must be > 0, got {self.max_seconds}")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
@@ -229,7 +242,7 @@ def resolve_sequences(spec: BenchSpec) -> list[SequenceSpec]:
         sid = _unique(ids, name if counts[name] == 1 else f"{name}-s{seed}")
         ids.append(sid)
         seqs.append(SequenceSpec(sid, str(spec.out / "sequences" / sid), False, name, seed,
-                                 spec.duration_s, spec.images))
+                                 spec.duration_s, spec.images, spec.length_km))
     return seqs
 
 
@@ -330,6 +343,38 @@ def job_config(base: Any, backend: str, variant: str, max_seconds: float | None 
 
 
 # --------------------------------------------------------------------------- phase 1: simulate
+def simulation_config(seq: SequenceSpec) -> Any:
+    """The :class:`~gpsvwo.simulation.config.SimulationConfig` a scenario sequence is
+    simulated with (its preset, seed, duration or length; one camera worker).
+
+    Raises:
+        ConfigError: an unknown preset or an invalid value.
+    """
+    from gpsvwo.simulation.scenarios import scenario_config
+
+    over: dict[str, Any] = {"camera": {"jobs": 1}}  # parallelism is the executor's
+    if seq.duration_s is not None:
+        over["trajectory"] = {"duration_s": float(seq.duration_s)}
+    elif seq.length_km is not None:
+        over["trajectory"] = {"length_km": float(seq.length_km)}
+    return scenario_config(seq.scenario or "city", over, seed=int(seq.seed or 0))
+
+
+def check_sequences(seqs: Iterable[SequenceSpec]) -> None:
+    """Refuse, before anything runs, a scenario too short for its defining events.
+
+    Raises:
+        ScenarioDurationError: names the scenario, its events and the shortest duration
+            that holds them (exit 2 in the CLI).
+        ConfigError: an invalid simulation value.
+    """
+    from gpsvwo.simulation.scenarios import check_scenario_duration
+
+    for seq in seqs:
+        if seq.scenario is not None:
+            check_scenario_duration(simulation_config(seq))
+
+
 def simulate_sequence(seq: SequenceSpec) -> dict[str, Any]:
     """Job: simulate a scenario into ``seq.path`` (one process, feature level by default).
 
@@ -339,13 +384,9 @@ def simulate_sequence(seq: SequenceSpec) -> dict[str, Any]:
     t0 = time.perf_counter()
     rec: dict[str, Any] = {"id": seq.id, "status": "ok", "error": None, "report": None}
     try:
-        from gpsvwo.simulation.scenarios import scenario_config
         from gpsvwo.simulation.simulate import simulate
 
-        over: dict[str, Any] = {"camera": {"jobs": 1}}  # parallelism is the executor's
-        if seq.duration_s is not None:
-            over["trajectory"] = {"duration_s": float(seq.duration_s)}
-        cfg = scenario_config(seq.scenario or "city", over, seed=int(seq.seed or 0))
+        cfg = simulation_config(seq)
         rep = simulate(cfg, seq.path, images=seq.images, force=True)
         rec["report"] = {"length_m": rep.length_m, "duration_s": rep.duration_s,
                          "gps_ate_m": rep.gps_ate_m, "outages": rep.outages,
@@ -616,12 +657,15 @@ def plot_sequence(seq: Mapping[str, Any], runs: Sequence[Mapping[str, Any]], plo
 
     Writes ``<id>_trajectories.png`` (Fig. 5: SE(3)-aligned estimates, GPS fixes, ground
     truth), ``<id>_distance_error.png`` (Fig. 6: SE(3)-aligned distance error over time,
-    GPS gaps >= 20 s shaded) and ``<id>_extrinsic_yaw.png`` (Fig. 4: yaw of ``R_E_V`` minus
-    its initial value, ±1σ, the truth dashed on simulated drives) into ``plots_dir``.
+    GPS gaps >= 20 s shaded when there are any, GPS spikes above the methods clipped) and
+    ``<id>_extrinsic_yaw.png`` (Fig. 4: yaw of ``R_E_V`` minus its initial value, ±1σ, the
+    truth dotted black on simulated drives) into ``plots_dir``, in the colours of
+    :mod:`gpsvwo.evaluation.palette`.
 
     Returns:
         ``{"sequence", "plots": [paths], "error"}``.
     """
+    t0 = time.perf_counter()
     rec: dict[str, Any] = {"sequence": seq["id"], "plots": [], "error": None}
     warnings: list[str] = []
     try:
@@ -630,6 +674,7 @@ def plot_sequence(seq: Mapping[str, Any], runs: Sequence[Mapping[str, Any]], plo
     except Exception as e:  # noqa: BLE001 - a missing plot must not lose the table
         rec["error"] = _error_text(e)
     rec["warnings"] = warnings
+    rec["wall_s"] = time.perf_counter() - t0
     return _jsonable(rec)
 
 
@@ -686,17 +731,85 @@ def _plot(seq: Mapping[str, Any], runs: Sequence[Mapping[str, Any]], plots_dir: 
                           gps_xy=None if gps is None else gps.p_A_B[:, :2],
                           title=f"{title}: SE(3)-aligned trajectories (Fig. 5)"),
         plot_distance_error(plots_dir / f"{sid}_distance_error.png", series, outages=outages,
-                            t0_ns=t0, title=f"{title}: distance error, GPS outages >= "
-                            f"{OUTAGE_MIN_S:.0f} s shaded (Fig. 6)"),
+                            t0_ns=t0, title=figure_title(title, "distance error (Fig. 6)",
+                                                         outages)),
         plot_extrinsic_yaw(plots_dir / f"{sid}_extrinsic_yaw.png", curves, t0_ns=t0,
                            truth_rad=seq.get("truth_yaw_rad"), outages=outages,
-                           title=f"{title}: extrinsic yaw minus its initial value (Fig. 4)"),
+                           title=figure_title(title, "extrinsic yaw minus its initial value "
+                                              "(Fig. 4)", outages)),
     ]
     return [str(p) for p in out]
 
 
+def figure_title(name: str, what: str, outages: Sequence[Any] = ()) -> str:
+    """``NAME: WHAT``, plus ``; GPS outages >= 20 s shaded`` when there is such an outage."""
+    shaded = (f"; GPS outages >= {OUTAGE_MIN_S:.0f} s shaded" if len(outages) else "")
+    return f"{name}: {what}{shaded}"
+
+
 # --------------------------------------------------------------------------- executors
 Progress = Callable[[str, int, int], None]
+"""``progress(stage, done, total)``. An object that also has a method
+``job_done(stage, label, done, total, eta_s, wall_s)`` gets that call after each finished
+job too: the job's label (``msckf gps-vwo on city``), the estimated seconds left in the
+stage (:func:`eta_s`; None before the first job has finished) and the job's own wall time."""
+
+#: Relative cost of the jobs of the run stage, per drive second (measured on the demo's
+#: 1 km drive: VWO runs take about half as long as the fused ones, the GPS row ~nothing).
+_RUN_COST = {"vwo": 0.55, "gps-vwo-fixed": 1.0, "gps-vwo": 1.0, "gps": 0.03}
+
+
+def eta_s(done_weight: float, done_wall_s: float, left_weight: float,
+          workers: int) -> float | None:
+    """Rough seconds left in a stage: ``left_weight × (done_wall_s / done_weight) / workers``.
+
+    The weights are the jobs' estimated costs (all 1: a count), so that a fast job done
+    first does not promise a fast end; ``done_wall_s / done_weight`` is what one unit of
+    weight took one worker so far, and ``workers`` share what is left (the time already
+    spent on the jobs still running is not known, so the estimate errs long). None before
+    any weight is done.
+    """
+    if done_weight <= 0 or done_wall_s <= 0 or workers < 1:
+        return None
+    return max(0.0, left_weight) * (done_wall_s / done_weight) / workers
+
+
+def _job_label(call: tuple[Any, ...]) -> str:
+    """How the progress names a job of any stage."""
+    job = call[0]
+    if isinstance(job, tuple):  # the run stage's _dispatch((c,)) calls
+        return _job_label(job)
+    if isinstance(job, _RunJob):
+        return f"{job.backend} {job.variant} on {job.sequence}"
+    if isinstance(job, SequenceSpec):
+        return f"GPS row of {job.id}" if len(call) > 1 else f"{job.id}"
+    if isinstance(job, Mapping):
+        return str(job.get("id", "?"))
+    return str(job)
+
+
+def _drive_s(seq: SequenceSpec) -> float:
+    """A rough duration of a sequence, s, for the weights of the ETA (600 s when unknown)."""
+    if seq.duration_s is not None:
+        return float(seq.duration_s)
+    if seq.scenario is not None:
+        try:
+            km = float(simulation_config(seq).trajectory.length_km)
+        except GpsvwoError:
+            km = 2.5
+        return 150.0 * km  # about 6.7 m/s with the city's stops and turns
+    return 600.0
+
+
+def _job_weight(call: tuple[Any, ...], drive_s: Mapping[str, float]) -> float:
+    job = call[0]
+    if isinstance(job, tuple):
+        return _job_weight(job, drive_s)
+    if isinstance(job, _RunJob):
+        return _RUN_COST.get(job.variant, 1.0) * drive_s.get(job.sequence, 600.0)
+    if isinstance(job, SequenceSpec) and len(call) > 1:
+        return _RUN_COST["gps"] * drive_s.get(job.id, 600.0)
+    return 1.0
 
 
 def _worker_init() -> None:
@@ -766,8 +879,13 @@ class _Executor:
 
     def map(self, fn: Callable[..., dict[str, Any]], calls: Sequence[tuple[Any, ...]],
             on_error: Callable[[tuple[Any, ...], str], dict[str, Any]],
-            stage: str, progress: Progress | None) -> list[dict[str, Any]]:
-        """``[fn(*c) for c in calls]`` in parallel; a crashed worker gives ``on_error(c, msg)``."""
+            stage: str, progress: Progress | None,
+            weights: Sequence[float] | None = None) -> list[dict[str, Any]]:
+        """``[fn(*c) for c in calls]`` in parallel; a crashed worker gives ``on_error(c, msg)``.
+
+        ``progress`` hears of every finished job (see :data:`Progress`); ``weights`` are the
+        jobs' relative costs for its ETA (default: all equal).
+        """
         total = len(calls)
         results: list[dict[str, Any] | None] = [None] * total
         if progress is not None:
@@ -775,6 +893,23 @@ class _Executor:
         if not total:
             return []
         done = 0
+        w = [1.0] * total if weights is None else [max(float(x), 1e-9) for x in weights]
+        w_left, w_done, wall_done = sum(w), 0.0, 0.0
+        job_done = getattr(progress, "job_done", None)
+
+        def report(i: int) -> None:
+            nonlocal w_left, w_done, wall_done
+            wall = _num((results[i] or {}).get("wall_s"))
+            w_left -= w[i]
+            if wall is not None and wall > 0:  # a job that crashed says nothing of the pace
+                w_done += w[i]
+                wall_done += wall
+            if progress is not None:
+                progress(stage, done, total)
+            if callable(job_done):
+                job_done(stage, _job_label(calls[i]), done, total,
+                         eta_s(w_done, wall_done, w_left, min(self.jobs, total - done) or 1),
+                         wall)
         if self.kind == "local":
             from concurrent.futures import as_completed
             from concurrent.futures.process import BrokenProcessPool
@@ -790,8 +925,7 @@ class _Executor:
                     broken |= isinstance(e, BrokenProcessPool)
                     results[i] = on_error(calls[i], f"worker failed: {_error_text(e)}")
                 done += 1
-                if progress is not None:
-                    progress(stage, done, total)
+                report(i)
             if broken:  # the next batch gets a fresh pool
                 pool.shutdown(wait=False, cancel_futures=True)
                 self._pool = None
@@ -807,8 +941,7 @@ class _Executor:
                 except Exception as e:  # noqa: BLE001 - worker lost, unpicklable, ...
                     results[i] = on_error(calls[i], f"worker failed: {_error_text(e)}")
                 done += 1
-                if progress is not None:
-                    progress(stage, done, total)
+                report(i)
         return [r if r is not None else on_error(c, "no result") for r, c in
                 zip(results, calls, strict=True)]
 
@@ -895,6 +1028,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
     wall0 = time.perf_counter()
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     seqs = resolve_sequences(spec)
+    check_sequences(seqs)  # a scenario too short for its events fails here, not as a row
     _load_root_config(spec.config)  # a bad config fails here, not in every job
     _prepare_out(spec.out, spec.force)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -911,7 +1045,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
 
         # phase 2: the raw GPS row and every run, longest sequences first
         def est_len(s: SequenceSpec) -> float:
-            return -(s.duration_s or 1e6) if s.scenario else -1e7
+            return -(s.duration_s or (s.length_km or 1e3) * 1e3) if s.scenario else -1e7
 
         calls: list[tuple[Any, ...]] = []
         jobs: list[_RunJob] = []
@@ -929,9 +1063,11 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
                                         spec.max_seconds, deadline, spec.time_budget_s))
         n_desc = len(calls)
         calls.extend((j,) for j in jobs)
+        drive = {s.id: _drive_s(s) for s in seqs}
 
         desc_and_runs = ex.map(_dispatch, [(c,) for c in calls],
-                               lambda c, m: _dispatch_error(c[0], m), "run", progress)
+                               lambda c, m: _dispatch_error(c[0], m), "run", progress,
+                               weights=[_job_weight(c, drive) for c in calls])
         seq_recs = {r["id"]: r for r in desc_and_runs[:n_desc]}
         run_recs = desc_and_runs[n_desc:]
         for s in seqs:
@@ -971,6 +1107,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
         "spec": {"datasets": list(spec.datasets), "scenarios": list(spec.scenarios),
                  "backends": list(spec.backends), "variants": list(spec.variants),
                  "jobs": spec.jobs, "seed": spec.seed, "duration_s": spec.duration_s,
+                 "length_km": spec.length_km,
                  "images": spec.images, "max_seconds": spec.max_seconds,
                  "time_budget_s": spec.time_budget_s,
                  "config": config if isinstance(config, str | type(None)) else "custom"},
@@ -1461,25 +1598,77 @@ def format_failures(results: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def stderr_progress(enabled: bool = True) -> Progress | None:
-    """A tqdm bar per stage on stderr when it is a TTY and ``enabled``; otherwise None."""
-    if not enabled or not sys.stderr.isatty():
+def _fmt_s(x: float) -> str:
+    """``45 s``, ``2 min 05 s``."""
+    x = max(0.0, float(x))
+    if x < 99.5:
+        return f"{x:.0f} s"
+    m, sec = divmod(int(round(x)), 60)
+    return f"{m} min {sec:02d} s"
+
+
+class StderrProgress:
+    """The bench's (and the demo's) progress on stderr: what is done, of how many, the ETA.
+
+    On a TTY, a tqdm bar per stage whose text gives the jobs done of the total, the time
+    spent, the estimated time left (:func:`eta_s`) and the last job finished. Otherwise
+    (a log file, a pipe) one line per finished job::
+
+        gpsvwo demo: run 3/7 done (msckf vwo on city, 21 s); about 1 min 05 s left in this stage
+    """
+
+    def __init__(self, name: str = "bench", tty: bool | None = None) -> None:
+        self.name = name
+        self.tty = sys.stderr.isatty() if tty is None else tty
+        self._bar: Any = None
+        self._stage: str | None = None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        """The ``Progress`` call: opens the stage's bar on a TTY."""
+        if not self.tty:
+            return
+        if stage != self._stage:
+            self.close()
+            from tqdm import tqdm
+
+            self._stage = stage
+            self._bar = tqdm(total=total, desc=f"{self.name}: {stage}", unit=" job",
+                             file=sys.stderr, leave=False,
+                             bar_format="{desc} {n_fmt}/{total_fmt} |{bar}| {elapsed}"
+                                        "{postfix}")
+        self._bar.n = done
+        self._bar.refresh()
+        if done >= total:
+            self.close()
+
+    def job_done(self, stage: str, label: str, done: int, total: int, eta: float | None,
+                 wall_s: float | None) -> None:
+        """One job of ``stage`` finished: say which, how many of how many, the time left."""
+        took = f", {_fmt_s(wall_s)}" if wall_s is not None else ""
+        left = ("" if done >= total or eta is None else f"about {_fmt_s(eta)} left")
+        if self.tty:
+            if self._bar is not None:
+                self._bar.set_postfix_str(f"{left}{'; ' if left else ''}done: {label}"
+                                          f"{took}", refresh=True)
+            return
+        tail = f"; {left} in this stage" if left else ""
+        print(f"gpsvwo {self.name}: {stage} {done}/{total} done ({label}{took}){tail}",
+              file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        """Close the open bar, if any."""
+        if self._bar is not None:
+            self._bar.close()
+        self._bar, self._stage = None, None
+
+
+def stderr_progress(enabled: bool = True, name: str = "bench") -> StderrProgress | None:
+    """The progress of ``gpsvwo bench`` / ``demo`` on stderr, or None when not ``enabled``.
+
+    A tqdm bar per stage on a TTY, one line per finished job otherwise; both say how many
+    jobs of how many are done and about how long the stage has left
+    (:class:`StderrProgress`).
+    """
+    if not enabled:
         return None
-    from tqdm import tqdm
-
-    state: dict[str, Any] = {"stage": None, "bar": None}
-
-    def cb(stage: str, done: int, total: int) -> None:
-        if stage != state["stage"]:
-            if state["bar"] is not None:
-                state["bar"].close()
-            state["stage"] = stage
-            state["bar"] = tqdm(total=total, desc=f"bench: {stage}", unit=" job",
-                                file=sys.stderr, leave=False)
-        state["bar"].n = done
-        state["bar"].refresh()
-        if done >= total and state["bar"] is not None:
-            state["bar"].close()
-            state["bar"], state["stage"] = None, None
-
-    return cb
+    return StderrProgress(name)

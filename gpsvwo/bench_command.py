@@ -5,7 +5,7 @@ Usage::
     gpsvwo bench [--datasets DIR[:real|:sim] ...] [--scenarios NAME[:SEED] ...]
                  [--backends msckf,smoother] [--variants vwo,gps-vwo-fixed,gps-vwo]
                  [--jobs N] [--executor local|dask] [--scheduler ADDR] [--seed N]
-                 [--duration-s S] [--config FILE] --out DIR [--force]
+                 [--duration-s S | --length-km K] [--config FILE] --out DIR [--force]
 
 A thin layer over :func:`gpsvwo.bench.run_bench`; nothing heavy is imported until it runs.
 """
@@ -53,8 +53,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "LocalCluster of --jobs workers); the workers must see --out and the data")
     p.add_argument("--seed", type=int, default=1, metavar="N",
                    help="simulation seed of the scenarios without :SEED (default 1)")
-    p.add_argument("--duration-s", type=float, default=None, metavar="S",
-                   help="simulated duration of every scenario (default: the preset's length)")
+    drive = p.add_mutually_exclusive_group()
+    drive.add_argument("--duration-s", type=float, default=None, metavar="S",
+                       help="simulated duration of every scenario (default: the preset's "
+                       "length); one too short for its scenario's outages is an error (exit 2)")
+    drive.add_argument("--length-km", type=float, default=None, metavar="K",
+                       help="simulated length of every scenario, instead of --duration-s")
     p.add_argument("--images", action="store_true",
                    help="simulate images (slow; the KLT tracker then runs) instead of the "
                    "feature-level camera")
@@ -70,7 +74,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="output folder: results.json, table.md, plots/, runs/, sequences/")
     p.add_argument("--force", action="store_true",
                    help="overwrite what a previous bench wrote in --out")
-    p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="print no progress (default: the runs done, of how many, and the time "
+                   "left, on stderr)")
 
 
 def spec_from_args(args: argparse.Namespace) -> BenchSpec:
@@ -87,7 +93,7 @@ def spec_from_args(args: argparse.Namespace) -> BenchSpec:
                      scheduler=args.scheduler, seed=args.seed, duration_s=args.duration_s,
                      images=args.images, config=args.config, max_seconds=args.max_seconds,
                      force=args.force, plots=not args.no_plots,
-                     time_budget_s=args.time_budget_s)
+                     time_budget_s=args.time_budget_s, length_km=args.length_km)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,7 +106,12 @@ def run(args: argparse.Namespace) -> int:
 
     spec = spec_from_args(args)
     quiet = getattr(args, "quiet", False)
-    report = run_bench(spec, progress=stderr_progress(not (args.no_progress or quiet)))
+    progress = stderr_progress(not (args.no_progress or quiet), name="bench")
+    try:
+        report = run_bench(spec, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
     print(report.table)
     fails = format_failures(report.results)
     if fails:

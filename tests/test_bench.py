@@ -26,13 +26,29 @@ TABLE_COLUMNS = ("ID", "length (km)", "GPS", "VWO", "GPS-VWO-fixed", "GPS-VWO (m
                  "GPS-VWO (smoother)", "ms/frame (msckf)", "× realtime (msckf)")
 
 
+class _Recorder:
+    """A progress that records every call (the ``Progress`` call and ``job_done``)."""
+
+    def __init__(self):
+        self.calls, self.jobs = [], []
+
+    def __call__(self, stage, done, total):
+        self.calls.append((stage, done, total))
+
+    def job_done(self, stage, label, done, total, eta, wall_s):
+        self.jobs.append((stage, label, done, total, eta, wall_s))
+
+
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """A 30 s city drive, msckf, VWO and GPS-VWO, on 2 local processes."""
     out = tmp_path_factory.mktemp("bench") / "out"
     spec = BenchSpec(out=out, scenarios=("city",), duration_s=30.0, backends=("msckf",),
                      variants=("vwo", "gps-vwo"), jobs=2, seed=3)
-    return run_bench(spec)
+    rec = _Recorder()
+    rep = run_bench(spec, progress=rec)
+    rep.progress_record = rec
+    return rep
 
 
 def _header(table: str) -> list[str]:
@@ -338,3 +354,71 @@ def test_a_real_row_without_ground_truth_is_finished_not_failed():
     mean = {g.name.split(" ")[0]: g for g in evaluate_goals(res)}["mean"]
     assert mean.status == "met" and "1 sequence with ground truth" in mean.detail
     assert "failed" not in next(ln for ln in table.splitlines() if ln.startswith("Mean ratio"))
+
+
+def test_progress_names_every_finished_job_with_its_count_and_an_eta(tiny):
+    rec = tiny.progress_record
+    assert [c for c in rec.calls if c[0] == "run"][0] == ("run", 0, 3)
+    runs = [j for j in rec.jobs if j[0] == "run"]
+    assert [j[2:4] for j in runs] == [(1, 3), (2, 3), (3, 3)]
+    assert sorted(j[1] for j in runs) == ["GPS row of city", "msckf gps-vwo on city",
+                                          "msckf vwo on city"]
+    assert all(j[5] is not None and j[5] > 0 for j in runs)      # each job's wall time
+    assert all(j[4] is not None and j[4] >= 0 for j in runs)     # an ETA from the first on
+    assert [j[1] for j in rec.jobs if j[0] == "simulate"] == ["city"]
+    assert [j[1] for j in rec.jobs if j[0] == "plot"] == ["city"]
+
+
+def test_eta_weights_the_jobs_and_the_workers():
+    from gpsvwo.bench import eta_s
+
+    assert eta_s(0.0, 0.0, 10.0, 2) is None
+    # one unit took 4 s: 10 units left on 2 workers take 20 s
+    assert eta_s(1.0, 4.0, 10.0, 2) == pytest.approx(20.0)
+    assert eta_s(5.0, 20.0, 0.0, 2) == 0.0
+
+
+def test_stderr_progress_prints_done_of_total_and_the_time_left_off_a_tty(capsys):
+    from gpsvwo.bench import StderrProgress, stderr_progress
+
+    p = StderrProgress("demo", tty=False)
+    p("run", 0, 7)
+    p.job_done("run", "msckf vwo on city", 3, 7, 125.0, 21.0)
+    p.job_done("run", "smoother vwo on city", 7, 7, 0.0, 20.0)
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["gpsvwo demo: run 3/7 done (msckf vwo on city, 21 s); about 2 min 05 s "
+                   "left in this stage",
+                   "gpsvwo demo: run 7/7 done (smoother vwo on city, 20 s)"]
+    assert stderr_progress(False) is None
+
+
+def test_bench_refuses_a_scenario_too_short_for_its_outages_with_exit_2(tmp_path, capsys):
+    out = tmp_path / "b"
+    rc = main(["bench", "--scenarios", "city", "outage", "--duration-s", "60", "--out",
+               str(out), "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gpsvwo bench: error: scenario 'outage' needs a drive of at least "
+                          "311 s")
+    assert not out.exists()  # nothing simulated, nothing written
+    with pytest.raises(GpsvwoError, match="'outage'"):
+        run_bench(BenchSpec(out=out, scenarios=("outage",), length_km=0.3))
+
+
+def test_the_demo_drives_1_km_without_a_time_budget(tmp_path, capsys):
+    from gpsvwo.bench import simulation_config
+    from gpsvwo.demo import DEMO_LENGTH_KM, demo_spec
+    from gpsvwo.simulation.simulate import drive_duration_s
+
+    spec = demo_spec(tmp_path)
+    assert spec.time_budget_s is None and spec.length_km == DEMO_LENGTH_KM >= 1.0
+    (seq,) = resolve_sequences(spec)
+    cfg = simulation_config(seq)
+    assert cfg.trajectory.length_km == 1.0 and cfg.trajectory.duration_s is None
+    assert 120.0 < drive_duration_s(cfg) < 200.0   # seed 1: 158 s at the city's speeds
+    # a duration replaces the length; the demo takes no budget option any more
+    assert demo_spec(tmp_path, duration_s=30.0).length_km is None
+    with pytest.raises(SystemExit) as e:
+        main(["demo", "--time-budget-s", "10", "--out", str(tmp_path)])
+    assert e.value.code == 2
+    capsys.readouterr()

@@ -89,3 +89,42 @@ def test_faq_answers_the_questions_of_the_issue():
     for topic in ("constant velocity", "outage", "time offset", "camera model", "bayer",
                   "fisheye", "1.30"):
         assert topic in faq, topic
+
+
+def test_no_page_or_docstring_points_at_the_maintainers_shared_folder():
+    """A user's clone has no ../shared: what a page needs from it is written in docs/."""
+    roots = [REPO / "README.md", REPO / "benchmarks" / "README.md", DOCS, REPO / "examples",
+             REPO / "gpsvwo", REPO / "frontend", REPO / "backends"]
+    suffixes = {".md", ".py", ".txt", ".yaml", ".yml", ".rst", ".toml"}
+    files = [p for r in roots for p in ([r] if r.is_file() else sorted(r.rglob("*")))
+             if p.is_file() and p.suffix in suffixes]
+    assert len(files) > 50
+    bad = [str(p.relative_to(REPO)) for p in files
+           if "../shared" in p.read_text(encoding="utf-8", errors="replace")]
+    assert not bad, bad
+
+
+def test_gitignore_lists_every_default_output_folder():
+    from gpsvwo.cli import build_parser
+    from gpsvwo.demo import DEMO_OUT
+
+    ignored = {ln.strip().strip("/") for ln in (REPO / ".gitignore").read_text().splitlines()
+               if ln.strip() and not ln.startswith("#")}
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    defaults = {str(DEMO_OUT)}
+    for p in sub.choices.values():
+        for a in p._actions:
+            if a.dest in ("out", "work") and a.default is not None:
+                defaults.add(str(a.default))
+    assert "gpsvwo-demo" in defaults
+    assert defaults <= ignored, defaults - ignored
+
+
+def test_the_demo_footnote_points_at_a_section_that_exists():
+    from gpsvwo.demo import DEMO_DOC
+    from gpsvwo.demo_command import footnote
+
+    page, _, section = DEMO_DOC.partition(", section ")
+    headings = re.findall(r"^#+ (.+)$", (REPO / page).read_text(encoding="utf-8"), re.M)
+    assert section.strip('"') in headings
+    assert DEMO_DOC in footnote()
