@@ -752,26 +752,73 @@ Progress = Callable[[str, int, int], None]
 """``progress(stage, done, total)``. An object that also has a method
 ``job_done(stage, label, done, total, eta_s, wall_s)`` gets that call after each finished
 job too: the job's label (``msckf gps-vwo on city``), the estimated seconds left in the
-stage (:func:`eta_s`; None before the first job has finished) and the job's own wall time."""
+stage (:func:`eta_s`; None while no job has finished) and the job's own wall time."""
 
 #: Relative cost of the jobs of the run stage, per drive second (measured on the demo's
 #: 1 km drive: VWO runs take about half as long as the fused ones, the GPS row ~nothing).
-_RUN_COST = {"vwo": 0.55, "gps-vwo-fixed": 1.0, "gps-vwo": 1.0, "gps": 0.03}
+_RUN_COST = {"vwo": 0.55, "gps-vwo-fixed": 1.0, "gps-vwo": 1.0, "gps": 0.08}
 
 
-def eta_s(done_weight: float, done_wall_s: float, left_weight: float,
-          workers: int) -> float | None:
-    """Rough seconds left in a stage: ``left_weight × (done_wall_s / done_weight) / workers``.
+def eta_s(running_left_s: Sequence[float], queued_s: Sequence[float],
+          workers: int) -> float:
+    """Seconds until the last job of a stage ends, by list scheduling.
 
-    The weights are the jobs' estimated costs (all 1: a count), so that a fast job done
-    first does not promise a fast end; ``done_wall_s / done_weight`` is what one unit of
-    weight took one worker so far, and ``workers`` share what is left (the time already
-    spent on the jobs still running is not known, so the estimate errs long). None before
-    any weight is done.
+    Args:
+        running_left_s: the expected seconds left of each job now running.
+        queued_s: the expected seconds of each job not started, in the order they start.
+        workers: parallel workers; each queued job goes to the first one free.
+
+    Returns:
+        when the last worker finishes, s from now.
     """
-    if done_weight <= 0 or done_wall_s <= 0 or workers < 1:
-        return None
-    return max(0.0, left_weight) * (done_wall_s / done_weight) / workers
+    free = sorted([max(0.0, float(x)) for x in running_left_s])
+    free += [0.0] * max(0, int(workers) - len(free))
+    for d in queued_s:
+        k = min(range(len(free)), key=free.__getitem__)
+        free[k] += max(0.0, float(d))
+    return max(free, default=0.0)
+
+
+class _Pace:
+    """The ETA of one stage: which jobs run since when, and what a unit of weight takes.
+
+    The executor runs the jobs in submission order on ``workers`` workers (FIFO), so job
+    ``k`` starts when the ``k - workers``-th one finishes. The pace is the finished jobs'
+    wall time over their weight; a running job is expected to take its weight × the pace,
+    minus the time it has run already. Jobs under a quarter of the median weight (the GPS
+    row, mostly start-up) do not set the pace.
+    """
+
+    def __init__(self, weights: Sequence[float], workers: int) -> None:
+        self.w = [max(float(x), 1e-9) for x in weights]
+        self.workers = max(1, int(workers))
+        now = time.perf_counter()
+        self.start: dict[int, float] = {i: now for i in range(min(self.workers, len(self.w)))}
+        self.done: set[int] = set()
+        self.w_done = 0.0
+        self.wall_done = 0.0
+        ws = sorted(self.w)
+        self.light = 0.25 * ws[len(ws) // 2] if ws else 0.0
+
+    def finished(self, i: int, wall_s: float | None) -> float | None:
+        """Job ``i`` finished after ``wall_s`` (None: it crashed); the seconds left, or None
+        while no job has told the pace."""
+        now = time.perf_counter()
+        self.done.add(i)
+        if wall_s is not None and wall_s > 0 and self.w[i] >= self.light:
+            # a crashed job, or one that is mostly start-up, says nothing of the pace
+            self.w_done += self.w[i]
+            self.wall_done += wall_s
+        nxt = next((k for k in range(len(self.w)) if k not in self.start), None)
+        if nxt is not None:
+            self.start[nxt] = now
+        if self.w_done <= 0:
+            return None
+        pace = self.wall_done / self.w_done
+        running = [self.w[k] * pace - (now - t) for k, t in self.start.items()
+                   if k not in self.done]
+        queued = [self.w[k] * pace for k in range(len(self.w)) if k not in self.start]
+        return eta_s(running, queued, self.workers)
 
 
 def _job_label(call: tuple[Any, ...]) -> str:
@@ -893,23 +940,16 @@ class _Executor:
         if not total:
             return []
         done = 0
-        w = [1.0] * total if weights is None else [max(float(x), 1e-9) for x in weights]
-        w_left, w_done, wall_done = sum(w), 0.0, 0.0
+        pace = _Pace([1.0] * total if weights is None else weights, self.jobs)
         job_done = getattr(progress, "job_done", None)
 
         def report(i: int) -> None:
-            nonlocal w_left, w_done, wall_done
             wall = _num((results[i] or {}).get("wall_s"))
-            w_left -= w[i]
-            if wall is not None and wall > 0:  # a job that crashed says nothing of the pace
-                w_done += w[i]
-                wall_done += wall
+            left = pace.finished(i, wall)
             if progress is not None:
                 progress(stage, done, total)
             if callable(job_done):
-                job_done(stage, _job_label(calls[i]), done, total,
-                         eta_s(w_done, wall_done, w_left, min(self.jobs, total - done) or 1),
-                         wall)
+                job_done(stage, _job_label(calls[i]), done, total, left, wall)
         if self.kind == "local":
             from concurrent.futures import as_completed
             from concurrent.futures.process import BrokenProcessPool

@@ -364,18 +364,30 @@ def test_progress_names_every_finished_job_with_its_count_and_an_eta(tiny):
     assert sorted(j[1] for j in runs) == ["GPS row of city", "msckf gps-vwo on city",
                                           "msckf vwo on city"]
     assert all(j[5] is not None and j[5] > 0 for j in runs)      # each job's wall time
-    assert all(j[4] is not None and j[4] >= 0 for j in runs)     # an ETA from the first on
+    # an ETA once an estimator run has finished (the light GPS row alone sets no pace)
+    assert all(j[4] is not None and j[4] >= 0 for j in runs if not j[1].startswith("GPS"))
     assert [j[1] for j in rec.jobs if j[0] == "simulate"] == ["city"]
     assert [j[1] for j in rec.jobs if j[0] == "plot"] == ["city"]
 
 
-def test_eta_weights_the_jobs_and_the_workers():
-    from gpsvwo.bench import eta_s
+def test_eta_schedules_what_is_left_on_the_workers(monkeypatch):
+    import gpsvwo.bench as bench
 
-    assert eta_s(0.0, 0.0, 10.0, 2) is None
-    # one unit took 4 s: 10 units left on 2 workers take 20 s
-    assert eta_s(1.0, 4.0, 10.0, 2) == pytest.approx(20.0)
-    assert eta_s(5.0, 20.0, 0.0, 2) == 0.0
+    # list scheduling: 10 s left on one worker, 2 s on the other, then 4 s and 6 s queued
+    assert bench.eta_s([10.0, 2.0], [4.0, 6.0], 2) == pytest.approx(12.0)
+    assert bench.eta_s([], [3.0, 3.0, 3.0], 2) == pytest.approx(6.0)
+    assert bench.eta_s([], [], 2) == 0.0
+    # the pace of a stage: 7 jobs (the demo's) on 2 FIFO workers, a fake clock
+    clock = [0.0]
+    monkeypatch.setattr(bench.time, "perf_counter", lambda: clock[0])
+    pace = bench._Pace([12, 150, 150, 150, 150, 82.5, 82.5], 2)
+    clock[0] = 4.0
+    assert pace.finished(0, 4.0) is None      # the light GPS row does not set the pace
+    clock[0] = 38.0                           # job 1 took 38 s: 38/150 s per unit
+    left = pace.finished(1, 38.0)
+    # job 2 (started at 4 s) has 38 - 34 = 4 s left and job 3 starts now (38 s); then
+    # job 4 (38 s) after job 2, job 5 (20.9 s) after job 3, job 6 (20.9 s) after job 4
+    assert left == pytest.approx(4.0 + 38.0 + 0.55 * 38.0, rel=1e-9)
 
 
 def test_stderr_progress_prints_done_of_total_and_the_time_left_off_a_tty(capsys):
