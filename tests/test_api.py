@@ -76,6 +76,7 @@ def test_mypy_strict_on_the_public_api():
     assert out.returncode == 0, out.stdout + out.stderr
 
 
+@pytest.mark.slow
 def test_mypy_catches_a_misuse(tmp_path):
     """The check above can fail: a client that misuses the API is rejected."""
     pytest.importorskip("mypy")
@@ -168,6 +169,7 @@ def sample_stream():
     return ds, [m for m in ms if m.stamp_ns - t0 <= SPAN_NS]
 
 
+@pytest.mark.slow
 def test_shuffled_within_the_window_gives_the_sorted_trajectory(sample_stream):
     ds, ms = sample_stream
     sorted_est, _ = _stream_estimates(ds, ms)

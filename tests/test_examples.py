@@ -31,6 +31,7 @@ def test_every_example_has_a_test():
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
 
+@pytest.mark.slow
 def test_planner_loop():
     out = run_example("planner_loop.py", "--seconds", "90")
     assert "status -> VWO_ONLY" in out and "status -> GPS_ALIGNED" in out

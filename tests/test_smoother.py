@@ -432,6 +432,7 @@ def _fail_once_at(be: SmootherBackend, n: int) -> None:
     be._smoother = Failing()
 
 
+@pytest.mark.slow
 def test_recovers_from_failures_without_crashing():
     drive = make_drive(SynthConfig(duration_s=40.0, seed=2, landmarks_per_m=0.5))
     ref, ref_ests = run(drive, SmootherConfig(init_yaw_error_deg=3.0))

@@ -221,6 +221,7 @@ def ate_E(drive: SynthDrive, ests: list) -> tuple[float, float]:
 BIASED = SynthConfig(duration_s=90.0, seed=21, landmarks_per_m=0.5)
 
 
+@pytest.mark.slow
 def test_bias_model_stops_the_smoother_following_a_biased_gps():
     drive, st, b_true = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3)
     # the receiver here under-reports its error (white-noise sigma, 4.5 m bias): the cap by the
