@@ -36,7 +36,8 @@ def _run(folder: Path, backend: str, max_seconds: float | None = None) -> dict:
                                       "run": {"max_seconds": max_seconds}})
 
 
-@pytest.mark.parametrize("backend", ["msckf", SMOOTHER_SLOW])
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["msckf", "smoother"])
 def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
     """A 200 m jump held for 10 s changes the estimate no more than losing those fixes."""
     folder = inject.copy_sequence(drive, tmp_path / "jump")
@@ -75,6 +76,7 @@ def test_120s_gps_outage_finishes_degraded(drive, tmp_path, backend) -> None:
     assert f["err"][after].max() < 5.0, f["err"][after].max()
 
 
+@pytest.mark.slow
 def test_time_going_backwards_is_skipped_and_counted(drive, tmp_path) -> None:
     folder = inject.copy_sequence(drive, tmp_path / "backwards")
     inject.time_backwards(folder, start_s=100.0, duration_s=20.0, back_s=3.0)

@@ -110,6 +110,7 @@ def test_streaming_feed_matches_batch(tmp_path):
         Estimator().feed(next(iter(ds.stream())))
 
 
+@pytest.mark.slow
 def test_simulated_drive_with_simulated_tracker(tmp_path):
     from gpsvwo.simulation.scenarios import scenario_config
     from gpsvwo.simulation.simulate import simulate
