@@ -179,7 +179,6 @@ def read_tum(path: PathLike, *, strict: bool = False, skips: SkipLog | None = No
     n_lines = 0
     first_bad: dict[str, tuple[int, str]] = {}   # reason -> (line, detail), for the summary
     bad_count: dict[str, int] = {}
-    first_fields: list[str] | None = None
 
     def skip(reason: str, detail: str, line: int) -> None:
         first_bad.setdefault(reason, (line, detail))
@@ -188,8 +187,9 @@ def read_tum(path: PathLike, *, strict: bool = False, skips: SkipLog | None = No
 
     for line, fields in _lines(p):
         n_lines += 1
-        if first_fields is None:
-            first_fields = fields
+        if n_lines == 1 and fields[0][:1] in ("{", "["):  # not a trajectory: before any skip
+            raise DatasetError(f"{where}: not a TUM trajectory: it looks like JSON (e.g. a "
+                               f"run's metrics.json) from line {line}; {_TUM_LINE}")
         if len(fields) != 8:
             skip("tum: wrong column count", _column_detail(len(fields)), line)
             continue
@@ -218,7 +218,7 @@ def read_tum(path: PathLike, *, strict: bool = False, skips: SkipLog | None = No
         stamps.append(t)
         pos.append([x, y, z])
         quat.append(q)
-    _check_tum_summary(where, n_lines, len(stamps), first_bad, bad_count, first_fields)
+    _check_tum_summary(where, n_lines, len(stamps), first_bad, bad_count)
     return _trajectory(stamps, pos, quat, parent, child)
 
 
@@ -236,8 +236,8 @@ def _column_detail(n: int) -> str:
 
 
 def _check_tum_summary(where: str, n_lines: int, n_poses: int,
-                       first_bad: dict[str, tuple[int, str]], bad_count: dict[str, int],
-                       first_fields: list[str] | None) -> None:
+                       first_bad: dict[str, tuple[int, str]], bad_count: dict[str, int]
+                       ) -> None:
     """Raise when the file as a whole is not a TUM trajectory (see :func:`read_tum`)."""
     if n_lines == 0:
         return
@@ -253,10 +253,8 @@ def _check_tum_summary(where: str, n_lines: int, n_poses: int,
         return
     reason = max(bad_count, key=lambda k: (bad_count[k], k))
     line, detail = first_bad[reason]
-    looks_json = first_fields is not None and first_fields[0][:1] in ("{", "[")
     raise DatasetError(
         f"{where}: not a TUM trajectory: none of its {n_lines} lines is a pose"
-        + (" (it looks like JSON, e.g. a run's metrics.json)" if looks_json else "")
         + f"; {bad_count[reason]} x {reason}, the first at line {line}: {detail}"
         + ("" if reason == "tum: wrong column count" else f" ({_TUM_LINE})"))
 
