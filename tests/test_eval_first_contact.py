@@ -235,6 +235,7 @@ def test_metrics_json_as_ground_truth_names_the_file_and_what_gt_accepts(tmp_pat
     assert f"--gt {metrics}: not a TUM trajectory" in err and "looks like JSON" in err
     assert "accepted: a TUM trajectory file" in err and "KAIST-format folder" in err
     assert "0 poses" not in err
+    assert "wrong column count" not in err            # said at line 1, no per-line skips
     # an empty file, and an estimate with no overlap, name the files too
     empty = tmp_path / "empty.tum"
     empty.write_text("# nothing\n")
