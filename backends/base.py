@@ -1,6 +1,6 @@
 """The back-end protocol and the registry that maps a name to a back-end class.
 
-A back-end consumes the front-end's events (``frontend.events``) one at a time and keeps
+A back-end consumes the front-end's events (``gpsvwo.frontend.events``) one at a time and keeps
 the current estimate. The pipeline only ever talks to this protocol, so the MSCKF and the
 smoother are interchangeable by configuration.
 """
@@ -11,8 +11,8 @@ import enum
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
-from frontend.events import FrontendEvent
 from gpsvwo.errors import ConfigError
+from gpsvwo.frontend.events import FrontendEvent
 from gpsvwo.types import Estimate
 
 
@@ -101,7 +101,7 @@ def get_backend(name: str) -> Callable[..., Backend]:
 def _load_builtin() -> None:
     import importlib
 
-    for mod in ("backends.msckf", "backends.smoother"):
+    for mod in ("gpsvwo.backends.msckf", "gpsvwo.backends.smoother"):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as e:

@@ -229,7 +229,7 @@ def api_markdown() -> str:
 
 def config_markdown() -> str:
     """The text of docs/config_reference.md."""
-    from gpsvwo.config_command import markdown_reference
+    from gpsvwo.commands.config import markdown_reference
     from gpsvwo.run_config import Config
 
     return markdown_reference(Config)

@@ -86,7 +86,7 @@ class WheelRevision:
     """A camera-corrected wheel delta for an earlier keyframe interval.
 
     The front-end's summed slip test fires only after the keyframes of its run were emitted
-    with their wheel yaw (:mod:`frontend.slip`, docs/frontend.md "Wheel slip"). The slip
+    with their wheel yaw (:mod:`gpsvwo.frontend.slip`, docs/frontend.md "Wheel slip"). The slip
     keyframe's ``wheel`` takes their yaw error back, which is all a filter can use. A
     back-end that still holds those intervals (the fixed-lag smoother) can instead replace
     each interval's wheel factor by ``delta`` and take ``yaw_correction_rad`` out of the
@@ -117,7 +117,7 @@ class KeyframeEvent:
             sequence is complete.
         has_image: whether a camera image belongs to this keyframe.
         wheel_slip: the camera contradicted the wheel rotation over this interval (wheel
-            slip, :mod:`frontend.slip`): ``wheel`` then carries the camera's rotation and a
+            slip, :mod:`gpsvwo.frontend.slip`): ``wheel`` then carries the camera's rotation and a
             widened covariance.
         wheel_degraded: a slip was detected at this keyframe or within the front-end's
             ``slip_degraded_hold_s`` before it: the back-ends report status DEGRADED.

@@ -1,12 +1,12 @@
 """The front-end driver: the merged measurement stream in, keyframe and GPS events out.
 
-:class:`Frontend` feeds wheel data to :class:`~frontend.wheel.WheelModel` and
-:class:`~frontend.wheel.WheelPreintegrator`, images to a tracker, and emits the events of
-:mod:`frontend.events` (docs/frontend.md, "The driver"):
+:class:`Frontend` feeds wheel data to :class:`~gpsvwo.frontend.wheel.WheelModel` and
+:class:`~gpsvwo.frontend.wheel.WheelPreintegrator`, images to a tracker, and emits the events of
+:mod:`gpsvwo.frontend.events` (docs/frontend.md, "The driver"):
 
-- a :class:`~frontend.events.KeyframeEvent` at each image (camera mode) or at a fixed rate
+- a :class:`~gpsvwo.frontend.events.KeyframeEvent` at each image (camera mode) or at a fixed rate
   (no camera), carrying the wheel delta since the previous keyframe;
-- a :class:`~frontend.events.GpsEvent` per fix, with the wheel delta from the last keyframe
+- a :class:`~gpsvwo.frontend.events.GpsEvent` per fix, with the wheel delta from the last keyframe
   to the fix's stamp (the paper's footnote 1: the fix is placed exactly in time).
 
 An event at stamp ``s`` is emitted once wheel data reach ``s``; events come out with
@@ -95,7 +95,7 @@ class FrontendConfig:
         max_keyframe_interval_s: with a camera, a wheel-only keyframe is inserted when no image
             came for this long, s (bounds the wheel buffer during camera outages).
         max_wheel_gap_s: longest normal interval between wheel stamps, s; longer ones are
-            bridged (see :class:`~frontend.wheel.WheelModel`).
+            bridged (see :class:`~gpsvwo.frontend.wheel.WheelModel`).
         gap_noise_scale: σ factor of the wheel noise over bridged gaps and resets (>= 1).
         standstill_noise_scale: σ factor of the wheel noise while neither wheel turns (a
             stopped car neither rolls nor tilts; in (0, 1], 1 = as when moving).
@@ -109,7 +109,7 @@ class FrontendConfig:
         slip_check: camera mode only: check each image keyframe's wheel rotation against
             the rotation the camera saw since the previous image keyframe (the tracks both
             frames share) and, on a gross disagreement (wheel slip), replace the delta's
-            rotation by the camera's (:mod:`frontend.slip`, docs/frontend.md "Wheel slip").
+            rotation by the camera's (:mod:`gpsvwo.frontend.slip`, docs/frontend.md "Wheel slip").
         slip_rotation_sigma_rad: 1-sigma per axis of the camera's relative rotation between
             two keyframes, rad: the camera's share of the slip test's covariance and the
             yaw sigma of a corrected delta.
@@ -132,7 +132,7 @@ class FrontendConfig:
             overstates the distance).
         slip_camera_jump_check: a disagreement that starts at a keyframe (the previous one
             agreed) where the camera's yaw rate jumped more than the wheels' is the camera's
-            (a one-frame error), not slip (:func:`frontend.slip.camera_jumped`; counted in
+            (a one-frame error), not slip (:func:`gpsvwo.frontend.slip.camera_jumped`; counted in
             ``slip_camera_outliers``).
         slip_max_yaw_accel_radps2: ... provided the camera's rate changed by more than this
             yaw acceleration allows over the keyframe interval, rad/s² (a car turns into a

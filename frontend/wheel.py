@@ -1,6 +1,6 @@
 """Wheel odometry (paper eqs. 2–5): encoder ticks or twists -> body twists -> SE(3) preintegration.
 
-Two pieces, used by :mod:`frontend.frontend` and usable on their own:
+Two pieces, used by :mod:`gpsvwo.frontend.frontend` and usable on their own:
 
 - :class:`WheelModel` turns each wheel measurement (:class:`~gpsvwo.types.WheelTicks`,
   :class:`~gpsvwo.types.WheelTwist` or :class:`~gpsvwo.types.WheelAngles`) into a
@@ -722,7 +722,7 @@ class WheelPreintegrator:
             t1_ns: end, ns, ``t0_ns <= t1_ns <= t_end_ns``.
 
         Returns:
-            :class:`~frontend.events.WheelDelta` with ``R_O0_O1`` (3, 3), ``p_O0_O1`` (3,) m,
+            :class:`~gpsvwo.frontend.events.WheelDelta` with ``R_O0_O1`` (3, 3), ``p_O0_O1`` (3,) m,
             covariance (6, 6) of ``(δθ, δp)`` in (rad², m²) and the distance rolled (m).
 
         Raises:

@@ -267,7 +267,7 @@ def _captured_warnings(sink: list[str], limit: int = 20) -> Iterator[None]:
                 sink.append(msg)
 
     handler = _Sink(logging.WARNING)
-    loggers = [logging.getLogger(n) for n in ("gpsvwo", "frontend", "backends")]
+    loggers = [logging.getLogger("gpsvwo")]
     saved = [(lg.propagate, lg.level) for lg in loggers]
     for lg in loggers:
         lg.addHandler(handler)
@@ -320,7 +320,7 @@ def job_config(base: Any, backend: str, variant: str, max_seconds: float | None 
             section for it.
         ConfigError: an invalid variant for that back-end.
     """
-    from backends.base import Variant, available
+    from gpsvwo.backends.base import Variant, available
 
     names = available()
     if backend not in names:
@@ -1254,7 +1254,7 @@ ATE_KEYS: dict[str, tuple[str, str, str]] = {
 
 
 #: the footnote of an ATE cell whose SE(3) alignment fell back to 4-DoF
-#: (:func:`gpsvwo.evaluation.metrics.align_for_ate`)
+#: (:func:`gpsvwo.alignment.align_for_ate`)
 FALLBACK_NOTE = ("4-DoF-aligned (yaw + translation): the geometry leaves the SE(3) "
                  "alignment's rotation about the direction of travel undetermined "
                  "(docs/evaluation.md)")
@@ -1451,7 +1451,7 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
     (any further back-end gets its own GPS-VWO column, and the non-primary back-ends' VWO and
     GPS-VWO-fixed runs get theirs), then per requested back-end the median ms per frame and
     the realtime factor of its GPS-VWO run. ATE is the SE(3)-aligned RMSE in metres (4-DoF,
-    with a footnote, where :func:`gpsvwo.evaluation.metrics.align_for_ate` finds SE(3)
+    with a footnote, where :func:`gpsvwo.alignment.align_for_ate` finds SE(3)
     degenerate). A failed
     run is ``× [k]`` with footnote k giving the reason; ``–`` is not run. Footer: the means,
     the means over GPS, then the mean ratio GPS-VWO / GPS and the goals (met/missed).

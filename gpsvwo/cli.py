@@ -63,91 +63,91 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Simulate a car driving through a city and write a complete "
                        "KAIST-format folder (encoders, GPS, VRS, ground truth, calibration, "
                        "feature-level camera side file; images with --images).")
-    from gpsvwo.simulation.command import add_arguments as _simulate_arguments
+    from gpsvwo.commands import simulate
 
-    _simulate_arguments(p)
+    simulate.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=_cmd_simulate)
+    p.set_defaults(func=simulate.run)
 
-    from gpsvwo import eval_command
+    from gpsvwo.commands import evaluate
 
     p = sub.add_parser("eval", help="evaluate a trajectory against ground truth (ATE, RPE)",
                        description="Evaluate an estimated TUM trajectory against ground truth: "
                        "a TUM file in E or any data set gpsvwo reads.")
-    eval_command.add_arguments(p)
+    evaluate.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=eval_command.run)
+    p.set_defaults(func=evaluate.run)
 
-    from gpsvwo import groundtruth_command
+    from gpsvwo.commands import groundtruth
 
     p = sub.add_parser("groundtruth", help="write a data set's ground truth as a TUM file "
                        "(in E or UTM)",
                        description="Write the ground truth of a data set as a TUM file: in E, "
                        "the frame gpsvwo run evaluates in (for gpsvwo eval --gt or evo_ape), "
                        "or in UTM as the data set holds it.")
-    groundtruth_command.add_arguments(p)
+    groundtruth.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=groundtruth_command.run)
+    p.set_defaults(func=groundtruth.run)
 
-    from gpsvwo import track_command
+    from gpsvwo.commands import track
 
     p = sub.add_parser("track", help="run the visual front-end on a data set and write the tracks",
                        description="Run the KLT (or simulated) tracker on every image of a data "
                        "set; write t_ns,track_id,u_px,v_px and print tracking statistics.")
-    track_command.add_arguments(p)
+    track.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=track_command.run)
+    p.set_defaults(func=track.run)
 
-    from gpsvwo import run_command
+    from gpsvwo.commands import run as run_cmd
 
     p = sub.add_parser("run", help="run an estimator (msckf or smoother) on a data set",
                        description="Run an estimator on a data set and write "
-                       f"{', '.join(run_command.RUN_OUTPUTS)} (trajectory.tum: the pose of O "
+                       f"{', '.join(run_cmd.RUN_OUTPUTS)} (trajectory.tum: the pose of O "
                        "in E).")
-    run_command.add_arguments(p)
+    run_cmd.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=run_command.run)
+    p.set_defaults(func=run_cmd.run)
 
-    from gpsvwo import observability_command
+    from gpsvwo.commands import observability
 
     p = sub.add_parser("observability",
                        help="observability analysis of the extrinsic parameterizations",
                        description="Rank and unobservable directions of the GPS-VWO system "
                        "(Lie derivatives, paper Sec. IV) for a state design.")
-    observability_command.add_arguments(p)
+    observability.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=observability_command.run)
+    p.set_defaults(func=observability.run)
 
-    from gpsvwo import bench_command
+    from gpsvwo.commands import bench
 
     p = sub.add_parser("bench", help="run the benchmark suite and write Table I",
                        description="Run every sequence x back-end x variant (plus the raw GPS "
                        "row) on local processes or Dask, and write results.json, a Table I "
                        "shaped table.md and the Figs. 4-6 plots of each sequence.")
-    bench_command.add_arguments(p)
+    bench.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=bench_command.run)
+    p.set_defaults(func=bench.run)
 
-    from gpsvwo import config_command
+    from gpsvwo.commands import config as config_cmd
 
     p = sub.add_parser("config", help="print the full configuration (commented YAML) or "
                        "its reference; validate a config file",
                        description="Print every configuration key with its default and its "
                        "documentation (--dump, YAML that loads back as is), the Markdown "
                        "reference (--markdown), or check a config file (--config FILE).")
-    config_command.add_arguments(p)
+    config_cmd.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=config_command.run)
+    p.set_defaults(func=config_cmd.run)
 
-    from gpsvwo import demo_command
+    from gpsvwo.commands import demo
 
     p = sub.add_parser("demo", help="simulate a short drive and compare every method "
                        "(no arguments)",
                        description="Simulate a short city drive, run GPS / VWO / GPS-VWO-fixed "
                        "/ GPS-VWO on both back-ends, print the table and write the plots.")
-    demo_command.add_arguments(p)
+    demo.add_arguments(p)
     _add_common(p)
-    p.set_defaults(func=demo_command.run)
+    p.set_defaults(func=demo.run)
 
     for name, (help_text, planned) in _PLANNED.items():
         q = sub.add_parser(name, help=f"{help_text} [not available yet]",
@@ -226,12 +226,6 @@ def _cmd_info(args: argparse.Namespace) -> int:
     else:
         print(summary.format_text())
     return EXIT_OK
-
-
-def _cmd_simulate(args: argparse.Namespace) -> int:
-    from gpsvwo.simulation.command import run
-
-    return run(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -305,24 +305,24 @@ class Estimator:
         if calibration.camera is None or calibration.R_O_C is None:
             raise DatasetError("a camera tracker was requested but the data set has no camera "
                                "calibration (left.yaml and Vehicle2Stereo.txt)")
-        from frontend.vision.camera import CameraModel
+        from gpsvwo.frontend.vision.camera import CameraModel
 
         camera = CameraModel(calibration.camera)
         if kind is TrackerKind.KLT:
             if not has_images:
                 raise DatasetError("tracker 'klt' needs images, and the data set has none")
-            from frontend.vision.klt import KltTracker
+            from gpsvwo.frontend.vision.klt import KltTracker
 
             return KltTracker(camera, self.config.klt), kind
         if sim_csv is None or not sim_csv.exists():
             raise DatasetError(f"tracker 'sim' needs the simulator's side file {sim_csv}")
-        from frontend.vision.sim_tracker import SimTracker
+        from gpsvwo.frontend.vision.sim_tracker import SimTracker
 
         return SimTracker(sim_csv, camera, strict=self.config.dataset.strict), kind
 
     def _make_backend(self, calibration: Calibration, origin: Any,
                       initial_extrinsic: tuple[F64, F64] | None) -> Any:
-        from backends.base import get_backend
+        from gpsvwo.backends.base import get_backend
 
         factory = get_backend(self.config.backend)
         section = getattr(self.config, self.config.backend, None)
@@ -366,7 +366,7 @@ class Estimator:
         Raises:
             DatasetError: the configured tracker cannot run on this source.
         """
-        from frontend.frontend import Frontend
+        from gpsvwo.frontend.frontend import Frontend
 
         if isinstance(source, Calibration):
             calibration = source
@@ -914,7 +914,7 @@ def _gps_ate(dataset: Any, gt_E: Trajectory, origin: Any,
              span_ns: tuple[int, int] | None = None) -> Any:
     """ATE (:class:`gpsvwo.evaluation.metrics.AteResult`, or None) of the raw consumer-GPS
     fixes against the ground-truth antenna, SE(3)-aligned by the rule of every ATE
-    (:func:`gpsvwo.evaluation.metrics.align_for_ate`: 4-DoF when SE(3) is degenerate).
+    (:func:`gpsvwo.alignment.align_for_ate`: 4-DoF when SE(3) is degenerate).
 
     Only the fixes inside ``span_ns`` (the processed part of the data) count.
     """

@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from backends.msckf.config import MsckfConfig
-from backends.smoother.config import SmootherConfig
-from frontend.frontend import FrontendConfig
-from frontend.vision.klt import KltConfig
+from gpsvwo.backends.msckf.config import MsckfConfig
+from gpsvwo.backends.smoother.config import SmootherConfig
 from gpsvwo.config import DatasetConfig, from_dict, read_yaml_mapping
 from gpsvwo.errors import ConfigError
+from gpsvwo.frontend.frontend import FrontendConfig
+from gpsvwo.frontend.vision.klt import KltConfig
 
 
 class TrackerKind(enum.Enum):

@@ -9,13 +9,13 @@ Used by the tests of :mod:`gpsvwo.geometry` and of every measurement model::
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ULPS", "assert_close_ulps", "numerical_jacobian", "ulp_tolerance"]
+__all__ = ["ULPS", "LazyMap", "assert_close_ulps", "numerical_jacobian", "ulp_tolerance"]
 
 #: Default tolerance of :func:`assert_close_ulps`, in units in the last place of the scale.
 #: Floating-point results of a few dozen operations differ between numpy/BLAS builds and
@@ -128,3 +128,28 @@ def assert_close_ulps(actual: Any, desired: Any, *, scale: Any = None, ulps: flo
     note = err_msg or f"tolerance: {ulps:g} ulps of the scale, {tol:.3g}"
     np.testing.assert_allclose(np.asarray(actual, dtype=np.float64), d, rtol=0.0, atol=tol,
                                err_msg=note)
+
+
+class LazyMap(Mapping[str, Any]):
+    """A read-only mapping whose values are computed on first access and kept.
+
+    A module fixture holding several estimator runs returns one, so that a test run that
+    needs only some of them (the quick tier) computes only those::
+
+        return LazyMap({"vwo": lambda: run(drive, vwo_cfg), "gps-vwo": lambda: run(...)})
+    """
+
+    def __init__(self, makers: Mapping[str, Callable[[], Any]]) -> None:
+        self._makers = dict(makers)
+        self._values: dict[str, Any] = {}
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self._values:
+            self._values[key] = self._makers[key]()
+        return self._values[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._makers)
+
+    def __len__(self) -> int:
+        return len(self._makers)

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from frontend.events import FeatureObservations, GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.blas import single_threaded_blas  # noqa: F401  (re-exported for the tests)
 from gpsvwo.camera import in_image, pixels_to_normalized, project
+from gpsvwo.frontend.events import FeatureObservations, GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.geometry import rot_z, se3_adjoint, se3_exp
 from gpsvwo.types import Calibration, CameraCalibration, GpsFix

@@ -67,7 +67,7 @@ def test_mypy_strict_on_the_public_api():
     pytest.importorskip("mypy")
     files = ["tests/typing_client.py", "gpsvwo/__init__.py", "gpsvwo/pipeline.py",
              "gpsvwo/types.py", "gpsvwo/run_config.py", "gpsvwo/config.py",
-             "gpsvwo/errors.py", "gpsvwo/config_command.py", "gpsvwo/datasets/__init__.py"]
+             "gpsvwo/errors.py", "gpsvwo/commands/config.py", "gpsvwo/datasets/__init__.py"]
     # --follow-imports=silent: the modules behind the API are analysed for their types,
     # but only the files listed here must be strict-clean
     out = subprocess.run([sys.executable, "-m", "mypy", "--strict", "--follow-imports=silent",

@@ -240,7 +240,7 @@ def test_goals_and_table_in_E_use_the_unaligned_ates():
 
 def test_table_footnotes_an_ate_that_fell_back_to_4dof():
     """A run (or the GPS row) whose SE(3) alignment was degenerate is 4-DoF-aligned
-    (gpsvwo.evaluation.metrics.align_for_ate); the table says so at that cell."""
+    (gpsvwo.alignment.align_for_ate); the table says so at that cell."""
     from gpsvwo.bench import FALLBACK_NOTE
 
     res = _results([("a", 2.5, 10.0, _ates(30.0, 6.0, 5.0, 4.0), {}),

@@ -8,8 +8,8 @@ import pytest
 import yaml
 
 from gpsvwo.cli import main
+from gpsvwo.commands.config import dump_yaml, iter_keys, undocumented, yaml_scalar
 from gpsvwo.config import to_dict
-from gpsvwo.config_command import dump_yaml, iter_keys, undocumented, yaml_scalar
 from gpsvwo.errors import ConfigError
 from gpsvwo.run_config import Config, load_config
 

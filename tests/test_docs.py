@@ -39,7 +39,7 @@ def test_api_reference_covers_every_public_name():
 
 
 def test_config_reference_covers_every_key():
-    from gpsvwo.config_command import iter_keys
+    from gpsvwo.commands.config import iter_keys
     from gpsvwo.run_config import Config
 
     text = (DOCS / "config_reference.md").read_text(encoding="utf-8")
@@ -121,8 +121,8 @@ def test_gitignore_lists_every_default_output_folder():
 
 
 def test_the_demo_footnote_points_at_a_section_that_exists():
+    from gpsvwo.commands.demo import footnote
     from gpsvwo.demo import DEMO_DOC
-    from gpsvwo.demo_command import footnote
 
     page, _, section = DEMO_DOC.partition(", section ")
     headings = re.findall(r"^#+ (.+)$", (REPO / page).read_text(encoding="utf-8"), re.M)

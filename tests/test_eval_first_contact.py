@@ -65,7 +65,7 @@ def _close(a: float, b: float) -> bool:
 # --------------------------------------------------------------------------- item 1
 @pytest.mark.parametrize("name", list(DRIVES))
 def test_run_and_eval_use_one_alignment_rule(drives, capsys, name):
-    from gpsvwo.run_command import format_summary
+    from gpsvwo.commands.run import format_summary
 
     seq, out, m = drives(name)
     used = DRIVES[name][2]

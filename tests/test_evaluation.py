@@ -506,7 +506,7 @@ def test_break_gaps_splits_a_line_at_an_outage_only():
 
 
 def test_importing_evaluation_does_not_import_matplotlib():
-    code = ("import sys, gpsvwo.evaluation as ev, gpsvwo.eval_command\n"
+    code = ("import sys, gpsvwo.evaluation as ev, gpsvwo.commands.evaluate\n"
             "ev.ate; ev.read_tum\n"
             "print('matplotlib' in sys.modules)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -516,7 +516,7 @@ def test_importing_evaluation_does_not_import_matplotlib():
 
 # --------------------------------------------------------------------------- eval command
 def run_eval(argv: list[str], capsys) -> tuple[int, str]:
-    from gpsvwo import eval_command
+    from gpsvwo.commands import evaluate as eval_command
 
     parser = argparse.ArgumentParser(prog="gpsvwo eval")
     eval_command.add_arguments(parser)

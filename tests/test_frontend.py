@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from frontend.events import FeatureObservations, GpsEvent, KeyframeEvent
-from frontend.frontend import Frontend, FrontendConfig
-from frontend.wheel import WheelNoise
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
+from gpsvwo.frontend.events import FeatureObservations, GpsEvent, KeyframeEvent
+from gpsvwo.frontend.frontend import Frontend, FrontendConfig
+from gpsvwo.frontend.wheel import WheelNoise
 from gpsvwo.geometry import T_inverse, rot_z
 from gpsvwo.types import (
     Calibration,

@@ -1,21 +1,57 @@
-"""The dependency arrows of docs/architecture.md, checked on the source's import statements."""
+"""The dependency arrows of docs/architecture.md: import-linter's contracts in pyproject.toml,
+by package prefix, and one namespace (``gpsvwo.frontend``, ``gpsvwo.backends``)."""
 
 from __future__ import annotations
 
 import ast
+import importlib
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-CORE = {"gpsvwo", "gpsvwo.types", "gpsvwo.geometry", "gpsvwo.geodesy", "gpsvwo.alignment",
-        "gpsvwo.camera", "gpsvwo.config", "gpsvwo.errors", "gpsvwo.testing"}
 
 
-def imports_of(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+_LINT = ("import sys\nsys.path.insert(0, sys.argv[1])\n"
+         "from importlinter.cli import lint_imports\n"
+         "sys.exit(lint_imports(config_filename=sys.argv[2], no_cache=True, no_logo=True))")
+
+
+def _lint(root: Path, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """import-linter on the package under ``root``, in a subprocess (it reconfigures
+    logging, which would silence the loggers of the tests that run after it)."""
+    return subprocess.run([sys.executable, "-c", _LINT, str(root), str(REPO / "pyproject.toml")],
+                          capture_output=True, text=True, cwd=cwd)
+
+
+def test_the_import_contracts_hold(tmp_path):
+    pytest.importorskip("importlinter")
+    out = _lint(REPO, tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "2 kept, 0 broken" in out.stdout
+
+
+def test_a_contract_breaks_on_an_import_up_the_layers(tmp_path):
+    """The check above can fail: a copy of the package whose front-end imports the pipeline
+    breaks the layers contract (and so would the real one)."""
+    pytest.importorskip("importlinter")
+    pkg = tmp_path / "src"
+    # a copy with real folders in place of the links, as an installed package has
+    shutil.copytree(REPO / "gpsvwo", pkg / "gpsvwo", symlinks=False,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    events = pkg / "gpsvwo" / "frontend" / "events.py"
+    events.write_text(events.read_text() + "\nfrom gpsvwo.pipeline import Estimator  # noqa\n")
+    out = _lint(pkg, tmp_path)
+    assert out.returncode != 0
+    assert "gpsvwo.frontend.events -> gpsvwo.pipeline" in out.stdout
+
+
+def _imports(path: Path) -> set[str]:
     out: set[str] = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -23,30 +59,22 @@ def imports_of(path: Path) -> set[str]:
     return out
 
 
-def files(pkg: str) -> list[Path]:
-    return sorted((REPO / pkg).rglob("*.py"))
+def test_nothing_imports_the_folders_by_their_top_level_names():
+    tracked = subprocess.run(["git", "ls-files", "*.py"], capture_output=True, text=True,
+                             cwd=REPO).stdout.split()
+    if not tracked:
+        pytest.skip("not a git checkout")
+    offenders = [(f, m) for f in tracked for m in _imports(REPO / f)
+                 if m.split(".")[0] in {"frontend", "backends"}]
+    assert offenders == []
 
 
-@pytest.mark.parametrize("pkg", ["frontend", "backends"])
-def test_frontend_and_backends_use_only_the_core(pkg):
-    for f in files(pkg):
-        for mod in imports_of(f):
-            if mod.split(".")[0] == "gpsvwo":
-                assert mod in CORE, f"{f.relative_to(REPO)} imports {mod}"
-
-
-def test_frontend_never_imports_backends():
-    for f in files("frontend"):
-        assert not any(m.split(".")[0] == "backends" for m in imports_of(f)), f
-
-
-def test_core_readers_and_simulator_do_not_import_frontend_or_backends():
-    allowed = {"pipeline.py", "cli.py", "run_config.py", "bench.py", "demo.py"}
-    for f in files("gpsvwo"):
-        rel = f.relative_to(REPO / "gpsvwo")
-        # the CLI layer (cli.py and its *_command.py modules), the pipeline and the
-        # evaluation code are the only places that tie the packages together
-        if rel.name in allowed or rel.name.endswith("_command.py") or rel.parts[0] == "evaluation":
-            continue
-        for mod in imports_of(f):
-            assert mod.split(".")[0] not in {"frontend", "backends"}, f"{rel} imports {mod}"
+@pytest.mark.parametrize("name", ["frontend", "backends"])
+def test_the_folders_import_only_as_gpsvwo_subpackages(name, monkeypatch):
+    """A module never exists twice under two names: ``import frontend`` from a source
+    checkout is refused with the name to use."""
+    assert importlib.import_module(f"gpsvwo.{name}").__name__ == f"gpsvwo.{name}"
+    monkeypatch.syspath_prepend(str(REPO))
+    monkeypatch.delitem(sys.modules, name, raising=False)
+    with pytest.raises(ImportError, match=f"import gpsvwo.{name}, not {name}"):
+        importlib.import_module(name)

@@ -10,6 +10,7 @@ the spread) and (ii) that most keyframes' ``ε̄`` do.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Iterator
@@ -20,10 +21,11 @@ import pytest
 from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 from scipy.stats import chi2
 
-from backends.base import Backend, ExtrinsicParam, Variant, get_backend
-from backends.common.gps_init import GpsAligner, nonlinear_regime
-from backends.msckf import MsckfBackend, MsckfConfig, helper
-from backends.msckf.models import (
+from gpsvwo.alignment import AlignMode, align_se3
+from gpsvwo.backends.base import Backend, ExtrinsicParam, Variant, get_backend
+from gpsvwo.backends.common.gps_init import GpsAligner, nonlinear_regime
+from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig, helper
+from gpsvwo.backends.msckf.models import (
     camera_residuals,
     extrinsic_second_order_cov,
     fej_transition,
@@ -32,12 +34,11 @@ from backends.msckf.models import (
     pose_in_E,
     propagate_pose,
 )
-from backends.msckf.state import POSE, ExtrinsicState, MsckfState, clone_name
-from backends.msckf.visual import FeatureStore, compress, triangulate, visual_update
-from frontend.events import GpsEvent, KeyframeEvent, WheelDelta
-from gpsvwo.alignment import AlignMode, align_se3
+from gpsvwo.backends.msckf.state import POSE, ExtrinsicState, MsckfState, clone_name
+from gpsvwo.backends.msckf.visual import FeatureStore, compress, triangulate, visual_update
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError, NumericalError
+from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geometry import (
     rot_from_ypr,
     se3_exp,
@@ -47,7 +48,7 @@ from gpsvwo.geometry import (
     so3_log,
     ypr_from_rot,
 )
-from gpsvwo.testing import numerical_jacobian, ulp_tolerance
+from gpsvwo.testing import LazyMap, numerical_jacobian, ulp_tolerance
 from gpsvwo.types import Calibration, EstimateStatus
 
 
@@ -590,7 +591,7 @@ def test_visual_update_fej_flag_chooses_the_linearization_point(seeded_rng):
 def test_fej_is_used_until_gps_is_fused(monkeypatch, variant, fej_with_gps, after):
     """FEJ (propagation and visual Jacobians) while the filter is VWO; once fixes are fused
     (after the alignment) current-estimate Jacobians, unless ``fej_with_gps``."""
-    import backends.msckf.filter as flt
+    import gpsvwo.backends.msckf.filter as flt
     drive = make_drive(SynthConfig(duration_s=14.0, seed=5))
     calls: list[tuple[bool, bool, str]] = []
     be = MsckfBackend(drive.calibration, MsckfConfig(variant=variant, fej_with_gps=fej_with_gps,
@@ -671,7 +672,7 @@ def city() -> SynthDrive:
 
 
 @pytest.fixture(scope="module")
-def city_runs(city: SynthDrive) -> dict[str, tuple[MsckfBackend, list]]:
+def city_runs(city: SynthDrive) -> LazyMap:
     """The variants on the same drive: extrinsic from the alignment, or truth + error.
 
     The synthetic fixes are white (the paper's Sec. V-A model), so the filter uses the
@@ -679,17 +680,16 @@ def city_runs(city: SynthDrive) -> dict[str, tuple[MsckfBackend, list]]:
     Gauss-Markov error in ``tests/test_msckf_gps_bias.py``.
     """
     base = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px, gps_bias=False)
-    out = {}
-    for name, cfg, truth in (
-            ("vwo", replace(base, variant=Variant.VWO), False),
-            ("fixed", replace(base, variant=Variant.GPS_VWO_FIXED), False),
-            ("gps-vwo", base, False),
-            ("fixed+5", replace(base, variant=Variant.GPS_VWO_FIXED, init_yaw_error_deg=5.0),
-             True),
-            ("gps-vwo+5", replace(base, init_yaw_error_deg=5.0), True),
-            ("gps-vwo+120", replace(base, init_yaw_error_deg=120.0), True)):
-        out[name] = run_estimates(city, cfg, truth)
-    return out
+    cases = (("vwo", replace(base, variant=Variant.VWO), False),
+             ("fixed", replace(base, variant=Variant.GPS_VWO_FIXED), False),
+             ("gps-vwo", base, False),
+             ("fixed+5", replace(base, variant=Variant.GPS_VWO_FIXED, init_yaw_error_deg=5.0),
+              True),
+             ("gps-vwo+5", replace(base, init_yaw_error_deg=5.0), True),
+             ("gps-vwo+120", replace(base, init_yaw_error_deg=120.0), True))
+    # each run is made when a test first asks for it (the quick tier needs three)
+    return LazyMap({name: functools.partial(run_estimates, city, cfg, truth)
+                    for name, cfg, truth in cases})
 
 
 def test_alignment_initialization_and_statuses(city, city_runs):
@@ -715,6 +715,7 @@ def test_alignment_initialization_and_statuses(city, city_runs):
         assert np.all(np.linalg.eigvalsh(e.covariance) > -1e-12)
 
 
+@pytest.mark.slow
 def test_gps_vwo_beats_gps_and_the_fixed_extrinsic(city, city_runs):
     gps_raw, gps_al = gps_ate(city)
     res = {k: ate(city, v[1]) for k, v in city_runs.items()}
@@ -857,7 +858,7 @@ def test_gps_events_before_a_keyframe_and_unplaceable_are_counted(city):
 def test_a_numerical_failure_in_an_update_is_skipped_and_counted(city, monkeypatch):
     """A visual or GPS update whose innovation covariance cannot be factored leaves the
     state untouched; the filter counts it and keeps running (no exception escapes)."""
-    import backends.msckf.filter as flt
+    import gpsvwo.backends.msckf.filter as flt
     from gpsvwo.errors import NumericalError
 
     calls = {"n": 0}

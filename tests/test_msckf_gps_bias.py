@@ -23,13 +23,13 @@ import numpy as np
 import pytest
 from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
-from backends.common.gps_init import AlignmentDeferred, GpsAligner
-from backends.msckf import MsckfBackend, MsckfConfig
-from backends.msckf.models import gauss_markov_transition, gps_residual
-from backends.msckf.state import EXTRINSIC, GPS_BIAS, POSE
-from frontend.events import GpsEvent
 from gpsvwo.alignment import align_4dof, align_se3, alignment_covariance, alignment_gain, retract
+from gpsvwo.backends.common.gps_init import AlignmentDeferred, GpsAligner
+from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig
+from gpsvwo.backends.msckf.models import gauss_markov_transition, gps_residual
+from gpsvwo.backends.msckf.state import EXTRINSIC, GPS_BIAS, POSE
 from gpsvwo.errors import ConfigError
+from gpsvwo.frontend.events import GpsEvent
 from gpsvwo.geodesy import LocalFrame
 from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
 from gpsvwo.testing import assert_close_ulps, numerical_jacobian, ulp_tolerance
@@ -292,7 +292,7 @@ def test_persistent_disagreement_is_recovered_and_short_jumps_are_not(biased, ca
     err = white.copy()
     err[t >= 40, 0] += 80.0
     drive = with_gps_error(base, err, (1.0, 1.0, 2.0))
-    with caplog.at_level(logging.WARNING, logger="backends.msckf.filter"):
+    with caplog.at_level(logging.WARNING, logger="gpsvwo.backends.msckf.filter"):
         be, ests = run(drive, cfg)
     d = be.diagnostics()
     assert d["recoveries"] == 1, d["recovery_events"]

@@ -384,7 +384,7 @@ def test_covariance_study_extrinsic_converges_only_with_V_anchored():
 
 # --------------------------------------------------------------------------- command and extras
 def _args(*argv: str) -> argparse.Namespace:
-    from gpsvwo import observability_command
+    from gpsvwo.commands import observability as observability_command
 
     p = argparse.ArgumentParser()
     observability_command.add_arguments(p)
@@ -392,7 +392,7 @@ def _args(*argv: str) -> argparse.Namespace:
 
 
 def test_command_prints_rank_dimension_and_directions(capsys):
-    from gpsvwo.observability_command import run
+    from gpsvwo.commands.observability import run
 
     assert run(_args("--parameterization", "yaw")) == 0
     out = capsys.readouterr().out

@@ -11,7 +11,8 @@ import pytest
 from msckf_synth import SynthConfig, make_drive, single_threaded_blas
 from scipy.linalg import subspace_angles
 
-from backends.msckf import MsckfBackend
+from gpsvwo.backends.msckf import MsckfBackend
+from gpsvwo.commands.observability import MsckfProbe, msckf_filter_check, to_event
 from gpsvwo.geometry import ypr_from_rot
 from gpsvwo.observability.filter_check import (
     FilterCheck,
@@ -20,7 +21,6 @@ from gpsvwo.observability.filter_check import (
     run_filter_check,
     synthetic_drive,
 )
-from gpsvwo.observability_command import MsckfProbe, msckf_filter_check, to_event
 from gpsvwo.testing import ulp_tolerance
 
 ALL = ("yaw", "pitch", "roll", "3dof")
@@ -197,7 +197,7 @@ def test_an_independent_drive_generator_gives_the_same_result():
 
 # --------------------------------------------------------------------------- the command
 def _args(*argv: str) -> argparse.Namespace:
-    from gpsvwo import observability_command
+    from gpsvwo.commands import observability as observability_command
 
     p = argparse.ArgumentParser()
     observability_command.add_arguments(p)
@@ -205,7 +205,7 @@ def _args(*argv: str) -> argparse.Namespace:
 
 
 def test_command_filter_method(capsys):
-    from gpsvwo.observability_command import run
+    from gpsvwo.commands.observability import run
 
     assert run(_args("--method", "filter", "--duration", "15")) == 0
     out = capsys.readouterr().out

@@ -32,7 +32,7 @@ def _load(path: Path, name: str):
 
 
 def _no_camera(variant: str = "gps-vwo", **run) -> Config:
-    from backends.base import Variant
+    from gpsvwo.backends.base import Variant
 
     cfg = Config()
     return dataclasses.replace(

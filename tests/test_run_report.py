@@ -18,14 +18,14 @@ import pytest
 from kaist_handmade import make_handmade
 
 from gpsvwo.cli import main
-from gpsvwo.datasets import open_dataset
-from gpsvwo.outputs import RUN_OUTPUTS
-from gpsvwo.pipeline import COVERAGE_TOLERANCE_S, _coverage
-from gpsvwo.run_command import (
+from gpsvwo.commands.run import (
     format_assumptions,
     progress_bar_options,
     progress_total_s,
 )
+from gpsvwo.datasets import open_dataset
+from gpsvwo.outputs import RUN_OUTPUTS
+from gpsvwo.pipeline import COVERAGE_TOLERANCE_S, _coverage
 
 NS = 10**9
 

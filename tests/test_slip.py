@@ -16,10 +16,11 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from backends.common.gps_init import realign_extrinsic
-from frontend.events import KeyframeEvent
-from frontend.frontend import Frontend, FrontendConfig
-from frontend.slip import (
+from gpsvwo.backends.common.gps_init import realign_extrinsic
+from gpsvwo.errors import ConfigError
+from gpsvwo.frontend.events import KeyframeEvent
+from gpsvwo.frontend.frontend import Frontend, FrontendConfig
+from gpsvwo.frontend.slip import (
     camera_jumped,
     camera_rotation,
     check_rotation,
@@ -27,7 +28,6 @@ from frontend.slip import (
     window_chi2,
     window_chi2_run,
 )
-from gpsvwo.errors import ConfigError
 from gpsvwo.geometry import rot_z, so3_exp, so3_log
 from gpsvwo.pipeline import Estimator
 from gpsvwo.simulation.scenarios import scenario_config

@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
-from backends.base import Backend, ExtrinsicParam, Variant, get_backend
-from backends.msckf import MsckfBackend, MsckfConfig
-from backends.msckf.models import extrinsic_second_order_cov
-from backends.smoother import SmootherBackend, SmootherConfig
-from backends.smoother.backend import YAW_KEY, pose_key
-from backends.smoother.factors import (
+from gpsvwo.alignment import align_se3
+from gpsvwo.backends.base import Backend, ExtrinsicParam, Variant, get_backend
+from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig
+from gpsvwo.backends.msckf.models import extrinsic_second_order_cov
+from gpsvwo.backends.smoother import SmootherBackend, SmootherConfig
+from gpsvwo.backends.smoother.backend import YAW_KEY, pose_key
+from gpsvwo.backends.smoother.factors import (
     antenna_in_keyframe,
     floor_covariance,
     gps_fixed_factor,
@@ -35,10 +36,9 @@ from backends.smoother.factors import (
     yaw_sigma_of_rotation_cov,
     yaw_translation_cov,
 )
-from frontend.events import GpsEvent, KeyframeEvent, WheelDelta
-from gpsvwo.alignment import align_se3
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
+from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geometry import (
     rot_from_ypr,
     se3_local,
@@ -46,7 +46,7 @@ from gpsvwo.geometry import (
     so3_exp,
     ypr_from_rot,
 )
-from gpsvwo.testing import assert_close_ulps, numerical_jacobian
+from gpsvwo.testing import LazyMap, assert_close_ulps, numerical_jacobian
 from gpsvwo.types import EstimateStatus
 
 
@@ -109,7 +109,7 @@ def test_config_validates_and_loads_from_dict():
 def test_registered_lazily_and_wired_into_the_run_config():
     be = get_backend("smoother")(make_drive(SynthConfig(duration_s=1.0)).calibration)
     assert isinstance(be, Backend) and isinstance(be, SmootherBackend)
-    code = ("import sys, gpsvwo.run_config as r, backends.base as b; "
+    code = ("import sys, gpsvwo.run_config as r, gpsvwo.backends.base as b; "
             "assert r.Config().smoother.lag_s > 0; assert 'smoother' in b.available(); "
             "assert 'gtsam' not in sys.modules, 'gtsam imported at start-up'")
     subprocess.run([sys.executable, "-c", code], check=True)
@@ -118,7 +118,7 @@ def test_registered_lazily_and_wired_into_the_run_config():
 def test_cli_overrides_reach_the_smoother_section():
     import argparse
 
-    from gpsvwo.run_command import add_arguments, build_config
+    from gpsvwo.commands.run import add_arguments, build_config
 
     p = argparse.ArgumentParser()
     add_arguments(p)
@@ -286,12 +286,15 @@ def white_gps(cfg):
 
 
 @pytest.fixture(scope="module")
-def city_runs(city: SynthDrive) -> dict[str, tuple[Backend, list]]:
+def city_runs(city: SynthDrive) -> LazyMap:
     s = white_gps(SmootherConfig(pixel_sigma_px=CITY.pixel_sigma_px))
     m = white_gps(MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px))
-    return {"smoother": run(city, s, truth=False), "msckf": run(city, m, truth=False),
-            "vwo": run(city, replace(s, variant=Variant.VWO), truth=False),
-            "fixed": run(city, replace(s, variant=Variant.GPS_VWO_FIXED), truth=False)}
+    # each run is made when a test first asks for it (the msckf's only by a slow test)
+    return LazyMap({"smoother": lambda: run(city, s, truth=False),
+                    "msckf": lambda: run(city, m, truth=False),
+                    "vwo": lambda: run(city, replace(s, variant=Variant.VWO), truth=False),
+                    "fixed": lambda: run(city, replace(s, variant=Variant.GPS_VWO_FIXED),
+                                         truth=False)})
 
 
 @pytest.mark.slow
@@ -518,8 +521,8 @@ def test_gps_events_before_a_keyframe_and_unplaceable_are_counted(city):
 def _revision_events(dz: float) -> list[KeyframeEvent]:
     """Four keyframes 1 m apart, straight ahead; a late slip at the fourth revises the third's
     interval by a yaw of ``dz`` (its pass-on ``wheel`` carries ``dz`` and its own 0.01)."""
-    from frontend.events import FeatureObservations, WheelRevision
-    from frontend.frontend import slip_corrected
+    from gpsvwo.frontend.events import FeatureObservations, WheelRevision
+    from gpsvwo.frontend.frontend import slip_corrected
 
     sig, frac = 0.0075, 0.2
     C = np.diag([1e-6, 1e-6, 1e-4, 1e-3, 1e-3, 1e-3])

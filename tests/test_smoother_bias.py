@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
-from backends.smoother import SmootherBackend, SmootherConfig
-from backends.smoother.backend import bias_key, is_bias_key, pose_key
-from backends.smoother.factors import (
+from gpsvwo.alignment import align_se3
+from gpsvwo.backends.smoother import SmootherBackend, SmootherConfig
+from gpsvwo.backends.smoother.backend import bias_key, is_bias_key, pose_key
+from gpsvwo.backends.smoother.factors import (
     gm_bias_factor,
     gm_discretization,
     gps_fixed_bias_error,
@@ -31,10 +32,9 @@ from backends.smoother.factors import (
     gps_yaw_factor,
     rot_pr,
 )
-from frontend.events import GpsEvent, KeyframeEvent
-from gpsvwo.alignment import align_se3
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
+from gpsvwo.frontend.events import GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import LocalFrame
 from gpsvwo.geometry import rot_from_ypr, se3_retract, so3_exp
 from gpsvwo.testing import numerical_jacobian

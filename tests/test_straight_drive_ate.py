@@ -1,4 +1,4 @@
-"""The alignment rule of every ATE (gpsvwo.evaluation.metrics.align_for_ate): a straight or
+"""The alignment rule of every ATE (gpsvwo.alignment.align_for_ate): a straight or
 nearly straight drive leaves the SE(3) alignment's rotation about the direction of travel
 undetermined, so the ATE falls back to 4-DoF and says so, in `gpsvwo run`'s metrics and in
 `gpsvwo eval` alike (issue 22: `run` said "4DOF-aligned" where `eval` failed with a Python
@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpsvwo.alignment import align_se3
+from gpsvwo.alignment import SE3_MIN_CONDITIONING, align_for_ate, align_se3
 from gpsvwo.errors import AlignmentError
-from gpsvwo.evaluation.metrics import SE3_MIN_CONDITIONING, align_for_ate, ate
+from gpsvwo.evaluation.metrics import ate
 from gpsvwo.simulation.simulate import _aligned_rmse
 from gpsvwo.types import Trajectory
 

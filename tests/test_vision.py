@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from conftest import shared_data
 
-from frontend.events import FeatureObservations
-from frontend.vision.camera import CameraModel
-from frontend.vision.database import FeatureDatabase
-from frontend.vision.klt import KltConfig, KltTracker, RansacModel, epipolar_inliers
-from frontend.vision.sim_tracker import SimTracker
-from frontend.vision.summary import TrackingSummary
 from gpsvwo import camera as core
 from gpsvwo.config import from_dict
 from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError, GpsvwoError
+from gpsvwo.frontend.events import FeatureObservations
+from gpsvwo.frontend.vision.camera import CameraModel
+from gpsvwo.frontend.vision.database import FeatureDatabase
+from gpsvwo.frontend.vision.klt import KltConfig, KltTracker, RansacModel, epipolar_inliers
+from gpsvwo.frontend.vision.sim_tracker import SimTracker
+from gpsvwo.frontend.vision.summary import TrackingSummary
 from gpsvwo.types import CameraCalibration, Image, ImageEncoding
 
 cv2 = pytest.importorskip("cv2")
@@ -674,7 +674,7 @@ def make_sequence(root: Path, rng: np.random.Generator, n: int = 4, with_camera:
 
 
 def parse(*argv: str) -> argparse.Namespace:
-    from gpsvwo.track_command import add_arguments
+    from gpsvwo.commands.track import add_arguments
 
     p = argparse.ArgumentParser(prog="gpsvwo track")
     add_arguments(p)
@@ -682,7 +682,7 @@ def parse(*argv: str) -> argparse.Namespace:
 
 
 def test_track_command_writes_csv_and_json(tmp_path, seeded_rng, capsys):
-    from gpsvwo.track_command import run
+    from gpsvwo.commands.track import run
 
     seq = make_sequence(tmp_path / "seq", seeded_rng)
     out = tmp_path / "tracks.csv"
@@ -709,7 +709,7 @@ def test_track_command_writes_csv_and_json(tmp_path, seeded_rng, capsys):
 
 
 def test_track_command_config_and_sim_tracker(tmp_path, seeded_rng, capsys):
-    from gpsvwo.track_command import run
+    from gpsvwo.commands.track import run
 
     seq = make_sequence(tmp_path / "seq", seeded_rng, n=2)
     cfg = tmp_path / "cfg.yaml"
@@ -733,7 +733,7 @@ def test_track_command_config_and_sim_tracker(tmp_path, seeded_rng, capsys):
 
 
 def test_track_command_needs_a_camera_calibration(tmp_path, seeded_rng):
-    from gpsvwo.track_command import run
+    from gpsvwo.commands.track import run
 
     seq = make_sequence(tmp_path / "seq", seeded_rng, n=2, with_camera=False)
     with pytest.raises(CalibrationError, match="no camera calibration"):
@@ -745,7 +745,7 @@ def test_track_command_needs_a_camera_calibration(tmp_path, seeded_rng):
 def test_sim_tracker_reads_the_same_in_any_block_size(tmp_path, monkeypatch, chunk_bytes):
     # numpy parses whole blocks; a block with a bad line is read line by line, and its skips
     # are reported when a row-by-row reader would meet them, whatever the block size
-    import frontend.vision.sim_tracker as st
+    import gpsvwo.frontend.vision.sim_tracker as st
 
     rows = [f"{t},{k},{100.0 + k + 0.001 * t:.6f},{50.5 + k:.3f}"
             for t in range(100, 400, 10) for k in range(5)]

@@ -7,8 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from frontend.frontend import FrontendConfig
-from frontend.wheel import (
+from gpsvwo.config import from_dict
+from gpsvwo.errors import CalibrationError, ConfigError, GpsvwoError
+from gpsvwo.frontend.frontend import FrontendConfig
+from gpsvwo.frontend.wheel import (
     OutOfBufferError,
     WheelModel,
     WheelNoise,
@@ -16,8 +18,6 @@ from frontend.wheel import (
     se3_right_jacobian_batch,
     step_jacobians,
 )
-from gpsvwo.config import from_dict
-from gpsvwo.errors import CalibrationError, ConfigError, GpsvwoError
 from gpsvwo.geometry import (
     T_inverse,
     rot_z,

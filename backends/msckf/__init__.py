@@ -1,10 +1,10 @@
 """The paper's back-end: the MSCKF GPS-VWO filter with the online V→E extrinsic (issue 5).
 
 Importing this package registers :class:`MsckfBackend` as ``"msckf"`` in
-:mod:`backends.base`.
+:mod:`gpsvwo.backends.base`.
 """
 
-from backends.msckf.config import MsckfConfig
-from backends.msckf.filter import ExtrinsicSample, MsckfBackend, NeesInputs
+from gpsvwo.backends.msckf.config import MsckfConfig
+from gpsvwo.backends.msckf.filter import ExtrinsicSample, MsckfBackend, NeesInputs
 
 __all__ = ["ExtrinsicSample", "MsckfBackend", "MsckfConfig", "NeesInputs"]

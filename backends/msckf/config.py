@@ -6,8 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from backends.base import ExtrinsicParam, Variant
-from backends.common.init_options import check_alignment_wait
+from gpsvwo.backends.base import ExtrinsicParam, Variant
+from gpsvwo.backends.common.init_options import check_alignment_wait
 from gpsvwo.errors import ConfigError
 
 __all__ = ["MsckfConfig"]
@@ -20,7 +20,7 @@ def _check(cond: bool, key: str, msg: str) -> None:
 
 @dataclass(frozen=True)
 class MsckfConfig:
-    """Options of :class:`backends.msckf.MsckfBackend` (tuning only; calibration is separate).
+    """Options of :class:`gpsvwo.backends.msckf.MsckfBackend` (tuning only; calibration apart).
 
     Attributes:
         variant: how GPS is used (paper Sec. V): ``vwo``, ``gps-vwo-fixed`` or ``gps-vwo``.
@@ -65,12 +65,12 @@ class MsckfConfig:
             to the posterior mode instead of a linearized step; 1 = plain EKF. In the linear
             regime one EKF step is taken.
         gps_second_order: add the second-order term of the extrinsic rotation to the GPS
-            noise (:func:`backends.msckf.models.extrinsic_second_order_cov`).
+            noise (:func:`gpsvwo.backends.msckf.models.extrinsic_second_order_cov`).
         gps_gate_nonlinearity: the GPS update is in the nonlinear regime (iterated, with the
             loose gate ``gps_nonlinear_chi2_prob``) while the second-order term of the
             extrinsic rotation at 3 sigma, ``½ (3 σ_e)² |p_V_G|``, exceeds this many
             sigmas of the innovation without the extrinsic's share (fix noise, pose and bias
-            uncertainty; :func:`backends.common.gps_init.nonlinear_regime`): a residual that
+            uncertainty; :func:`gpsvwo.backends.common.gps_init.nonlinear_regime`): a residual that
             large is the linearization's error, not an outlier, and the 95% linearized gate
             would reject every fix of a large-error start (Sec. V-A).
         gps_nonlinear_chi2_prob: gate probability in that nonlinear regime. The chi² uses

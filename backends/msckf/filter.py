@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from backends.base import register
-from backends.common.gps_init import (
+from gpsvwo.backends.base import register
+from gpsvwo.backends.common.gps_init import (
     AlignmentDeferred,
     GpsAligner,
     GpsAlignment,
@@ -22,10 +22,10 @@ from backends.common.gps_init import (
     nonlinear_regime,
     realign_extrinsic,
 )
-from backends.common.truth import checked_initial_extrinsic
-from backends.msckf import helper
-from backends.msckf.config import MsckfConfig
-from backends.msckf.models import (
+from gpsvwo.backends.common.truth import checked_initial_extrinsic
+from gpsvwo.backends.msckf import helper
+from gpsvwo.backends.msckf.config import MsckfConfig
+from gpsvwo.backends.msckf.models import (
     extrinsic_second_order_cov,
     fej_transition,
     gauss_markov_transition,
@@ -33,7 +33,7 @@ from backends.msckf.models import (
     pose_in_E,
     propagate_pose,
 )
-from backends.msckf.state import (
+from gpsvwo.backends.msckf.state import (
     EXTRINSIC,
     GPS_BIAS,
     POSE,
@@ -42,9 +42,9 @@ from backends.msckf.state import (
     clone_name,
     ypr_rates_to_body,
 )
-from backends.msckf.visual import FeatureStore, focal_length, visual_update
-from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
+from gpsvwo.backends.msckf.visual import FeatureStore, focal_length, visual_update
 from gpsvwo.errors import AlignmentError, ConfigError, NumericalError
+from gpsvwo.frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.geometry import so3_exp, ypr_from_rot
 from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
@@ -86,7 +86,7 @@ class NeesInputs:
     """The current estimate and its covariance, for consistency (NEES) tests.
 
     Error conventions: ``R_V_O = R̂ Exp(δθ)``, ``p_V_O = p̂ + δp``; extrinsic error as
-    :class:`backends.msckf.state.ExtrinsicState` (additive angle or right perturbation).
+    :class:`gpsvwo.backends.msckf.state.ExtrinsicState` (additive angle or right perturbation).
 
     Attributes:
         stamp_ns: stamp, ns.
@@ -121,7 +121,7 @@ def _ms_stats(v: list[float]) -> dict[str, float]:
 
 @register("msckf")
 class MsckfBackend:
-    """MSCKF GPS-VWO (the paper): implements :class:`backends.base.Backend`.
+    """MSCKF GPS-VWO (the paper): implements :class:`gpsvwo.backends.base.Backend`.
 
     Args:
         calibration: sensors (camera intrinsics and ``R_O_C``/``p_O_C`` enable the visual
@@ -563,7 +563,7 @@ class MsckfBackend:
 
         First, when ``gps_recovery_realign``, the extrinsic's yaw and translation are
         re-solved from the newest half of the streak's fixes against the odometry
-        (:func:`backends.common.gps_init.realign_extrinsic`): a heading error of any size
+        (:func:`gpsvwo.backends.common.gps_init.realign_extrinsic`): a heading error of any size
         (a wheel-slip burst turns it by tens of degrees) becomes a turn of ``R_E_V``; the
         estimated extrinsic angle(s) then restart, decorrelated, from the fit's yaw sigma
         (at least ``gps_recovery_realign_min_sigma_deg``). Without a usable fit (too few

@@ -26,7 +26,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 from scipy.stats import chi2 as _chi2
 
-from backends.msckf.state import POSE, MsckfState, clone_name
+from gpsvwo.backends.msckf.state import POSE, MsckfState, clone_name
 from gpsvwo.errors import NumericalError
 
 F64 = NDArray[np.float64]

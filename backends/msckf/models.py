@@ -2,7 +2,7 @@
 
 Conventions (docs/conventions.md): right perturbations for rotations, ``R = R̂ Exp(δθ)``;
 the pose error is ``(δθ, δp)`` with ``p = p̂ + δp`` (δp in the parent frame); a wheel delta
-perturbs as ``T_O0_O1 = T̂ Exp(ξ)``, ``ξ = (δθ, δρ)`` (frontend.events). Residuals are
+perturbs as ``T_O0_O1 = T̂ Exp(ξ)``, ``ξ = (δθ, δρ)`` (gpsvwo.frontend.events). Residuals are
 ``r = z - h(x̂)`` and Jacobians are ``H_r_D_x = ∂r/∂δx`` (so ``-∂h/∂δx``). Every Jacobian is
 checked against :func:`gpsvwo.testing.numerical_jacobian` in ``tests/test_msckf.py``.
 """

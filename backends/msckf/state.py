@@ -14,7 +14,7 @@ Error state (paper eqs. 1 and 8, right perturbations as in docs/conventions.md):
 
 ``p_E_V`` is NOT a state: Sec. IV of the paper shows it unobservable, so it is held fixed
 after the initialization (its initial uncertainty is folded into the positions, see
-``docs/msckf.md``). Only :mod:`backends.msckf.helper` writes ``P``; everything else reads
+``docs/msckf.md``). Only :mod:`gpsvwo.backends.msckf.helper` writes ``P``; everything else reads
 it through :meth:`MsckfState.cov`. ``fej`` keeps the first (predicted) estimate of the pose
 and of each clone for first-estimate Jacobians.
 """
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from backends.base import ExtrinsicParam
+from gpsvwo.backends.base import ExtrinsicParam
 from gpsvwo.geometry import rot_from_ypr, rot_x, rot_y, so3_exp, ypr_from_rot
 
 F64 = NDArray[np.float64]
@@ -230,7 +230,7 @@ class MsckfState:
             off += dim
         self._index = {b.name: b for b in self._blocks}
 
-    # Only backends.msckf.helper calls the two methods below.
+    # Only gpsvwo.backends.msckf.helper calls the two methods below.
     def _set_layout(self, blocks: list[tuple[str, int]], P: F64) -> None:
         self._rebuild(blocks)
         assert P.shape == (self._blocks[-1].offset + self._blocks[-1].dim,) * 2

@@ -8,7 +8,7 @@ point behind a camera or too far, or the reprojection error large. Their stacked
 in normalized coordinates are projected onto the left nullspace of the feature Jacobian
 (batched Householder QR), chi²-gated per feature, compressed when taller than the clone
 state (through the normal matrix, equivalent to the QR compression), and handed to
-:func:`backends.msckf.helper.update`. Everything is vectorized over the
+:func:`gpsvwo.backends.msckf.helper.update`. Everything is vectorized over the
 features of equal track length.
 """
 
@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from backends.msckf import helper
-from backends.msckf.config import MsckfConfig
-from backends.msckf.models import camera_residuals, inverse_depth_residuals
-from backends.msckf.state import MsckfState, clone_name
+from gpsvwo.backends.msckf import helper
+from gpsvwo.backends.msckf.config import MsckfConfig
+from gpsvwo.backends.msckf.models import camera_residuals, inverse_depth_residuals
+from gpsvwo.backends.msckf.state import MsckfState, clone_name
 
 F64 = NDArray[np.float64]
 
@@ -135,7 +135,7 @@ def triangulate(xn: F64, R_V_C: F64, p_V_C: F64, cfg: MsckfConfig, focal_px: flo
 
     Linear step: with unit bearings ``b_i`` in the anchor camera A (the first), solve
     ``Σ (I - b_i b_iᵀ) p_A_f = Σ (I - b_i b_iᵀ) p_A_Ci`` (the 3-D method of OpenVINS). Then
-    Levenberg-Marquardt on :func:`backends.msckf.models.inverse_depth_residuals`.
+    Levenberg-Marquardt on :func:`gpsvwo.backends.msckf.models.inverse_depth_residuals`.
 
     Args:
         xn: (F, m, 2) undistorted normalized observations.

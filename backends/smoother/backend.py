@@ -13,7 +13,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from backends.common.gps_init import (
+from gpsvwo.backends.common.gps_init import (
     GpsAligner,
     GpsAlignment,
     Realignment,
@@ -21,9 +21,9 @@ from backends.common.gps_init import (
     nonlinear_regime,
     realign_extrinsic,
 )
-from backends.common.truth import checked_initial_extrinsic
-from backends.smoother.config import SmootherConfig
-from backends.smoother.factors import (
+from gpsvwo.backends.common.truth import checked_initial_extrinsic
+from gpsvwo.backends.smoother.config import SmootherConfig
+from gpsvwo.backends.smoother.factors import (
     antenna_in_keyframe,
     floor_covariance,
     gm_bias_factor,
@@ -41,8 +41,8 @@ from backends.smoother.factors import (
     yaw_sigma_of_rotation_cov,
     yaw_translation_cov,
 )
-from frontend.events import FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.errors import AlignmentError, ConfigError
+from gpsvwo.frontend.events import FrontendEvent, GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
 from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
@@ -178,7 +178,7 @@ def _delta_pose(d: WheelDelta) -> Any:
 
 
 class SmootherBackend:
-    """GTSAM fixed-lag smoother GPS-VWO: implements :class:`backends.base.Backend`.
+    """GTSAM fixed-lag smoother GPS-VWO: implements :class:`gpsvwo.backends.base.Backend`.
 
     Variables: a ``Pose3`` of O in V per keyframe and, for ``gps-vwo``, the extrinsic yaw.
     Factors: the wheel deltas (``BetweenFactorPose3``), smart projection factors per feature
@@ -1061,7 +1061,7 @@ class SmootherBackend:
 
         After a streak of rejected fixes (``gps_reject_streak``) with ``recovery_realign``,
         the extrinsic's yaw and translation are first re-solved from the streak's newest
-        fixes (:func:`backends.common.gps_init.realign_extrinsic`): the poses in V are kept
+        fixes (:func:`gpsvwo.backends.common.gps_init.realign_extrinsic`): the poses in V are kept
         and the yaw restarts at the fit with the fit's sigma.
         """
         cfg = self.config

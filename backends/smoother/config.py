@@ -6,8 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from backends.base import ExtrinsicParam, Variant
-from backends.common.init_options import check_alignment_wait
+from gpsvwo.backends.base import ExtrinsicParam, Variant
+from gpsvwo.backends.common.init_options import check_alignment_wait
 from gpsvwo.errors import ConfigError
 
 __all__ = ["SmootherConfig"]
@@ -20,7 +20,7 @@ def _check(cond: bool, key: str, msg: str) -> None:
 
 @dataclass(frozen=True)
 class SmootherConfig:
-    """Options of :class:`backends.smoother.SmootherBackend` (tuning only; calibration apart).
+    """Options of :class:`gpsvwo.backends.smoother.SmootherBackend` (tuning; calibration apart).
 
     Attributes:
         variant: how GPS is used (paper Sec. V): ``vwo``, ``gps-vwo-fixed`` or ``gps-vwo``.
@@ -63,7 +63,7 @@ class SmootherConfig:
             initializer's option; why 3°: the MSCKF's option of the same name).
         init_max_distance_m: ... but the alignment starts anyway once the antenna has
             travelled this far in V, m.
-        init_alignment: ``se3``, ``4dof`` or ``auto`` (see ``backends.common.gps_init``).
+        init_alignment: ``se3``, ``4dof`` or ``auto`` (see ``gpsvwo.backends.common.gps_init``).
         init_max_tilt_sigma_deg: ``auto`` keeps the SE(3) tilt only below this sigma, deg.
         init_tilt_sigma_deg: pitch/roll sigma after a 4-DoF alignment (reported only), deg.
         carry_p_E_V: ``gps-vwo`` after a GPS alignment: the alignment's ``p_E_V`` error is
@@ -108,7 +108,7 @@ class SmootherConfig:
         gps_gate_nonlinearity: the loose gate ``gps_nonlinear_chi2_prob`` is used while the
             yaw's second-order term at 3 sigma, ``½ (3 σ_yaw)² |p_V_G|``, exceeds this many
             sigmas of the innovation without the yaw's share (fix noise, pose and bias
-            uncertainty; :func:`backends.common.gps_init.nonlinear_regime`, as the MSCKF).
+            uncertainty; :func:`gpsvwo.backends.common.gps_init.nonlinear_regime`, as the MSCKF).
         gps_nonlinear_chi2_prob: gate probability in that nonlinear regime (as the MSCKF's).
             The chi² uses ``S`` with the yaw's second-order term, so a large-yaw-error start
             still converges while a jump of tens or hundreds of metres is rejected. 1

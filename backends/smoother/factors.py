@@ -2,7 +2,7 @@
 
 Conventions (docs/conventions.md): GTSAM's ``Pose3`` right perturbation ``T = T̂ Exp(ξ)``,
 ``ξ = (δθ, δρ)``, so ``R = R̂ Exp(δθ)`` and ``p = p̂ + R̂ δρ`` to first order; a wheel delta
-perturbs the same way (``frontend.events.WheelDelta``). GTSAM factors return the error
+perturbs the same way (``gpsvwo.frontend.events.WheelDelta``). GTSAM factors return the error
 ``e = h(x) - z`` (the MSCKF's residual is ``z - h``), and Jacobians are ``H_e_D_x = ∂e/∂δx``.
 The yaw is a 1-D ``Vector`` value (additive: ``yaw = ŷ + δ``), wrapped to (-π, π] on output.
 

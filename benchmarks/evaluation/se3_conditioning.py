@@ -1,7 +1,7 @@
 """How far residual errors tilt an SE(3) alignment on nearly straight drives, by conditioning.
 
 The ATE keeps its SE(3) alignment when ``kappa = rho_perp / rmse_se3 >= 5``
-(``gpsvwo.evaluation.metrics.SE3_MIN_CONDITIONING``, docs/evaluation.md). This Monte Carlo
+(``gpsvwo.alignment.SE3_MIN_CONDITIONING``, docs/evaluation.md). This Monte Carlo
 draws nearly straight drives (20-300 m, 30-400 poses, a sideways and vertical sway of
 1 cm to 30 m RMS) and estimates that are the truth plus 1 m RMS of error (a random mix of
 white noise and a random-walk drift), so the true alignment is the identity. It reports the
@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpsvwo.alignment import align_se3
-from gpsvwo.evaluation.metrics import SE3_MIN_CONDITIONING, align_for_ate
+from gpsvwo.alignment import SE3_MIN_CONDITIONING, align_for_ate, align_se3
 
 BANDS = [(0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, math.inf)]
 

@@ -11,8 +11,8 @@ import json
 import math
 import time
 
-from frontend.frontend import Frontend, FrontendConfig
-from frontend.wheel import WheelModel, WheelPreintegrator
+from gpsvwo.frontend.frontend import Frontend, FrontendConfig
+from gpsvwo.frontend.wheel import WheelModel, WheelPreintegrator
 from gpsvwo.types import Calibration, EncoderCalibration, WheelTicks
 
 KAIST = EncoderCalibration(4096, 0.623479, 0.622806, 1.52439)

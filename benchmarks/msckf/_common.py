@@ -108,7 +108,7 @@ def make_config(*, use_camera: bool = True, tracker: str | None = None,
     ``msckf`` values may be strings for the enums (``variant="gps-vwo-fixed"``,
     ``extrinsic="pitch"``).
     """
-    from backends.base import ExtrinsicParam, Variant
+    from gpsvwo.backends.base import ExtrinsicParam, Variant
     from gpsvwo.run_config import Config, TrackerKind
 
     cfg = Config()

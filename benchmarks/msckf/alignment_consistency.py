@@ -2,8 +2,8 @@
 
 For each seed the ``city`` drive and its KAIST-like GPS (the simulator's default ``kaist``
 model) are generated with the simulator's own functions (only the trajectory and the GPS:
-no world, no files). The initializer (:class:`backends.common.gps_init.GpsAligner`, as the
-MSCKF configures it from :class:`backends.msckf.MsckfConfig`) is then fed the TRUE antenna
+no world, no files). The initializer (:class:`gpsvwo.backends.common.gps_init.GpsAligner`, as the
+MSCKF configures it from :class:`gpsvwo.backends.msckf.MsckfConfig`) is then fed the TRUE antenna
 positions as the "VWO" track (VWO drifts by centimetres over 20 m, so this isolates the GPS
 part) and the fixes, from several start times per drive, until ``init_min_fixes`` fixes and
 ``init_min_distance_m`` of travel. The yaw error divided by the claimed sigma should be
@@ -50,7 +50,7 @@ def drive_gps(seed: int):
 
 
 def one_alignment(gps, i0: int, aligner) -> tuple[float, float] | None:
-    from backends.common.gps_init import AlignmentDeferred
+    from gpsvwo.backends.common.gps_init import AlignmentDeferred
     from gpsvwo.geometry import ypr_from_rot
 
     for i in range(i0, len(gps.stamps_ns)):
@@ -68,8 +68,8 @@ def one_alignment(gps, i0: int, aligner) -> tuple[float, float] | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from backends.common.gps_init import GpsAligner
-    from backends.msckf import MsckfConfig
+    from gpsvwo.backends.common.gps_init import GpsAligner
+    from gpsvwo.backends.msckf import MsckfConfig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=60)

@@ -52,7 +52,7 @@ from _common import (  # noqa: E402
     write_json,
 )
 
-from backends.msckf.config import MsckfConfig  # noqa: E402  (after _common: sys.path)
+from gpsvwo.backends.msckf.config import MsckfConfig  # noqa: E402  (after _common: sys.path)
 
 ANGLES = ("yaw", "pitch", "roll")
 RANGES = {"yaw": 170.0, "pitch": 80.0, "roll": 80.0}

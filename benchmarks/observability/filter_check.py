@@ -32,8 +32,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from gpsvwo.commands.observability import msckf_filter_check  # noqa: E402
 from gpsvwo.observability.filter_check import FilterCheck  # noqa: E402
-from gpsvwo.observability_command import msckf_filter_check  # noqa: E402
 
 PARS = ("yaw", "pitch", "roll", "3dof")
 MOTIONS = ("general", "straight", "still")

@@ -61,8 +61,8 @@ def worker(dataset: str, backend: str, overrides: dict[str, Any], no_camera: boo
     logging.getLogger("gpsvwo.datasets").setLevel(logging.ERROR)
     import dataclasses
 
-    from backends.msckf.config import MsckfConfig
-    from backends.smoother.config import SmootherConfig
+    from gpsvwo.backends.msckf.config import MsckfConfig
+    from gpsvwo.backends.smoother.config import SmootherConfig
     from gpsvwo.pipeline import Estimator
     from gpsvwo.run_config import load_config
 

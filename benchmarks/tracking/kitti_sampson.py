@@ -45,10 +45,10 @@ from _kitti import (  # noqa: E402
     sampson_px,
 )
 
-from frontend.vision.camera import CameraModel  # noqa: E402
-from frontend.vision.klt import KltConfig, KltTracker  # noqa: E402
-from frontend.vision.summary import TrackingSummary  # noqa: E402
-from gpsvwo.track_command import load_track_config  # noqa: E402
+from gpsvwo.commands.track import load_track_config  # noqa: E402
+from gpsvwo.frontend.vision.camera import CameraModel  # noqa: E402
+from gpsvwo.frontend.vision.klt import KltConfig, KltTracker  # noqa: E402
+from gpsvwo.frontend.vision.summary import TrackingSummary  # noqa: E402
 
 
 def run(config: KltConfig, root: Path = KITTI) -> dict[str, object]:

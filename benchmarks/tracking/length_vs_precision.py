@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     from kitti_sampson import run as kitti_tracking
     from kitti_to_kaist import convert
 
-    from frontend.vision.klt import KltConfig
+    from gpsvwo.frontend.vision.klt import KltConfig
 
     converted = args.work / "kitti_seq1_inverse_seed0"
     if not (converted / "conversion.json").exists():

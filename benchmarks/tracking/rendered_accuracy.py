@@ -41,13 +41,13 @@ from numpy.typing import NDArray
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from frontend.vision.camera import CameraModel  # noqa: E402
-from frontend.vision.klt import KltTracker  # noqa: E402
-from frontend.vision.summary import TrackingSummary  # noqa: E402
+from gpsvwo.commands.track import load_track_config  # noqa: E402
 from gpsvwo.config import from_dict  # noqa: E402
 from gpsvwo.datasets import open_dataset  # noqa: E402
+from gpsvwo.frontend.vision.camera import CameraModel  # noqa: E402
+from gpsvwo.frontend.vision.klt import KltTracker  # noqa: E402
+from gpsvwo.frontend.vision.summary import TrackingSummary  # noqa: E402
 from gpsvwo.geometry import interpolate_pose, make_T, rot_from_quat  # noqa: E402
-from gpsvwo.track_command import load_track_config  # noqa: E402
 from gpsvwo.types import CameraCalibration, Image  # noqa: E402
 
 F64 = NDArray[np.float64]

@@ -33,11 +33,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _kitti import KITTI, RESULTS, kitti_camera, kitti_frames  # noqa: E402
 
-from frontend.vision.camera import CameraModel  # noqa: E402
-from frontend.vision.klt import KltTracker  # noqa: E402
+from gpsvwo.commands.track import load_track_config  # noqa: E402
 from gpsvwo.datasets.kaist import decode_kaist_png  # noqa: E402
 from gpsvwo.datasets.kaist_writer import write_bayer_png  # noqa: E402
-from gpsvwo.track_command import load_track_config  # noqa: E402
+from gpsvwo.frontend.vision.camera import CameraModel  # noqa: E402
+from gpsvwo.frontend.vision.klt import KltTracker  # noqa: E402
 from gpsvwo.types import CameraCalibration  # noqa: E402
 
 W, H = 1280, 560

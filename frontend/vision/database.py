@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from frontend.events import FeatureObservations
+from gpsvwo.frontend.events import FeatureObservations
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]

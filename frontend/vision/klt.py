@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from frontend.events import FeatureObservations
-from frontend.vision.camera import CameraModel
 from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError
+from gpsvwo.frontend.events import FeatureObservations
+from gpsvwo.frontend.vision.camera import CameraModel
 from gpsvwo.types import Image
 
 F64 = NDArray[np.float64]

@@ -27,13 +27,13 @@ from typing import TextIO
 import numpy as np
 from numpy.typing import NDArray
 
-from frontend.events import FeatureObservations
-from frontend.vision.camera import CameraModel
-from frontend.vision.klt import KltStats
 from gpsvwo.errors import DataFormatError, DatasetError
+from gpsvwo.frontend.events import FeatureObservations
+from gpsvwo.frontend.vision.camera import CameraModel
+from gpsvwo.frontend.vision.klt import KltStats
 from gpsvwo.types import Image
 
-log = logging.getLogger("frontend.vision")
+log = logging.getLogger("gpsvwo.frontend.vision")
 
 #: Where a KAIST-format sequence keeps the side file.
 FEATURES_CSV = Path("simulation") / "features.csv"

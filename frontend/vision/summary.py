@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from frontend.events import FeatureObservations
+from gpsvwo.frontend.events import FeatureObservations
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from gpsvwo.alignment import COINCIDENT_RTOL, COLLINEAR_RTOL, Alignment, AlignMode, align
+from gpsvwo.alignment import (
+    SE3_MIN_CONDITIONING,
+    Alignment,
+    AlignmentChoice,
+    AlignMode,
+    align_for_ate,
+    parse_align_mode,
+)
 from gpsvwo.errors import AlignmentError, GpsvwoError
 from gpsvwo.geometry import interpolate_pose
 from gpsvwo.types import Trajectory
@@ -67,32 +74,10 @@ DEFAULT_MAX_GAP_S: float = 0.5
 """Largest reference gap (s) an estimate stamp may be interpolated across."""
 KITTI_LENGTHS_M: tuple[float, ...] = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 """The segment lengths of the KITTI odometry benchmark, m."""
-SE3_MIN_CONDITIONING: float = 5.0
-"""Smallest conditioning ``kappa = rho_perp / rmse_se3`` at which an ATE keeps its SE(3)
-alignment (:func:`align_for_ate`). ``rho_perp`` is the RMS distance of the points from their
-principal axis, ``rmse_se3`` the RMS residual of the SE(3) fit. Residual errors of RMS
-``rmse_se3`` can tilt the alignment about that axis by up to about ``1 / kappa`` rad, so 5
-bounds the tilt the errors can induce to 0.2 rad (11 deg); docs/evaluation.md derives it."""
 _NS = 1e9
 
 
 # --------------------------------------------------------------------------- helpers
-def parse_align_mode(mode: AlignMode | str) -> AlignMode:
-    """An :class:`AlignMode` from itself or its value (``"se3"``, ``"4dof"``, ``"none"``, ...).
-
-    Raises:
-        AlignmentError: unknown name (the message lists the valid ones).
-    """
-    if isinstance(mode, AlignMode):
-        return mode
-    key = str(mode).strip().lower()
-    for m in AlignMode:
-        if key in (m.value, m.name.lower()):
-            return m
-    raise AlignmentError(f"unknown alignment {mode!r}; valid: "
-                         f"{', '.join(m.value for m in AlignMode)}")
-
-
 def _rotations(q_wxyz: FloatArray) -> FloatArray:
     """(N, 4) wxyz -> (N, 3, 3)."""
     if q_wxyz.shape[0] == 0:
@@ -301,146 +286,6 @@ def _associated(estimate: Trajectory, reference: Trajectory, max_gap_s: float,
 
 
 # --------------------------------------------------------------------------- ATE
-@dataclass(frozen=True, slots=True)
-class AlignmentChoice:
-    """Which alignment an ATE was asked for, which one it used, and why.
-
-    Attributes:
-        requested: the mode asked for.
-        used: the mode applied (``FOUR_DOF`` when an SE(3) request fell back).
-        conditioning: ``kappa = rho_perp / rmse`` of the check (:func:`align_for_ate`):
-            for SE(3) the spread about the principal axis over the SE(3) residual, for 4-DoF
-            the horizontal spread over the 4-DoF residual; ``inf`` for an exact fit, None
-            when not computed (``NONE``, or numerically collinear points).
-        warning: a sentence saying what was degenerate and what was done, or None.
-    """
-
-    requested: AlignMode
-    used: AlignMode
-    conditioning: float | None = None
-    warning: str | None = None
-
-    @property
-    def fell_back(self) -> bool:
-        """Whether the alignment used differs from the one requested."""
-        return self.used is not self.requested
-
-
-def _spread_about_axis(p: FloatArray) -> tuple[float, float]:
-    """``(sigma_1, rho_perp)``: the RMS spread along the principal axis of ``p`` (N, 3) and
-    the RMS distance of the points from that axis, ``sqrt(sigma_2^2 + sigma_3^2)``, m."""
-    c = p - p.mean(axis=0)
-    ev = np.clip(np.linalg.eigvalsh(c.T @ c / max(p.shape[0], 1)), 0.0, None)
-    return float(math.sqrt(ev[2])), float(math.sqrt(ev[0] + ev[1]))
-
-
-def _horizontal_spread(p: FloatArray) -> float:
-    """RMS horizontal (xy) distance of ``p`` (N, 3) from its centroid, m."""
-    c = p[:, :2] - p[:, :2].mean(axis=0)
-    return float(math.sqrt(np.mean(np.sum(c * c, axis=1)))) if p.shape[0] else 0.0
-
-
-def _kappa(spread_m: float, rmse_m: float) -> float:
-    return math.inf if rmse_m <= 0.0 else spread_m / rmse_m
-
-
-def _align_4dof_checked(s: FloatArray, d: FloatArray) -> tuple[Alignment, AlignmentChoice]:
-    """The 4-DoF alignment, with a warning when only the errors determine its yaw."""
-    al = align(s, d, AlignMode.FOUR_DOF)
-    spread = min(_horizontal_spread(s), _horizontal_spread(d))
-    kappa = _kappa(spread, al.rmse_m)
-    warning = None
-    if kappa < SE3_MIN_CONDITIONING:
-        warning = (f"the 4-DoF alignment's yaw is poorly determined: the points spread only "
-                   f"{spread:.3g} m horizontally against a residual of {al.rmse_m:.3g} m "
-                   f"(conditioning {kappa:.2g} < {SE3_MIN_CONDITIONING:g}); the yaw may fit "
-                   "the errors")
-    return al, AlignmentChoice(AlignMode.FOUR_DOF, AlignMode.FOUR_DOF, kappa, warning)
-
-
-def align_for_ate(src: ArrayLike, dst: ArrayLike, mode: AlignMode | str = AlignMode.SE3, *,
-                  fallback: bool = True) -> tuple[Alignment, AlignmentChoice]:
-    """The alignment rule of every ATE gpsvwo reports (``gpsvwo run``, ``gpsvwo eval``, bench).
-
-    ``SE3`` and ``SIM3`` need the points to extend sideways from their principal axis: a
-    rotation ``dtheta`` about that axis moves point ``i`` by ``dtheta |c_i,perp|``, so residual
-    errors of RMS ``rmse`` can mimic a rotation of up to ``rmse / rho_perp`` rad
-    (Cauchy-Schwarz; no discount for the number of poses, since trajectory errors are
-    correlated in time). The SE(3) alignment is kept when the conditioning
-    ``kappa = rho_perp / rmse_se3 >= SE3_MIN_CONDITIONING`` (``rho_perp`` the smaller of the
-    two point sets'); otherwise, or when the points are numerically collinear, it is
-    degenerate. A degenerate ``SE3`` falls back to ``FOUR_DOF`` (yaw + translation, which
-    needs only horizontal motion and is exact for gravity-aligned frames such as E and V)
-    and the choice carries a warning; a degenerate ``SIM3`` raises (a 4-DoF alignment has
-    no scale). ``FOUR_DOF`` is checked the same way with the horizontal spread: a poorly
-    determined yaw gives a warning (there is nothing simpler to fall back to). ``NONE`` is
-    the identity.
-
-    Args:
-        src: (N, 3) estimate positions.
-        dst: (N, 3) reference positions.
-        mode: the requested :class:`AlignMode` or its value (``"se3"``, ``"4dof"``, ...).
-        fallback: False raises on a degenerate ``SE3`` instead of falling back.
-
-    Returns:
-        the alignment applied and the :class:`AlignmentChoice` describing it.
-
-    Raises:
-        AlignmentError: too few points, NaN, coincident points, no horizontal motion for
-            the 4-DoF alignment, a degenerate ``SIM3``, or a degenerate ``SE3`` with
-            ``fallback=False``.
-    """
-    requested = parse_align_mode(mode)
-    s = np.asarray(src, dtype=np.float64)
-    d = np.asarray(dst, dtype=np.float64)
-    if requested is AlignMode.NONE:
-        return align(s, d, requested), AlignmentChoice(requested, requested)
-    if requested is AlignMode.FOUR_DOF:
-        return _align_4dof_checked(s, d)
-    name = "SE(3)" if requested is AlignMode.SE3 else "Sim(3)"
-    valid = (s.ndim == 2 and s.ndim == d.ndim and s.shape == d.shape and s.shape[-1] == 3
-             and s.shape[0] >= 3 and bool(np.all(np.isfinite(s)) and np.all(np.isfinite(d))))
-    if not valid:
-        return align(s, d, requested), AlignmentChoice(requested, requested)  # raises
-    (sig_s, rho_s), (sig_d, rho_d) = _spread_about_axis(s), _spread_about_axis(d)
-    scale_m = max(1.0, float(np.linalg.norm(s.mean(axis=0))), float(np.linalg.norm(d.mean(0))))
-    if min(sig_s, sig_d) <= COINCIDENT_RTOL * scale_m:
-        return align(s, d, requested), AlignmentChoice(requested, requested)  # raises
-    rho = min(rho_s, rho_d)
-    reason: str | None = None
-    kappa: float | None = None
-    al: Alignment | None = None
-    if rho_s <= COLLINEAR_RTOL * sig_s or rho_d <= COLLINEAR_RTOL * sig_d:
-        reason = (f"the points lie on a line ({rho:.3g} m from their principal axis, "
-                  f"{min(sig_s, sig_d):.3g} m along it), so the rotation about the line is "
-                  "undetermined")
-    else:
-        try:
-            al = align(s, d, requested)
-        except AlignmentError as e:   # the solver's rank test on the cross-covariance
-            reason = str(e)
-        if al is not None:
-            kappa = _kappa(rho, al.rmse_m)
-            if kappa < SE3_MIN_CONDITIONING:
-                tilt = math.degrees(1.0 / kappa) if kappa > 0 else math.inf
-                reason = (f"the points extend only {rho:.3g} m sideways from their principal "
-                          f"axis against a residual of {al.rmse_m:.3g} m of the {name} fit "
-                          f"(conditioning {kappa:.2g} < {SE3_MIN_CONDITIONING:g}), so the "
-                          "rotation about the direction of travel would fit the errors "
-                          f"(by up to {min(tilt, 180.0):.0f} deg)")
-    if reason is None and al is not None:
-        return al, AlignmentChoice(requested, requested, kappa)
-    if requested is AlignMode.SIM3 or not fallback:
-        hint = ("a 4-DoF alignment (yaw + translation) does not need that rotation but has "
-                "no scale" if requested is AlignMode.SIM3 else
-                "a 4-DoF alignment (yaw + translation) does not need that rotation")
-        raise AlignmentError(f"the {name} alignment is degenerate: {reason}; {hint}")
-    al4 = align(s, d, AlignMode.FOUR_DOF)
-    warning = (f"the {name} alignment is degenerate: {reason}; used the 4-DoF alignment "
-               "(yaw + translation; E is gravity-aligned) instead")
-    return al4, AlignmentChoice(requested, AlignMode.FOUR_DOF, kappa, warning)
-
-
 @dataclass(frozen=True, eq=False)
 class AteResult:
     """Absolute trajectory error after an alignment.

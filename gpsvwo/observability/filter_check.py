@@ -33,7 +33,7 @@ information along an unobservable direction is the signature of an inconsistent 
 
 This module imports neither ``frontend`` nor ``backends`` (docs/architecture.md): the drive is
 returned as plain records that mirror the front-end's events one for one, and the filter is
-reached through the :class:`FilterProbe` protocol. ``gpsvwo.observability_command`` holds the
+reached through the :class:`FilterProbe` protocol. ``gpsvwo.commands.observability`` holds the
 MSCKF probe and the conversion of the records to events.
 """
 
@@ -80,7 +80,7 @@ ORIGIN = GeodeticPoint(36.3724, 127.3604, 80.0)
 # --------------------------------------------------------------------------- the drive
 @dataclass(frozen=True, eq=False)
 class MeasuredDelta:
-    """A measured wheel delta ``T_O0_O1`` (the fields of ``frontend.events.WheelDelta``).
+    """A measured wheel delta ``T_O0_O1`` (the fields of ``gpsvwo.frontend.events.WheelDelta``).
 
     Attributes:
         t0_ns: start stamp, ns.
@@ -101,7 +101,7 @@ class MeasuredDelta:
 
 @dataclass(frozen=True, eq=False)
 class KeyframeRecord:
-    """One keyframe (the fields of ``frontend.events.KeyframeEvent``).
+    """One keyframe (the fields of ``gpsvwo.frontend.events.KeyframeEvent``).
 
     Attributes:
         stamp_ns: stamp, ns.
@@ -124,7 +124,7 @@ class KeyframeRecord:
 
 @dataclass(frozen=True, eq=False)
 class GpsRecord:
-    """One GPS fix (the fields of ``frontend.events.GpsEvent``).
+    """One GPS fix (the fields of ``gpsvwo.frontend.events.GpsEvent``).
 
     Attributes:
         fix: the fix (geodetic, with its covariance).
@@ -360,7 +360,7 @@ def synthetic_drive(
 
 # --------------------------------------------------------------------------- the check
 class FilterProbe(Protocol):
-    """A running filter as the check sees it (see ``gpsvwo.observability_command.MsckfProbe``).
+    """A running filter as the check sees it (see ``gpsvwo.commands.observability.MsckfProbe``).
 
     The extrinsic's error state must be the 1-DoF active angle (additive) or the right
     perturbation of ``R_E_V`` (3-DoF); the pose's ``(δθ, δp)`` with ``R = R̂ Exp(δθ)``,
@@ -626,7 +626,7 @@ def run_filter_check(
     :func:`analyze_filter_covariance` on the prior and the final joint covariance.
 
     Args:
-        probe: the running filter (e.g. ``gpsvwo.observability_command.MsckfProbe``).
+        probe: the running filter (e.g. ``gpsvwo.commands.observability.MsckfProbe``).
         records: the drive's records (or events) in time order.
         parameterization: the filter's extrinsic parameterization.
         anchored: whether the probe's prior anchors V.

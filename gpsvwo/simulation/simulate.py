@@ -299,9 +299,9 @@ def _write_csv_rows(path: Path, fmt: str, cols: list[Any], chunk: int = 50_000) 
 
 def _aligned_rmse(src: Any, dst: Any) -> float:
     """SE(3)-aligned RMSE of ``src`` against ``dst`` by the rule of every ATE
-    (:func:`gpsvwo.evaluation.metrics.align_for_ate`): 4-DoF when SE(3) is degenerate (a
+    (:func:`gpsvwo.alignment.align_for_ate`): 4-DoF when SE(3) is degenerate (a
     straight drive: the rotation about the line is undetermined, E is gravity-aligned)."""
-    from gpsvwo.evaluation.metrics import align_for_ate
+    from gpsvwo.alignment import align_for_ate
 
     return float(align_for_ate(src, dst, "se3")[0].rmse_m)
 

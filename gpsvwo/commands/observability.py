@@ -143,7 +143,7 @@ def to_event(record: Any) -> Any:
 
     Front-end events (``KeyframeEvent``, ``GpsEvent``) are returned unchanged.
     """
-    from frontend.events import FeatureObservations, GpsEvent, KeyframeEvent, WheelDelta
+    from gpsvwo.frontend.events import FeatureObservations, GpsEvent, KeyframeEvent, WheelDelta
     from gpsvwo.observability.filter_check import GpsRecord, KeyframeRecord, MeasuredDelta
 
     def delta(d: MeasuredDelta) -> WheelDelta:
@@ -170,8 +170,8 @@ class MsckfProbe:
       default ``init_pose_sigma_rad`` / ``init_pose_sigma_m`` (1e-6, the anchor).
 
     :meth:`add_anchor` appends an unmeasured copy of the first pose to the filter's state
-    through ``backends.msckf.helper.insert_block`` (the filter ignores blocks it does not own:
-    no propagation, update of its mean or marginalization touches it).
+    through ``gpsvwo.backends.msckf.helper.insert_block`` (the filter ignores blocks it does not
+    own: no propagation, update of its mean or marginalization touches it).
 
     Args:
         calibration: the drive's sensors.
@@ -181,15 +181,15 @@ class MsckfProbe:
         origin: origin of E.
         ext_sigma_deg: prior 1-sigma of the extrinsic angles, deg.
         free_sigma_rad, free_sigma_m: the V-free prior on the first pose.
-        **config: further :class:`backends.msckf.MsckfConfig` fields.
+        **config: further :class:`gpsvwo.backends.msckf.MsckfConfig` fields.
     """
 
     def __init__(self, calibration: Calibration, parameterization: str, *, anchored: bool,
                  R_E_V: np.ndarray, p_E_V: np.ndarray, origin: Any = None,
                  ext_sigma_deg: float = 10.0, free_sigma_rad: float = 10.0,
                  free_sigma_m: float = 1e3, **config: Any) -> None:
-        from backends.base import ExtrinsicParam
-        from backends.msckf import MsckfBackend, MsckfConfig
+        from gpsvwo.backends.base import ExtrinsicParam
+        from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig
 
         base = MsckfConfig()
         # the analysis is of the paper's model (white GPS, eqs. 6-13); the optional GPS
@@ -218,8 +218,8 @@ class MsckfProbe:
             return False
         import numpy as np
 
-        from backends.msckf import helper
-        from backends.msckf.state import POSE
+        from gpsvwo.backends.msckf import helper
+        from gpsvwo.backends.msckf.state import POSE
 
         s = st.block(POSE).slice
         helper.insert_block(st, _ANCHOR, np.array(st.P[s, s]), np.array(st.P[:, s]))
@@ -228,7 +228,7 @@ class MsckfProbe:
 
     def joint_covariance(self) -> np.ndarray | None:
         """Covariance of (anchor, extrinsic), or None before the extrinsic exists."""
-        from backends.msckf.state import EXTRINSIC
+        from gpsvwo.backends.msckf.state import EXTRINSIC
 
         st = self.backend.state
         if st is None or not st.has(_ANCHOR) or not st.has(EXTRINSIC):

@@ -1,7 +1,7 @@
 """``gpsvwo track``: run the visual front-end on a data set, write the tracks and summarize them.
 
 Library first: :func:`track_dataset` does the work and returns a
-:class:`frontend.vision.summary.TrackingReport`; :func:`add_arguments` and :func:`run` are
+:class:`gpsvwo.frontend.vision.summary.TrackingReport`; :func:`add_arguments` and :func:`run` are
 the thin command-line layer (``gpsvwo.cli`` wires them in). OpenCV is imported only when a
 tracker is built, never for ``--help``.
 """
@@ -19,11 +19,11 @@ from typing import TYPE_CHECKING, Any, TextIO
 from gpsvwo.errors import CalibrationError, ConfigError, DatasetError, GpsvwoError
 
 if TYPE_CHECKING:
-    from frontend.events import FeatureObservations
-    from frontend.vision.klt import KltConfig
-    from frontend.vision.summary import TrackingReport
     from gpsvwo.config import DatasetConfig
     from gpsvwo.datasets import Dataset
+    from gpsvwo.frontend.events import FeatureObservations
+    from gpsvwo.frontend.vision.klt import KltConfig
+    from gpsvwo.frontend.vision.summary import TrackingReport
 
 #: Header of the tracks file.
 TRACKS_HEADER = "t_ns,track_id,u_px,v_px"
@@ -94,10 +94,10 @@ def track_dataset(ds: Dataset, out: TextIO | None, *, tracker: str = "klt",
         CalibrationError: the data set has no camera calibration.
         DatasetError: no camera images (klt) or no simulated feature file (sim).
     """
-    from frontend.vision.camera import CameraModel
-    from frontend.vision.klt import KltTracker
-    from frontend.vision.sim_tracker import FEATURES_CSV, SimTracker
-    from frontend.vision.summary import TrackingSummary
+    from gpsvwo.frontend.vision.camera import CameraModel
+    from gpsvwo.frontend.vision.klt import KltTracker
+    from gpsvwo.frontend.vision.sim_tracker import FEATURES_CSV, SimTracker
+    from gpsvwo.frontend.vision.summary import TrackingSummary
 
     if tracker not in TRACKERS:
         raise ConfigError(f"tracker must be one of {list(TRACKERS)}, got {tracker!r}")

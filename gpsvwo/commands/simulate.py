@@ -128,7 +128,7 @@ class _Bar:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``gpsvwo simulate``; prints a summary on stdout and returns the exit code (0)."""
-    from gpsvwo.run_command import sigterm_as_interrupt
+    from gpsvwo.commands.run import sigterm_as_interrupt
     from gpsvwo.simulation.simulate import simulate
 
     cfg = config_from_args(args)

@@ -69,7 +69,7 @@ def build_config(args: argparse.Namespace) -> Any:
     if section is None:
         raise ConfigError(f"backend '{backend}' is not available yet")
     sec: dict[str, Any] = {}
-    from backends.base import ExtrinsicParam, Variant
+    from gpsvwo.backends.base import ExtrinsicParam, Variant
 
     if args.variant is not None:
         sec["variant"] = Variant(args.variant)
