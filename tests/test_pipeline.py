@@ -92,20 +92,43 @@ def test_cli_run_and_refusal_to_overwrite(tmp_path, capsys):
     assert e.value.code == 2
 
 
-def test_streaming_feed_matches_batch(tmp_path):
+def test_batch_is_the_streaming_path_bit_for_bit(tmp_path):
+    """run() is start() + feed() of every measurement + finish(): a replayed stream gives
+    the same estimates, to the last bit, and the batch trajectory is made of them."""
     from gpsvwo.datasets import open_dataset
 
+    cfg = load_config({"tracker": "none", "run": {"max_seconds": 70.0}})
     ds = open_dataset(sample_dataset_path())
-    seen = []
-    est = Estimator(load_config({"tracker": "none"}), on_estimate=seen.append)
-    est.start(ds.calibration)
-    for i, m in enumerate(ds.stream()):
-        est.feed(m)
-        if i > 3000:
+    batch: list = []
+    res = Estimator(cfg, on_estimate=batch.append).run(ds, out_dir=tmp_path / "run")
+    streamed: list = []
+    est = Estimator(cfg, on_estimate=streamed.append)
+    est.start(ds)
+    ms = est.measurements(ds)
+    t0 = None
+    for m in ms:
+        t0 = m.stamp_ns if t0 is None else t0
+        if m.stamp_ns - t0 > 70e9:
             break
+        est.feed(m)
     est.finish()
-    assert seen and est.latest() is seen[-1]
-    assert all(b.stamp_ns >= a.stamp_ns for a, b in zip(seen, seen[1:], strict=False))
+    assert len(batch) == len(streamed) > 300
+    for a, b in zip(batch, streamed, strict=True):
+        assert (a.stamp_ns, a.status, a.frame) == (b.stamp_ns, b.status, b.frame)
+        np.testing.assert_array_equal(a.T_E_O, b.T_E_O)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+    in_E = [e for e in streamed if e.frame == "E"]
+    assert len(in_E) > 100
+    np.testing.assert_array_equal(res.trajectory.stamps_ns[-len(in_E):],
+                                  [e.stamp_ns for e in in_E])
+    np.testing.assert_array_equal(res.trajectory.p_A_B[-len(in_E):],
+                                  [e.T_E_O[:3, 3] for e in in_E])
+    # the poses before the alignment are written in E through the extrinsic
+    assert len(res.trajectory) == len(streamed)
+    # the batch run reports the streaming path's own counters
+    d = res.diagnostics
+    assert d["reorder"]["late_dropped"] == 0 and d["frame_ms"]["frames"] == len(batch)
+    assert est.diagnostics()["frame_ms"]["frames"] == len(streamed)
     with pytest.raises(GpsvwoError, match="start"):
         Estimator().feed(next(iter(ds.stream())))
 

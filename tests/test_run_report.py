@@ -25,7 +25,7 @@ from gpsvwo.commands.run import (
 )
 from gpsvwo.datasets import open_dataset
 from gpsvwo.outputs import RUN_OUTPUTS
-from gpsvwo.pipeline import COVERAGE_TOLERANCE_S, _coverage
+from gpsvwo.run_report import COVERAGE_TOLERANCE_S, _coverage
 
 NS = 10**9
 
