@@ -4,7 +4,6 @@ compare its live estimates with the simulator's exact ground truth (``test_fault
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -15,9 +14,7 @@ from gpsvwo.pipeline import Estimator
 from gpsvwo.run_config import load_config
 from gpsvwo.simulation.scenarios import scenario_config
 from gpsvwo.simulation.simulate import simulate
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
-import inject  # noqa: E402
+from gpsvwo.testing import faults
 
 
 def white_city_drive(out: Path, duration_s: float, seed: int, *, camera: bool = True) -> Path:
@@ -48,7 +45,7 @@ def run_against_truth(folder: Path, settings: dict[str, Any]) -> dict[str, Any]:
             rows.append((e.stamp_ns, e.status.value, e.T_E_O[:3, 3].copy()))
 
     res = Estimator(cfg, on_estimate=on_estimate).run(folder)
-    t0 = inject.t0_ns(folder)
+    t0 = faults.t0_ns(folder)
     g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",",
                    usecols=(0, 1, 2, 3))
     t_ns = np.array([r[0] for r in rows], dtype=np.int64)

@@ -2,24 +2,21 @@
 
 A 200 s simulated city drive without camera (wheel + white GPS; simulating it takes ~2 s, a
 run ~7 s) gets faults injected into copies of its data files by
-``benchmarks/faults/inject.py`` -- the same injector as the benchmark. The full benchmark,
+``benchmarks/faults/faults.py`` -- the same injector as the benchmark. The full benchmark,
 with the camera and every fault, is ``benchmarks/faults/run_faults.py``.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fault_runs import run_against_truth, white_city_drive  # noqa: E402
 
 from gpsvwo.datasets.kaist import KaistDataset
 from gpsvwo.errors import DataFormatError
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
-import inject  # noqa: E402
-from fault_runs import run_against_truth, white_city_drive  # noqa: E402
+from gpsvwo.testing import faults
 
 #: the smoother's runs of these fault tests are in the slow tier; the msckf's stay quick
 SMOOTHER_SLOW = pytest.param("smoother", marks=pytest.mark.slow)
@@ -40,11 +37,11 @@ def _run(folder: Path, backend: str, max_seconds: float | None = None) -> dict:
 @pytest.mark.parametrize("backend", ["msckf", "smoother"])
 def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
     """A 200 m jump held for 10 s changes the estimate no more than losing those fixes."""
-    folder = inject.copy_sequence(drive, tmp_path / "jump")
-    rec = inject.gps_jump(folder, start_s=100.0, duration_s=10.0, offset_m=200.0)
+    folder = faults.copy_sequence(drive, tmp_path / "jump")
+    rec = faults.gps_jump(folder, start_s=100.0, duration_s=10.0, offset_m=200.0)
     assert rec.edited["sensor_data/gps.csv"] == 50
-    ref_folder = inject.copy_sequence(drive, tmp_path / "gap")
-    inject.gps_outage(ref_folder, start_s=100.0, duration_s=10.0)
+    ref_folder = faults.copy_sequence(drive, tmp_path / "gap")
+    faults.gps_outage(ref_folder, start_s=100.0, duration_s=10.0)
     f, ref = _run(folder, backend, 125.0), _run(ref_folder, backend, 125.0)
     # the jump moves the estimate by no more than a few metres from where it is without
     # those fixes ...
@@ -61,8 +58,8 @@ def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
 
 @pytest.mark.parametrize("backend", ["msckf", SMOOTHER_SLOW])
 def test_120s_gps_outage_finishes_degraded(drive, tmp_path, backend) -> None:
-    folder = inject.copy_sequence(drive, tmp_path / "outage")
-    inject.gps_outage(folder, start_s=50.0, duration_s=120.0)
+    folder = faults.copy_sequence(drive, tmp_path / "outage")
+    faults.gps_outage(folder, start_s=50.0, duration_s=120.0)
     f = _run(folder, backend)
     t, st = f["t"], f["status"]
     assert t[-1] >= f["end_s"] - 2.0                      # finished
@@ -78,8 +75,8 @@ def test_120s_gps_outage_finishes_degraded(drive, tmp_path, backend) -> None:
 
 @pytest.mark.slow
 def test_time_going_backwards_is_skipped_and_counted(drive, tmp_path) -> None:
-    folder = inject.copy_sequence(drive, tmp_path / "backwards")
-    inject.time_backwards(folder, start_s=100.0, duration_s=20.0, back_s=3.0)
+    folder = faults.copy_sequence(drive, tmp_path / "backwards")
+    faults.time_backwards(folder, start_s=100.0, duration_s=20.0, back_s=3.0)
     ds = KaistDataset(folder)
     gps = [m.stamp_ns for m in ds.stream(["gps"])]
     assert np.all(np.diff(gps) > 0)
@@ -103,8 +100,8 @@ def test_wheel_slip_burst_without_camera_recovers_from_gps(drive, tmp_path, back
     camera nothing sees it until the GPS fixes are rejected for the streak length. The
     recovery then re-solves the extrinsic's yaw from the streak's fixes (one log line) and the
     error comes back to the GPS level, instead of running away for the rest of the drive."""
-    folder = inject.copy_sequence(drive, tmp_path / "slip")
-    inject.wheel_slip(folder, start_s=100.0, duration_s=2.0, fraction=0.15)
+    folder = faults.copy_sequence(drive, tmp_path / "slip")
+    faults.wheel_slip(folder, start_s=100.0, duration_s=2.0, fraction=0.15)
     f = _run(folder, backend, 150.0)
     t, err, st = f["t"], f["err"], f["status"]
     assert err[(t > 110.0) & (t < 118.0)].min() > 10.0     # it did diverge
@@ -139,8 +136,8 @@ def camera_drive(tmp_path_factory) -> Path:
 @pytest.mark.slow
 def test_camera_blackout_is_reported_degraded(camera_drive, tmp_path) -> None:
     """Frames without features for 10 s: DEGRADED from 1 s in until the tracks return."""
-    folder = inject.copy_sequence(camera_drive, tmp_path / "blind")
-    inject.camera_blackout(folder, start_s=35.0, duration_s=10.0)
+    folder = faults.copy_sequence(camera_drive, tmp_path / "blind")
+    faults.camera_blackout(folder, start_s=35.0, duration_s=10.0)
     r = run_against_truth(folder, {"backend": "msckf", "tracker": "sim"})
     t, st = r["t"], r["status"]
     assert t[-1] > 58.0                                            # finished

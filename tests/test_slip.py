@@ -1,6 +1,6 @@
 """Wheel slip (issue 10, "a burst of wheel slip"): the front-end's wheel-vs-camera rotation
 check, the back-ends' GPS re-alignment after a divergence, and a short simulated drive with
-camera where a slip burst is injected (``benchmarks/faults/inject.py``).
+camera where a slip burst is injected (``benchmarks/faults/faults.py``).
 
 The no-camera case (only the GPS re-alignment can recover) is in ``tests/test_faults.py``.
 """
@@ -8,12 +8,12 @@ The no-camera case (only the GPS re-alignment can recover) is in ``tests/test_fa
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from fault_runs import run_against_truth  # noqa: E402
 from scipy.spatial.transform import Rotation
 
 from gpsvwo.backends.common.gps_init import realign_extrinsic
@@ -32,10 +32,7 @@ from gpsvwo.geometry import rot_z, so3_exp, so3_log
 from gpsvwo.pipeline import Estimator
 from gpsvwo.simulation.scenarios import scenario_config
 from gpsvwo.simulation.simulate import simulate
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "faults"))
-import inject  # noqa: E402
-from fault_runs import run_against_truth  # noqa: E402
+from gpsvwo.testing import faults
 
 # camera of the simulated car: x right, y down, z forward (R_O_C maps C into O)
 R_O_C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -192,8 +189,8 @@ def slip_drive(tmp_path_factory) -> Path:
                                    "gps": {"model": "white"}}, seed=2)
     out = tmp_path_factory.mktemp("slip") / "base"
     simulate(cfg, out, images=False)
-    folder = inject.copy_sequence(out, out.parent / "slip")
-    inject.wheel_slip(folder, start_s=40.0, duration_s=2.0, fraction=0.15)
+    folder = faults.copy_sequence(out, out.parent / "slip")
+    faults.wheel_slip(folder, start_s=40.0, duration_s=2.0, fraction=0.15)
     return folder
 
 
@@ -229,8 +226,8 @@ def test_slip_check_off_reproduces_the_divergence(slip_drive):
 @pytest.fixture(scope="module")
 def slip5_drive(slip_drive) -> Path:
     """The same drive with a milder slip: the left wheel 5 % slow over 40-41 s."""
-    folder = inject.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "slip5")
-    inject.wheel_slip(folder, start_s=40.0, duration_s=1.0, fraction=0.05)
+    folder = faults.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "slip5")
+    faults.wheel_slip(folder, start_s=40.0, duration_s=1.0, fraction=0.05)
     return folder
 
 
@@ -263,7 +260,7 @@ def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip5_drive,
     kfs, res = _keyframes(folder, monkeypatch, dataset={
         "origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"], o["alt_m"]]})
     assert res.diagnostics["frontend"]["slip_episodes"] >= 1
-    t0 = inject.t0_ns(folder)
+    t0 = faults.t0_ns(folder)
     a, b = t0 + int(39.5e9), t0 + int(42.0e9)
     span = [e for e in kfs if a < e.stamp_ns <= b]
     yaw = sum(float(so3_log(np.asarray(e.wheel.R_O0_O1))[2]) for e in span)
@@ -307,7 +304,7 @@ def _yaw_error_deg(folder: Path, settings: dict, at_s: tuple[float, ...]) -> lis
 
     Estimator({**settings, "tracker": "sim", "dataset": {"origin_lat_lon_alt": [
         o["lat_deg"], o["lon_deg"], o["alt_m"]]}}, on_estimate=on).run(folder)
-    t0 = inject.t0_ns(folder)
+    t0 = faults.t0_ns(folder)
     t = np.array([(r[0] - t0) * 1e-9 for r in rows])
     return [rows[int(np.searchsorted(t, s))][1] for s in at_s]
 
@@ -340,8 +337,8 @@ def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive):
 def slip_edges_drive(slip_drive) -> Path:
     """The same drive with a 5 % slip (the left wheel fast) that starts and ends inside
     keyframe intervals: 40.07-41.27 s."""
-    folder = inject.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "edges")
-    inject.wheel_slip(folder, start_s=40.07, duration_s=1.2, fraction=-0.05)
+    folder = faults.copy_sequence(slip_drive.parent / "base", slip_drive.parent / "edges")
+    faults.wheel_slip(folder, start_s=40.07, duration_s=1.2, fraction=-0.05)
     return folder
 
 
@@ -354,7 +351,7 @@ def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends
     slip gets through."""
     folder = slip_edges_drive
     g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",")
-    t0 = inject.t0_ns(folder)
+    t0 = faults.t0_ns(folder)
     err = {}
     for bracket in (True, False):
         kfs, _ = _keyframes(folder, monkeypatch, frontend={"slip_bracket": bracket},

@@ -6,7 +6,7 @@
    the fault, not the receiver, dominates the error) and, for the standstill, a second drive
    whose simulator config has one 120 s stop (the simulator's ``stop_s``; no splicing).
 2. Copies the folder once per fault and injects the fault into the copy's data files
-   (``inject.py``): GPS jumps of 50, 200 and 500 m held for 10 s, a 120 s GPS outage, a 20 s
+   (``faults.py``): GPS jumps of 50, 200 and 500 m held for 10 s, a 120 s GPS outage, a 20 s
    camera blackout (no features), a 2 s burst of 15 % slip of the left wheel, and the GPS
    clock going 3 s backwards for 20 s.
 3. Runs ``backend: msckf`` and ``backend: smoother`` (variant gps-vwo, default config) on
@@ -41,7 +41,7 @@ REPO = HERE.parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 sys.path.insert(0, str(HERE))
 
-import inject  # noqa: E402
+from gpsvwo.testing import faults  # noqa: E402
 
 BACKENDS = ("msckf", "smoother")
 BASE_SEED, BASE_DURATION_S = 2, 220.0
@@ -55,14 +55,14 @@ FLOOR_M = 0.5
 #: name -> (injector, kwargs); times in s from the first encoder stamp.
 FAULTS = {
     "baseline": (None, {}),
-    "gps_jump_50m": (inject.gps_jump, dict(start_s=100.0, duration_s=10.0, offset_m=50.0)),
-    "gps_jump_200m": (inject.gps_jump, dict(start_s=100.0, duration_s=10.0, offset_m=200.0)),
-    "gps_jump_500m": (inject.gps_jump, dict(start_s=100.0, duration_s=10.0, offset_m=500.0)),
-    "gps_outage_120s": (inject.gps_outage, dict(start_s=60.0, duration_s=120.0)),
-    "camera_blackout_20s": (inject.camera_blackout, dict(start_s=100.0, duration_s=20.0)),
-    "wheel_slip_burst": (inject.wheel_slip, dict(start_s=100.0, duration_s=2.0,
+    "gps_jump_50m": (faults.gps_jump, dict(start_s=100.0, duration_s=10.0, offset_m=50.0)),
+    "gps_jump_200m": (faults.gps_jump, dict(start_s=100.0, duration_s=10.0, offset_m=200.0)),
+    "gps_jump_500m": (faults.gps_jump, dict(start_s=100.0, duration_s=10.0, offset_m=500.0)),
+    "gps_outage_120s": (faults.gps_outage, dict(start_s=60.0, duration_s=120.0)),
+    "camera_blackout_20s": (faults.camera_blackout, dict(start_s=100.0, duration_s=20.0)),
+    "wheel_slip_burst": (faults.wheel_slip, dict(start_s=100.0, duration_s=2.0,
                                                  fraction=0.15)),
-    "gps_time_backwards": (inject.time_backwards, dict(start_s=100.0, duration_s=20.0,
+    "gps_time_backwards": (faults.time_backwards, dict(start_s=100.0, duration_s=20.0,
                                                        back_s=3.0)),
     "standstill_120s": ("standstill", {}),
 }
@@ -110,7 +110,7 @@ def prepare(work: Path, base: Path, still: Path, names: list[str]) -> dict[str, 
                            "config": STANDSTILL_CONFIG, "seed": STANDSTILL_SEED},
                 "edited": {}}}
         else:
-            dst = inject.copy_sequence(base, work / "cases" / name)
+            dst = faults.copy_sequence(base, work / "cases" / name)
             rec = fn(dst, **kw)
             cases[name] = {"folder": dst, "fault": rec.as_dict()}
     return cases
@@ -178,7 +178,7 @@ def analyze_run(folder: Path, run_dir: Path, fault: dict | None) -> dict:
     if not est_file.exists():
         return row
     est = _estimates(est_file)
-    t0 = inject.t0_ns(folder)
+    t0 = faults.t0_ns(folder)
     gt_t, gt_p = _ground_truth(folder)
     end_s = (gt_t[-1] - t0) * 1e-9
     inE = est["frame"] == "E"

@@ -1,4 +1,4 @@
-"""Fault injection into a copy of a KAIST-format folder (issue 10.2, 10.4).
+"""Fault injection into a copy of a KAIST-format folder: the faults of docs/reliability.md.
 
 Every fault edits the data files only -- ``sensor_data/*.csv`` and, for the feature-level
 camera of a simulated drive, ``simulation/features.csv`` -- never the simulator's world model
@@ -38,6 +38,7 @@ class FaultRecord:
     edited: dict = field(default_factory=dict)   # file -> rows changed / removed
 
     def as_dict(self) -> dict:
+        """Plain data, for a results file."""
         return {"name": self.name, "start_s": self.start_s, "end_s": self.end_s,
                 "params": self.params, "edited": self.edited}
 

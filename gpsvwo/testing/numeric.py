@@ -1,4 +1,4 @@
-"""Test helpers: central-difference Jacobians on manifolds, and tolerances in units of rounding.
+"""Central-difference Jacobians on manifolds, and tolerances in units of rounding.
 
 Used by the tests of :mod:`gpsvwo.geometry` and of every measurement model::
 
