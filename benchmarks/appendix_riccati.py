@@ -29,10 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
-from datetime import date
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +39,7 @@ import numpy as np  # noqa: E402
 
 from gpsvwo.geometry import rot_z, skew, so3_exp, so3_log  # noqa: E402
 from gpsvwo.observability.empirical import appendix_riccati  # noqa: E402
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 
 VX, VY = 3.0, 4.0
 GPS_HZ = 5.0
@@ -234,10 +232,7 @@ def main() -> int:
     result: dict[str, Any] = {
         "what": "paper Appendix eqs. 34-37 and Fig. 7: Riccati flow of the 3-DoF θ_E_V "
                 "covariance on a straight line (vx=3, vy=4) and 1-DoF / 3-DoF Kalman filters",
-        "date": date.today().isoformat(),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                    "python": platform.python_version()},
-        "command": "python benchmarks/appendix_riccati.py " + " ".join(sys.argv[1:]),
+        PROVENANCE_KEY: provenance({"args": vars(args)}),
         "riccati": {
             "p0": p0, "t_end_s": float(ric["t"][-1]),
             "final_variance_over_p0": {"P11": float(P_end[0, 0]), "P22": float(P_end[1, 1]),

@@ -16,13 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import statistics
 import sys
 import tempfile
 import time
-from datetime import date
 from pathlib import Path
 
 import cv2
@@ -32,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gpsvwo.datasets.kaist_writer import write_bayer_png  # noqa: E402
 from gpsvwo.geometry import project_to_so3, rot_from_ypr  # noqa: E402
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 from gpsvwo.simulation.render import Renderer, RenderOptions, render_frames  # noqa: E402
 from gpsvwo.simulation.scene import Quad, QuadKind, Scene  # noqa: E402
 from gpsvwo.types import CameraCalibration  # noqa: E402
@@ -180,9 +179,6 @@ def main() -> int:
         png_kb = statistics.mean(p.stat().st_size for p in Path(tmp).glob("*.png")) / 1024
     cv2.setNumThreads(-1)
     res = {
-        "date": date.today().isoformat(),
-        "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}, "
-                   f"OpenCV {cv2.__version__}",
         "scene": {"quads": len(scene.quads), "rects": n_rects},
         "image": [KAIST_CAMERA.width, KAIST_CAMERA.height],
         "options": {"supersampling": opts.supersampling, "blur_sigma_px": opts.blur_sigma_px,
@@ -220,6 +216,7 @@ def main() -> int:
             "worker_cpu_s_total_incl_startup": round(child_cpu, 2)}
         res["projected_6000_frames_min"] = round(wall / len(frames) * 6000 / 60, 2)
         res["load_average_1min_after"] = round(os.getloadavg()[0], 2)
+    res = {PROVENANCE_KEY: provenance({"args": vars(args), "options": opts}), **res}
     print(json.dumps(res, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2) + "\n")

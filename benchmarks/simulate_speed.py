@@ -15,16 +15,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import tempfile
 import time
-from datetime import date
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 from gpsvwo.simulation.scenarios import scenario_config  # noqa: E402
 from gpsvwo.simulation.simulate import simulate  # noqa: E402
 
@@ -71,16 +70,19 @@ def main() -> int:
         print(json.dumps(runs[-1], indent=2), flush=True)
     result: dict[str, Any] = {
         "benchmark": "simulate_speed",
-        "date": date.today().isoformat(),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
-        "command": " ".join(["python", "benchmarks/simulate_speed.py"] + sys.argv[1:]),
+        PROVENANCE_KEY: provenance({"args": vars(args)}),
         "runs": runs,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.out.exists() and not args.images:
-        # keep an earlier images run when only the feature-level figure is refreshed
+        # keep an earlier images run when only the feature-level figure is refreshed; it
+        # keeps the provenance of the run that measured it (None: a file written before
+        # provenance was recorded)
         old = json.loads(args.out.read_text())
-        runs += [r for r in old.get("runs", []) if r.get("mode") == "images"]
+        runs += [{**r, "from_earlier_run": r.get("from_earlier_run") or {
+                     PROVENANCE_KEY: old.get(PROVENANCE_KEY), "date": old.get("date"),
+                     "command": old.get("command")}}
+                 for r in old.get("runs", []) if r.get("mode") == "images"]
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from gpsvwo.errors import ConfigError, GpsvwoError
+from gpsvwo.provenance import PROVENANCE_KEY, provenance
 
 log = logging.getLogger("gpsvwo.bench")
 
@@ -1071,7 +1072,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     seqs = resolve_sequences(spec)
     check_sequences(seqs)  # a scenario too short for its events fails here, not as a row
-    _load_root_config(spec.config)  # a bad config fails here, not in every job
+    root_config = _load_root_config(spec.config)  # a bad config fails here, not in every job
     _prepare_out(spec.out, spec.force)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     config = spec.config if not isinstance(spec.config, Path) else str(spec.config)
@@ -1143,6 +1144,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
 
     results: dict[str, Any] = {
         "gpsvwo_version": __version__,
+        PROVENANCE_KEY: provenance(root_config),
         "started": started,
         "machine": _machine(),
         "executor": executor_desc,

@@ -93,6 +93,7 @@ def test_tiny_bench_writes_results_table_runs_and_plots(tiny):
         gv["ate_rmse_unaligned_m"], abs=0.006)
     assert float(cells[hdr.index("GPS")]) == pytest.approx(seq["gps_ate_rmse_unaligned_m"],
                                                            abs=0.006)
+
     # without alignment the GPS error can only be larger than SE(3)-aligned
     assert seq["gps_ate_rmse_unaligned_m"] >= seq["gps_ate_rmse_m"]
     assert [g["name"] for g in res["goals_in_E"]] == [g["name"] for g in res["goals"]]
@@ -102,6 +103,18 @@ def test_tiny_bench_writes_results_table_runs_and_plots(tiny):
     for p in tiny.plots:
         assert Path(p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not tiny.failures
+
+def test_results_json_records_its_provenance(tiny):
+    """The commit, the command, the hash of the root config every run started from and the
+    machine (gpsvwo.provenance; docs/benchmarks.md, "What it writes")."""
+    from gpsvwo.provenance import FIELDS, PROVENANCE_KEY, config_sha256
+    from gpsvwo.run_config import load_config
+
+    prov = json.loads((tiny.out / "results.json").read_text())[PROVENANCE_KEY]
+    assert set(FIELDS) <= set(prov)
+    assert prov["config_sha256"] == config_sha256(load_config(None))
+    assert prov["machine"]["cpus"] and prov["machine"]["numpy"]
+    assert prov["cpu_s"] is None or prov["cpu_s"] > 0
 
 
 def test_refuses_to_overwrite_without_force(tiny):

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from gpsvwo.alignment import SE3_MIN_CONDITIONING, align_for_ate, align_se3
+from gpsvwo.provenance import PROVENANCE_KEY, provenance
 
 BANDS = [(0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, math.inf)]
 
@@ -72,7 +73,8 @@ def main() -> None:
               f"{band['tilt_median_deg']:6.2f}  p95 {band['tilt_p95_deg']:6.2f}  max "
               f"{band['tilt_max_deg']:6.2f} deg")
     kept = k >= SE3_MIN_CONDITIONING
-    summary = {"trials": args.trials, "seed": args.seed, "threshold": SE3_MIN_CONDITIONING,
+    summary = {PROVENANCE_KEY: provenance({"args": vars(args)}),
+               "trials": args.trials, "seed": args.seed, "threshold": SE3_MIN_CONDITIONING,
                "kept": int(kept.sum()),
                "kept_tilt_p95_deg": float(np.percentile(tilt[kept], 95)),
                "kept_tilt_p99_deg": float(np.percentile(tilt[kept], 99)),

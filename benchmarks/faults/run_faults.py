@@ -25,12 +25,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +40,9 @@ RESULTS = REPO / "benchmarks" / "results"
 sys.path.insert(0, str(HERE))
 
 import inject  # noqa: E402
+
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
+from gpsvwo.run_config import load_config  # noqa: E402
 
 BACKENDS = ("msckf", "smoother")
 BASE_SEED, BASE_DURATION_S = 2, 220.0
@@ -266,11 +267,19 @@ def _fmt(v, spec=".2f", none="—") -> str:
     return f"{v:{spec}}"
 
 
+def _when_and_machine(res: dict) -> str:
+    prov = res.get(PROVENANCE_KEY) or {}
+    m = prov.get("machine") or {}
+    return (f"{prov.get('date', '?')}, commit {str(prov.get('commit'))[:12]}"
+            f"{' (dirty)' if prov.get('dirty') else ''}, {m.get('arch', '?')}, "
+            f"{m.get('cpus', '?')} cores, Python {m.get('python', '?')}")
+
+
 def write_markdown(res: dict, path: Path) -> None:
     lines = [
         "# Fault-injection benchmark (`benchmarks/faults/run_faults.py`)",
         "",
-        f"{res['when']}, {res['machine']}. Drive: `gpsvwo simulate --scenario city --seed "
+        f"{_when_and_machine(res)}. Drive: `gpsvwo simulate --scenario city --seed "
         f"{BASE_SEED} --duration-s {BASE_DURATION_S:.0f} --gps-model white` (feature-level "
         f"camera); standstill: seed {STANDSTILL_SEED} with `{STANDSTILL_CONFIG}`. Variant "
         "gps-vwo, default config, tracker sim. Error = |p_est - p_true| in E, live estimates, "
@@ -390,15 +399,8 @@ def main() -> int:
         run_all(a.work, run_all_cases, a.jobs, a.timeout_s, keep=a.keep)
         cases = {n: merged[n] for n in FAULTS if n in merged}
     res = {"what": "issue 10 fault-injection benchmark",
-           "when": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
-           "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared), "
-                      f"Python {platform.python_version()}",
-           "git": subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
-                                 capture_output=True, text=True).stdout.strip(),
-           "uncommitted_backend_files": subprocess.run(
-               ["git", "-C", str(REPO), "status", "--porcelain", "backends", "frontend", "gpsvwo"],
-               capture_output=True, text=True).stdout.split("\n")[:40],
-           "command": "nice python benchmarks/faults/run_faults.py --work " + str(a.work),
+           PROVENANCE_KEY: provenance({"args": vars(a), "config": load_config(None)}),
+           "analyze_only": a.analyze_only,
            "definitions": {"pre_window_s": PRE_WINDOW_S, "band": "max(2 x pre-fault RMS, "
                            f"{FLOOR_M} m)", "settle_s": SETTLE_S},
            "cases": analyze(a.work, cases, a.fallback_work),

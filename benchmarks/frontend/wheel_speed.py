@@ -1,7 +1,8 @@
 """Speed of the wheel front-end: µs per wheel sample and ms per keyframe delta.
 
-Usage: python benchmarks/frontend/wheel_speed.py [--samples N]
-Prints one JSON object (CPU time of this process, so a busy machine inflates it less).
+Usage: python benchmarks/frontend/wheel_speed.py [--samples N] [--out FILE]
+Prints one JSON object (CPU time of this process, so a busy machine inflates it less) and,
+with ``--out``, writes it with its provenance.
 """
 
 from __future__ import annotations
@@ -10,9 +11,11 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 from gpsvwo.frontend.frontend import Frontend, FrontendConfig
 from gpsvwo.frontend.wheel import WheelModel, WheelPreintegrator
+from gpsvwo.provenance import PROVENANCE_KEY, provenance
 from gpsvwo.types import Calibration, EncoderCalibration, WheelTicks
 
 KAIST = EncoderCalibration(4096, 0.623479, 0.622806, 1.52439)
@@ -33,6 +36,7 @@ def ticks(n: int) -> list[WheelTicks]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=200_000)
+    ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = ap.parse_args()
     ms = ticks(args.samples)
     model, pre = WheelModel(KAIST), WheelPreintegrator()
@@ -61,11 +65,16 @@ def main() -> None:
     for m in ms:
         n_ev += len(fe.process(m))
     us_driver = (time.process_time() - t) / len(ms) * 1e6
-    print(json.dumps({"samples": len(ms), "us_per_wheel_sample": round(us_sample, 2),
-                      "ms_per_keyframe_delta": round(ms_delta, 4),
-                      "ms_per_keyframe_delta_with_jacobians": round(ms_delta_j, 4),
-                      "driver_us_per_wheel_sample_incl_10hz_keyframes": round(us_driver, 2),
-                      "keyframes": n_ev}))
+    res = {"samples": len(ms), "us_per_wheel_sample": round(us_sample, 2),
+           "ms_per_keyframe_delta": round(ms_delta, 4),
+           "ms_per_keyframe_delta_with_jacobians": round(ms_delta_j, 4),
+           "driver_us_per_wheel_sample_incl_10hz_keyframes": round(us_driver, 2),
+           "keyframes": n_ev}
+    print(json.dumps(res))
+    if args.out is not None:
+        res = {PROVENANCE_KEY: provenance({"args": vars(args), "frontend": fe.config}), **res}
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -15,15 +15,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+
+from gpsvwo.provenance import PROVENANCE_KEY, provenance
+from gpsvwo.run_config import load_config
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -160,12 +161,8 @@ def main() -> int:
                       "ratio_12_over_2": r12["peak_rss_mb"] / r2["peak_rss_mb"],
                       "rss_slope_mb_per_km_after_1km": growth}
     res = {"what": "issue 10 long run: memory against drive length",
-           "when": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
-           "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared), "
-                      f"Python {platform.python_version()}",
-           "git": subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
-                                 capture_output=True, text=True).stdout.strip(),
-           "command": f"nice python benchmarks/long_run/run_long.py --work {a.work}",
+           PROVENANCE_KEY: provenance({"args": vars(a), "config": load_config(None)}),
+           "analyze_only": a.analyze_only,
            "simulate": f"gpsvwo simulate --scenario city --seed {SEED} --length-km K",
            "summary": summary, "runs": runs,
            "startup_probe": {"what": f"peak RSS of the first {PROBE_S:.0f} s of data only "

@@ -224,6 +224,16 @@ def clean(x: Any) -> Any:
 
 
 def write_json(path: Path, obj: Any) -> Path:
+    """``obj`` as JSON in ``path``, first with its provenance (``gpsvwo.provenance``).
+
+    The configuration hashed is the command's arguments and the default root config the
+    script's runs start from (their overrides are in the script, pinned by the commit).
+    """
+    from gpsvwo.provenance import PROVENANCE_KEY, provenance
+    from gpsvwo.run_config import load_config
+
+    prov = provenance({"argv": sys.argv[1:], "config": load_config(None)})
+    obj = {PROVENANCE_KEY: prov, **{k: v for k, v in obj.items() if k != PROVENANCE_KEY}}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(clean(obj), indent=1) + "\n", encoding="utf-8")
     return path

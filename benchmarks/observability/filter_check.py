@@ -21,10 +21,8 @@ import argparse
 import itertools
 import json
 import os
-import platform
 import sys
 import time
-from datetime import date
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from gpsvwo.commands.observability import msckf_filter_check  # noqa: E402
 from gpsvwo.observability.filter_check import FilterCheck  # noqa: E402
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 
 PARS = ("yaw", "pitch", "roll", "3dof")
 MOTIONS = ("general", "straight", "still")
@@ -147,13 +146,9 @@ def main() -> int:
                       f"{wall:.1f}s", flush=True)
     load1 = os.getloadavg()
     out = {
-        "date": date.today().isoformat(),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
-                   f"{platform.python_version()}",
+        PROVENANCE_KEY: provenance({"args": vars(a)}),
         "load_average_before_after": [round(load0[0], 2), round(load1[0], 2)],
         "wall_s": round(time.perf_counter() - t_all, 1),
-        "command": "python benchmarks/observability/filter_check.py "
-                   f"--duration-s {a.duration_s:g} --seeds {a.seeds}",
         "method": "anchor copy of the first pose; information added = P_post^-1 - P_prior^-1 "
                   "over (first pose, extrinsic) with V free, over the extrinsic with V "
                   "anchored; p_E_V fixed at the truth (truth start)",

@@ -350,7 +350,11 @@ def main(argv: list[str] | None = None) -> int:
     except OSError:
         load = None
     t_start = time.perf_counter()
+    from gpsvwo.provenance import PROVENANCE_KEY, provenance
+    from gpsvwo.run_config import load_config
+
     res: dict[str, Any] = {
+        PROVENANCE_KEY: provenance({"args": vars(a), "config": load_config(None)}),
         "machine": {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="minutes"),
                     "cpus": os.cpu_count(), "load_avg_1_5_15": load,
                     "python": platform.python_version(),
@@ -394,6 +398,7 @@ def main(argv: list[str] | None = None) -> int:
                                                "ms_per_frame_median", "failures", "skipped",
                                                "error")}, flush=True)
     res["wall_s"] = time.perf_counter() - t_start
+    res[PROVENANCE_KEY] = provenance({"args": vars(a), "config": load_config(None)})  # the cost
     save(res, a.out)
     plot(res, a.out.with_suffix(".png"))
     print(markdown(res))

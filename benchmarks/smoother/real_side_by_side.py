@@ -230,7 +230,11 @@ def main(argv: list[str] | None = None) -> int:
         load = list(os.getloadavg())
     except OSError:
         load = None
+    from gpsvwo.provenance import PROVENANCE_KEY, provenance
+    from gpsvwo.run_config import load_config
+
     res: dict[str, Any] = {
+        PROVENANCE_KEY: provenance({"args": vars(a), "config": load_config(None)}),
         "what": "MSCKF and smoother side by side on the real sequences (defaults of both)",
         "machine": {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="minutes"),
                     "cpus": os.cpu_count(), "load_avg_1_5_15": load,
@@ -263,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"  {b} failed: {pair[b]['error']}", flush=True)
     res["table_md"] = "\n".join(lines)
     res["wall_s"] = time.perf_counter() - t0
+    res[PROVENANCE_KEY] = provenance({"args": vars(a), "config": load_config(None)})  # the cost
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(res, indent=1, default=str) + "\n", encoding="utf-8")
     plot(res, a.out.with_suffix(".png"))

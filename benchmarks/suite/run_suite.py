@@ -40,6 +40,8 @@ import sys
 import time
 from pathlib import Path
 
+from gpsvwo.provenance import PROVENANCE_KEY, provenance
+
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "benchmarks" / "results" / "suite"
 RESULTS_RENDERED = ROOT / "benchmarks" / "results" / "suite_rendered"
@@ -202,9 +204,14 @@ def main(argv: list[str] | None = None) -> int:
         shutil.copy(bench / "table.md", args.results / f"table{name}.md")
         shutil.copy(bench / "table_in_E.md", args.results / f"table{name}_in_E.md")
         res = json.loads((bench / "results.json").read_text())
-        res["suite"] = {"command": "python benchmarks/suite/run_suite.py " + " ".join(
-            argv if argv is not None else sys.argv[1:]), "world": WORLD.read_text(),
-            "bench_args": [str(x) for x in extra], "wall_s": round(time.time() - t0, 1)}
+        res["suite"] = {"world": WORLD.read_text(), "bench_args": [str(x) for x in extra],
+                        "bench_provenance": res.pop(PROVENANCE_KEY, None),
+                        "wall_s": round(time.time() - t0, 1)}
+        prov = provenance({"args": vars(args), "world": WORLD.read_text(),
+                           "bench_config_sha256": (res["suite"]["bench_provenance"] or {}).get(
+                               "config_sha256")},
+                          argv=None if argv is None else [sys.argv[0], *argv])
+        res = {PROVENANCE_KEY: prov, **res}
         (args.results / f"results{name}.json").write_text(json.dumps(res, indent=1) + "\n")
         for png in sorted((bench / "plots").glob("*.png")):
             quantize(png, args.results / png.name)

@@ -23,10 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
-from datetime import date
 from pathlib import Path
 
 import cv2
@@ -49,6 +46,7 @@ from gpsvwo.commands.track import load_track_config  # noqa: E402
 from gpsvwo.frontend.vision.camera import CameraModel  # noqa: E402
 from gpsvwo.frontend.vision.klt import KltConfig, KltTracker  # noqa: E402
 from gpsvwo.frontend.vision.summary import TrackingSummary  # noqa: E402
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 
 
 def run(config: KltConfig, root: Path = KITTI) -> dict[str, object]:
@@ -151,11 +149,8 @@ def main() -> int:
         return 2
     _, cfg = load_track_config(args.config)
     res = run(cfg)
-    res.update({"date": date.today().isoformat(), "machine": f"{platform.machine()}, "
-                f"{os.cpu_count()} cores, {platform.python_implementation()} "
-                f"{platform.python_version()}, OpenCV {cv2.__version__}",
-                "command": "python benchmarks/tracking/kitti_sampson.py",
-                "data": "../shared/data/kitti_odometry_seq1 (51 frames, 1226x370)"})
+    res = {PROVENANCE_KEY: provenance({"args": vars(args), "klt": cfg}), **res,
+           "data": "the KITTI odometry excerpt (sequence 1, 51 frames, 1226x370)"}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res, indent=2))

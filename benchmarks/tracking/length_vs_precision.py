@@ -34,12 +34,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import platform
 import subprocess
 import sys
 import tempfile
-from datetime import date
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -88,11 +85,11 @@ def main(argv: list[str] | None = None) -> int:
     if not (KITTI / "poses.txt").exists():
         print(f"KITTI excerpt not found in {KITTI}: skipped")
         return 0
-    import cv2
     from kitti_sampson import run as kitti_tracking
     from kitti_to_kaist import convert
 
     from gpsvwo.frontend.vision.klt import KltConfig
+    from gpsvwo.provenance import PROVENANCE_KEY, provenance
 
     converted = args.work / "kitti_seq1_inverse_seed0"
     if not (converted / "conversion.json").exists():
@@ -133,13 +130,9 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
     res = {
         "profiles": rows,
-        "date": date.today().isoformat(),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-                   f"{platform.python_implementation()} {platform.python_version()}, "
-                   f"OpenCV {cv2.__version__}",
-        "command": "python benchmarks/tracking/length_vs_precision.py"
-                   + (f" --rendered {args.rendered}" if args.rendered else ""),
-        "data": "../shared/data/kitti_odometry_seq1 (51 frames); converted with "
+        PROVENANCE_KEY: provenance({"args": vars(args), "klt": KltConfig(),
+                                    "profiles": PROFILES}),
+        "data": "the KITTI odometry excerpt (sequence 1, 51 frames); converted with "
                 "benchmarks/real/kitti_to_kaist.py (seed 0, left diameter +2 %)",
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -27,11 +27,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 from collections import defaultdict
-from datetime import date
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +45,7 @@ from gpsvwo.frontend.vision.camera import CameraModel  # noqa: E402
 from gpsvwo.frontend.vision.klt import KltTracker  # noqa: E402
 from gpsvwo.frontend.vision.summary import TrackingSummary  # noqa: E402
 from gpsvwo.geometry import interpolate_pose, make_T, rot_from_quat  # noqa: E402
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 from gpsvwo.types import CameraCalibration, Image  # noqa: E402
 
 F64 = NDArray[np.float64]
@@ -276,12 +274,9 @@ def main() -> int:
                   file=sys.stderr)
             return 2
     res = run(args.dataset, args.max_frames, args.config)
-    import cv2
-
-    res.update({"data": str(args.dataset), "date": date.today().isoformat(),
-                "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-                f"CPython {platform.python_version()}, OpenCV {cv2.__version__}",
-                "command": f"python benchmarks/tracking/rendered_accuracy.py {args.dataset}"})
+    _, klt = load_track_config(args.config)
+    res = {PROVENANCE_KEY: provenance({"args": vars(args), "klt": klt}), **res,
+           "data": str(args.dataset)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res, indent=2))

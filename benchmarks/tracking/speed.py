@@ -16,13 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import tempfile
 import time
-from datetime import date
 from pathlib import Path
 
 import cv2
@@ -38,6 +35,7 @@ from gpsvwo.datasets.kaist import decode_kaist_png  # noqa: E402
 from gpsvwo.datasets.kaist_writer import write_bayer_png  # noqa: E402
 from gpsvwo.frontend.vision.camera import CameraModel  # noqa: E402
 from gpsvwo.frontend.vision.klt import KltTracker  # noqa: E402
+from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 from gpsvwo.types import CameraCalibration  # noqa: E402
 
 W, H = 1280, 560
@@ -132,12 +130,9 @@ def main() -> int:
             paths, cam = kitti_as_kaist_pngs(Path(tmp))
             source = "KITTI excerpt scaled to 1280x560, Bayer BGGR PNGs"
         res = measure(paths, cam, args.passes, args.config)
-    res.update({"images": source, "date": date.today().isoformat(),
-                "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-                f"{platform.python_implementation()} {platform.python_version()}, "
-                f"OpenCV {cv2.__version__}",
-                "command": "python benchmarks/tracking/speed.py"
-                + (f" --dataset {args.dataset}" if args.dataset else "")})
+    _, klt = load_track_config(args.config)
+    res = {PROVENANCE_KEY: provenance({"args": vars(args), "klt": klt}), **res,
+           "images": source}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res, indent=2))
