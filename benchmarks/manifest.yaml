@@ -439,8 +439,9 @@ entries:
       - python benchmarks/tracking/speed.py --out benchmarks/results/tracking_speed_kitti.json
     outputs: [tracking_speed_kitti.json]
     code: [benchmarks/real]
-    needs: the maintainers' KITTI excerpt
+    needs: the maintainers' KITTI excerpt, and a machine with nothing else running (the ratio rises with the load)
     runtime: a few seconds
+    provenance_incomplete: written before provenance was recorded
     figures:
       - ["decode, median", decode_ms_median, "ms"]
       - ["track, median", track_ms_median, "ms"]
