@@ -21,7 +21,7 @@
 #                        a recorded wall time in seconds, or a text; the provenance's own
 #                        wall_s / cpu_s win when the record has them
 #   provenance_incomplete  why the committed record lacks provenance (a file written before
-#                        provenance was recorded); remove it when the entry is regenerated
+#                        provenance existed); remove it when the entry is regenerated
 #   figures              [label, path, unit(, format)] shown on docs/results.md; a path walks
 #                        the record's keys separated by "/" ([...] quotes a key holding "/"),
 #                        a number indexes a list, * takes every item, and a final |max, |min,
@@ -41,7 +41,7 @@ entries:
               suite/table_real.md, suite/table_real_in_E.md, suite/*.png]
     needs: the real rows use the maintainers' recordings (Plaza1, the KITTI excerpt, the Husky bag) when they are present
     runtime: suite/wall_s
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     embed:
       - {file: suite/table.md}
       - {file: suite/table_in_E.md}
@@ -57,7 +57,7 @@ entries:
               suite_rendered/*.png]
     needs: about 7 GB of scratch space for the rendered drives (/tmp/gpsvwo-suite-rendered)
     runtime: suite/wall_s
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     embed:
       - {file: suite_rendered/table.md}
       - {file: suite_rendered/table_in_E.md}
@@ -78,7 +78,7 @@ entries:
               probes/matched_gps_bias/table_in_E.md]
     needs: the suite's simulated drives in /tmp/gpsvwo-suite/sequences (run the suite entry first)
     runtime: wall_s
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     embed:
       - {file: probes/matched_gps_bias/table.md, table_only: true}
       - {file: probes/matched_gps_bias/table_in_E.md, table_only: true}
@@ -103,7 +103,7 @@ entries:
       - python benchmarks/msckf/city_targets.py --seeds 1 2 3 --decompose --images-duration-s 90
     outputs: [msckf_city_targets.json, msckf_city_targets.png]
     runtime: invocations/0/combined/*/invocations/0/wall_s|sum
-    provenance_incomplete: written before provenance was recorded; merged from four partial runs
+    provenance_incomplete: written before provenance existed; merged from four partial runs
     tables:
       - title: SE(3)-aligned ATE (m), seeds 1 / 2 / 3
         rows: summary
@@ -127,7 +127,7 @@ entries:
       - python benchmarks/smoother/compare.py --lags 1.1 --no-options --out benchmarks/results/smoother_vs_msckf_latest.json
     outputs: [smoother_vs_msckf_latest.json, smoother_vs_msckf_latest.png]
     runtime: wall_s
-    provenance_incomplete: written before provenance was recorded; from a snapshot without git
+    provenance_incomplete: written before provenance existed; from a snapshot without git
     tables:
       - title: msckf / smoother
         rows: pairs
@@ -153,7 +153,7 @@ entries:
       - python benchmarks/smoother/compare.py
     outputs: [smoother_vs_msckf.json, smoother_vs_msckf.png]
     runtime: about an hour
-    provenance_incomplete: written before provenance was recorded; from a work tree with uncommitted changes
+    provenance_incomplete: written before provenance existed; from a work tree with uncommitted changes
     tables:
       - title: msckf / smoother
         rows: pairs
@@ -182,7 +182,7 @@ entries:
     code: [benchmarks/real]
     needs: the maintainers' recordings (Plaza1, the KITTI excerpt, the Husky bag); skipped without them
     runtime: wall_s
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     tables:
       - title: "msckf / smoother: ATE (Husky: RMS horizontal GPS residual), m"
         rows: runs
@@ -204,7 +204,7 @@ entries:
     code: [benchmarks/msckf]
     needs: the maintainers' Plaza1 recording; skipped without it
     runtime: wall_s_total
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures:
       - [GPS ATE, gps_ate_m, "m"]
     tables:
@@ -225,7 +225,7 @@ entries:
     code: [benchmarks/msckf]
     needs: the maintainers' KITTI excerpt; skipped without it
     runtime: wall_s_total
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures:
       - [VWO ATE with the camera, verdict/vwo_ate_camera_m, "m"]
       - [VWO ATE without the camera, verdict/vwo_ate_no_camera_m, "m"]
@@ -264,7 +264,7 @@ entries:
       - python benchmarks/msckf/fig2_extrinsic_convergence.py --drive sim --duration-s 120 --seed 1 --n 9
     outputs: [msckf_fig2.json, msckf_fig2.png]
     runtime: wall_s_total
-    provenance_incomplete: written before provenance was recorded; from a snapshot without git
+    provenance_incomplete: written before provenance existed; from a snapshot without git
     figures:
       - ["yaw from -170..170 deg, largest final error", "runs/yaw/*/summary/yaw/final_error_deg|absmax", "deg"]
       - ["yaw, final sigma", "runs/yaw/*/summary/yaw/final_sigma_deg|max", "deg"]
@@ -281,7 +281,7 @@ entries:
     outputs: [msckf_fig2_plaza1.json, msckf_fig2_plaza1.png]
     needs: the maintainers' Plaza1 recording
     runtime: wall_s_total
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures:
       - ["yaw from -170..170 deg, largest final error", "runs/yaw/*/summary/yaw/final_error_deg|absmax", "deg"]
       - ["yaw, final sigma", "runs/yaw/*/summary/yaw/final_sigma_deg|max", "deg"]
@@ -293,7 +293,7 @@ entries:
       - python benchmarks/msckf/fig3_distance_error.py --duration-s 300 --seed 1
     outputs: [msckf_fig3.json, msckf_fig3.png]
     runtime: wall_s_total
-    provenance_incomplete: written before provenance was recorded; from a snapshot without git
+    provenance_incomplete: written before provenance existed; from a snapshot without git
     tables:
       - title: distance error in E, m
         rows: methods
@@ -327,7 +327,7 @@ entries:
       - python benchmarks/msckf/alignment_consistency.py --seeds 60 --starts-per-drive 6
     outputs: [msckf_alignment_consistency.json]
     runtime: wall_s
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     tables:
       - title: normalized yaw error
         rows: results
@@ -345,7 +345,7 @@ entries:
       - python benchmarks/observability/filter_check.py --duration-s 40 --seeds 3 --out benchmarks/results/observability_filter.json
     outputs: [observability_filter.json, observability_filter.png]
     runtime: wall_s
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures:
       - [noise-free cases, "noise_free|len", ""]
       - [noisy runs, "noisy|len", ""]
@@ -383,7 +383,7 @@ entries:
       - python benchmarks/faults/run_faults.py --work /tmp/gpsvwo_faults --jobs 2
     outputs: [faults.json, faults.md, faults.png]
     runtime: wall_s
-    provenance_incomplete: written before provenance was recorded; from a snapshot without git
+    provenance_incomplete: written before provenance existed; from a snapshot without git
     embed:
       - {file: faults.md, table_only: true}
 
@@ -395,7 +395,7 @@ entries:
     outputs: [long_run.json, long_run.png]
     code: [benchmarks/faults]
     runtime: runs/*/wall_s|sum
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     tables:
       - title: runs
         rows: runs
@@ -431,6 +431,10 @@ entries:
       - [matched tracks reaching 5 frames, track_length_fraction_ge5_matched, ""]
       - ["tracks per frame, median", tracks_per_frame_median, ""]
       - [RANSAC inlier ratio, inlier_ratio, ""]
+      - [corners never matched in the next frame, single_observation_fraction, ""]
+      - ["why the matched tracks ended", track_ends_matched, ""]
+      - ["geometric life of the matched tracks, median", geometric_life_median_matched, "frames"]
+      - [matched tracks reaching their geometric life, matched_reaching_geometric_life_fraction, ""]
 
   tracking_speed_kitti:
     group: Front-end
@@ -441,7 +445,7 @@ entries:
     code: [benchmarks/real]
     needs: the maintainers' KITTI excerpt, and a machine with nothing else running (the ratio rises with the load)
     runtime: a few seconds
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures:
       - ["decode, median", decode_ms_median, "ms"]
       - ["track, median", track_ms_median, "ms"]
@@ -455,7 +459,7 @@ entries:
       - python benchmarks/tracking/speed.py --dataset /tmp/simrender/city60s3
     outputs: [tracking_speed.json]
     runtime: a few minutes (most of it rendering the drive)
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures:
       - ["decode, median", decode_ms_median, "ms"]
       - ["track, median", track_ms_median, "ms"]
@@ -469,7 +473,7 @@ entries:
       - python benchmarks/tracking/rendered_accuracy.py /tmp/simrender/city30 --out benchmarks/results/tracking_rendered_seed1_30s.json
     outputs: [tracking_rendered_seed1_30s.json]
     runtime: a few minutes (most of it rendering the drive)
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures: &rendered_figures
       - ["landmark tracks, error against the true projection, median", tracking_error_median_px, "px"]
       - ["landmark tracks, drift only, median", tracking_error_drift_median_px, "px"]
@@ -486,7 +490,7 @@ entries:
       - python benchmarks/tracking/rendered_accuracy.py /tmp/simrender/city30s2 --out benchmarks/results/tracking_rendered_seed2_30s.json
     outputs: [tracking_rendered_seed2_30s.json]
     runtime: a few minutes (most of it rendering the drive)
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures: *rendered_figures
 
   tracking_rendered_seed3_60s:
@@ -497,7 +501,7 @@ entries:
       - python benchmarks/tracking/rendered_accuracy.py /tmp/simrender/city60s3 --out benchmarks/results/tracking_rendered_seed3_60s.json
     outputs: [tracking_rendered_seed3_60s.json]
     runtime: a few minutes (most of it rendering the drive)
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures: *rendered_figures
 
   tracking_length_vs_precision:
@@ -510,7 +514,7 @@ entries:
     code: [benchmarks/real]
     needs: the maintainers' KITTI excerpt
     runtime: a few minutes
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     tables:
       - title: profiles
         rows: profiles
@@ -545,7 +549,7 @@ entries:
       - python benchmarks/simulate_speed.py --images
     outputs: [simulate_speed.json]
     runtime: runs/*/wall_s|sum
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     tables:
       - title: runs
         rows: runs
@@ -564,7 +568,7 @@ entries:
       - python benchmarks/render_speed.py
     outputs: [render_speed.json]
     runtime: about a minute
-    provenance_incomplete: written before provenance was recorded
+    provenance_incomplete: written before provenance existed
     figures:
       - ["render, CPU per frame", cpu_ms_per_frame/render, "ms"]
       - ["write PNG, CPU per frame", cpu_ms_per_frame/write_png, "ms"]

@@ -19,7 +19,7 @@ from .manifest import RESULTS, Entry, ManifestError, MissingValueError, read_rec
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "results.md"
 
-#: Where files written before provenance was recorded keep their date, command and commit.
+#: Where files written before provenance existed keep their date, command and commit.
 _LEGACY = {
     "date": ("date", "when", "started", "machine/date", "invocations/0/machine_at_start/date"),
     "command": ("command", "suite/command"),
@@ -182,9 +182,9 @@ def build(entries: Mapping[str, Entry], results: Path = RESULTS) -> str:
         "`python -m benchmarks` lists the entries and whether each is stale, and `python -m "
         "benchmarks run NAME` regenerates one. Numbers are rounded to 4 significant digits "
         "(the files hold more); the Markdown tables are the files the benchmarks write, as "
-        "they are. A file marked *provenance incomplete* was written before provenance was "
-        "recorded: its figures are what it holds, but which code made them is only what the "
-        "file itself says.",
+        "they are. A file marked *provenance incomplete* comes from before provenance existed: "
+        "its figures are what it holds, but which code made them is only what the file "
+        "itself says.",
         "",
     ]
     for g, es in groups.items():

@@ -77,7 +77,7 @@ def main() -> int:
     if args.out.exists() and not args.images:
         # keep an earlier images run when only the feature-level figure is refreshed; it
         # keeps the provenance of the run that measured it (None: a file written before
-        # provenance was recorded)
+        # provenance existed)
         old = json.loads(args.out.read_text())
         runs += [{**r, "from_earlier_run": r.get("from_earlier_run") or {
                      PROVENANCE_KEY: old.get(PROVENANCE_KEY), "date": old.get("date"),

@@ -140,7 +140,7 @@ def test_the_check_fails_on_an_unlisted_file_or_an_unexplained_record(repo):
     e = _entry(m)
     problems = m.check({"x": e}, results)
     assert len(problems) == 1 and "lacks provenance" in problems[0]
-    e = _entry(m, provenance_incomplete="written before provenance was recorded")
+    e = _entry(m, provenance_incomplete="written before provenance existed")
     assert m.check({"x": e}, results) == []
     (results / "y.csv").write_text("1\n")
     assert [p.split(":")[0] for p in m.check({"x": e}, results)] == ["y.csv"]
@@ -221,3 +221,20 @@ def test_the_page_fails_on_a_figure_its_file_does_not_hold(tmp_path):
                  figures=(("a typo", "valeu", "m"),))
     with pytest.raises(m.ManifestError, match="a typo"):
         page.entry_section(bad, tmp_path)
+
+
+def test_the_readme_quotes_the_suite_table_as_it_is():
+    """The headline of README.md's status is the committed Table I's mean ratios, so that
+    a regenerated suite cannot leave the README behind."""
+    import re
+
+    table = (REPO / "benchmarks" / "results" / "suite" / "table.md").read_text(encoding="utf-8")
+    m = re.search(r"msckf \*\*([0-9.]+)\*\*.*smoother \*\*([0-9.]+)\*\*", table)
+    assert m, "suite/table.md has no mean-ratio line"
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    status = readme[readme.index("**Status.**"):readme.index("## Quickstart")]
+    headline = next(ln for ln in status.split("\n- ") if ln.startswith("**Headline"))
+    assert f"{m[1]} × the raw GPS's for the MSCKF and {m[2]} × for the smoother" in " ".join(
+        headline.split()), headline
+    bullets = [ln for ln in status.splitlines() if ln.startswith("- ")]
+    assert 1 <= len(bullets) <= 6

@@ -16,7 +16,7 @@ by side:
   tracking error against the true projection (``rendered_accuracy.py``).
 
 Profiles: ``default`` (the current ``KltConfig``: motion prediction and predicted-life
-detection, ``motion_min_life`` 5); ``velocity`` (the tracker before 2026-12-15: constant image
+detection, ``motion_min_life`` 5); ``velocity`` (the image-velocity tracker: constant image
 velocity, detection everywhere); ``retry`` (velocity, plus a second LK attempt with a 21 px
 window for established tracks); ``loose`` (retry, forward-backward 1 px, RANSAC 2 px);
 ``motion`` (the next position predicted from the repeated camera motion, LK on 1 pyramid
