@@ -17,7 +17,7 @@ import time
 import pytest
 
 from gpsvwo.cli import main
-from gpsvwo.datasets.kaist import INCOMPLETE_SIMULATION_MARKER
+from gpsvwo.datasets.kaist_layout import INCOMPLETE_SIMULATION_MARKER
 from gpsvwo.simulation import simulate as simulate_module
 from gpsvwo.simulation.scenarios import scenario_config
 from gpsvwo.simulation.simulate import simulate

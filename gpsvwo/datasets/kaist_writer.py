@@ -20,7 +20,7 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gpsvwo.datasets.kaist import (
+from gpsvwo.datasets.kaist_layout import (
     DATA_STAMP_CSV,
     ENCODER_CSV,
     ENCODER_PARAMETER_TXT,

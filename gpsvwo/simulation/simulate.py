@@ -253,7 +253,7 @@ def _publish(work: Path, out: Path) -> None:
     are removed, the new ones renamed in, and the marker removed last: an interruption in
     between leaves a folder the readers refuse as an incomplete simulation.
     """
-    from gpsvwo.datasets.kaist import INCOMPLETE_SIMULATION_MARKER
+    from gpsvwo.datasets.kaist_layout import INCOMPLETE_SIMULATION_MARKER
 
     (work / INCOMPLETE_SIMULATION_MARKER).unlink()
     if not out.exists() or not any(out.iterdir()):
@@ -311,7 +311,7 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
     """Simulate one drive and write it as a KAIST-format folder (see the module docstring).
 
     The drive is written into a hidden folder beside ``out`` (``.NAME.incomplete-*``,
-    holding the marker :data:`gpsvwo.datasets.kaist.INCOMPLETE_SIMULATION_MARKER`) and
+    holding the marker :data:`gpsvwo.datasets.kaist_layout.INCOMPLETE_SIMULATION_MARKER`) and
     moved to ``out`` once complete, so an interrupted simulation never leaves a half-written
     ``out``: on an exception or Ctrl-C the hidden folder is removed; a killed process
     leaves it (marked, refused by the readers) and ``out`` untouched.
@@ -335,7 +335,7 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
         ScenarioDurationError: the drive is too short for its scenario's outages.
         ConfigError: the drive cannot be built from ``config``.
     """
-    from gpsvwo.datasets.kaist import INCOMPLETE_SIMULATION_MARKER
+    from gpsvwo.datasets.kaist_layout import INCOMPLETE_SIMULATION_MARKER
     from gpsvwo.simulation.scenarios import check_scenario_duration
 
     t_start = time.perf_counter()
@@ -451,7 +451,7 @@ def _simulate_into(config: SimulationConfig, out: Path, *, images: bool,
         T[:, :3, 3] = p_cam
         T[:, 3, 3] = 1.0
         frames = [(t_abs0 + int(s), T[k]) for k, s in enumerate(cam_rel)]
-        from gpsvwo.datasets.kaist import STEREO_LEFT_DIR
+        from gpsvwo.datasets.kaist_layout import STEREO_LEFT_DIR
 
         render_frames(scene, sn.KAIST_CAMERA, sn.KAIST_R_O_C, sn.KAIST_P_O_C, frames,
                       out / STEREO_LEFT_DIR, jobs=cam_cfg.jobs,
