@@ -33,7 +33,8 @@ from numpy.typing import NDArray
 
 from gpsvwo.simulation.config import WorldConfig
 from gpsvwo.simulation.scene import Quad, QuadKind, Scene
-from gpsvwo.simulation.trajectory import _STEPS, DriveTrajectory, StreetGrid, Terrain
+from gpsvwo.simulation.streets import STEPS, StreetGrid
+from gpsvwo.simulation.trajectory import DriveTrajectory, Terrain
 
 FloatArray = NDArray[np.float64]
 
@@ -478,7 +479,7 @@ def build_world(traj: DriveTrajectory, cfg: WorldConfig, seed: int) -> Scene:
     stubs: dict[Edge, tuple[bool, bool]] = {}
     if cfg.cross_street_m > 0:
         for nd in sorted(nodes):
-            for di, dj in _STEPS:
+            for di, dj in STEPS:
                 other = (nd[0] + di, nd[1] + dj)
                 if max(abs(other[0]), abs(other[1])) >= half:
                     continue
