@@ -40,10 +40,7 @@ from gpsvwo.simulation.config import (
 )
 from gpsvwo.simulation.scene import QuadKind, Scene
 from gpsvwo.simulation.trajectory import DriveTrajectory
-from gpsvwo.types import CameraCalibration, EncoderCalibration
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from gpsvwo.types import CameraCalibration, EncoderCalibration, FloatArray, IntArray
 
 __all__ = [
     "KAIST_R_O_C_PUBLISHED",

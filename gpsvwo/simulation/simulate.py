@@ -41,8 +41,7 @@ from gpsvwo.errors import GpsvwoError
 from gpsvwo.simulation.config import SimulationConfig
 from gpsvwo.simulation.scene import Scene
 from gpsvwo.simulation.trajectory import DriveTrajectory
-
-FloatArray = NDArray[np.float64]
+from gpsvwo.types import FloatArray
 
 __all__ = ["OutputExistsError", "SimulationReport", "Simulation", "build_simulation",
            "drive_duration_s", "simulate", "camera_stamps_ns", "T_UTM_O_from_E", "SIDE_DIR"]

@@ -15,13 +15,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from gpsvwo.errors import ConfigError
 from gpsvwo.simulation.config import TrajectoryConfig
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from gpsvwo.types import FloatArray, IntArray
 
 #: Arc-length step of the tabulated turns, m.
 _TURN_DS = 0.01

@@ -35,14 +35,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from gpsvwo.errors import ConfigError
 from gpsvwo.simulation.config import TrajectoryConfig
 from gpsvwo.simulation.streets import STEPS, Path2D, Route, StreetGrid, build_path, random_route
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from gpsvwo.types import FloatArray
 
 __all__ = [
     "StreetGrid",

@@ -35,8 +35,7 @@ from gpsvwo.simulation.config import WorldConfig
 from gpsvwo.simulation.scene import Quad, QuadKind, Scene
 from gpsvwo.simulation.streets import STEPS, StreetGrid
 from gpsvwo.simulation.trajectory import DriveTrajectory, Terrain
-
-FloatArray = NDArray[np.float64]
+from gpsvwo.types import FloatArray
 
 __all__ = ["build_world", "Edge"]
 
