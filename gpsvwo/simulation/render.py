@@ -31,7 +31,8 @@ back beyond the field of view (a point far outside can "project" into the image)
 that ``pixels_to_normalized(project(p))`` returns ``p``'s normalized coordinates.
 
 The sky (above the world horizon) and the ground below it are flat greys; only quads carry
-texture, so every trackable feature lies on scene geometry.
+texture, so every trackable feature lies on scene geometry. The polygon clipping, insetting
+and layering helpers live in :mod:`gpsvwo.simulation.polygons`.
 """
 
 from __future__ import annotations
@@ -53,6 +54,14 @@ from gpsvwo.camera import pixels_to_normalized
 from gpsvwo.datasets.kaist_writer import write_bayer_png
 from gpsvwo.errors import ConfigError
 from gpsvwo.geometry import check_rotation
+from gpsvwo.simulation.polygons import (
+    SHIFT,
+    clip_polygon,
+    inset,
+    inset_one,
+    rect_layers,
+    to_fixed,
+)
 from gpsvwo.simulation.scene import Scene
 from gpsvwo.types import CameraCalibration
 
@@ -62,13 +71,9 @@ U8 = NDArray[np.uint8]
 _RectLayer = tuple[list[tuple[int, list[NDArray[np.int32]]]],
                    tuple[list[NDArray[np.int32]], list[int]]]
 
-_SHIFT = 8  # fractional bits of the polygon vertices handed to OpenCV
-_SHIFT_SCALE = float(1 << _SHIFT)
 _CANVAS_MARGIN_PX = 4  # canvas pixels beyond the distorted field of view (bilinear support)
 _CLIP_MARGIN_PX = 2.0  # frustum side planes this far outside the canvas
-_AA_DILATION_PX = 0.66  # outward shift of an edge filled by cv2.fillConvexPoly(LINE_AA)
 _AA_MIN_PX = 6.0  # rectangles at least this large (canvas px) are filled one by one with AA
-_MAX_INSET_MOVE_PX = 12.0  # an inset vertex moves d / sin(angle / 2): allow corners >= ~6 deg
 _SMALL_GRAY_STEP = 4  # greys of smaller rectangles are quantized to group their fills
 _GUARD_BAND = 0.75  # polygons within this many canvas sizes around the canvas are not clipped
 _MIN_TEXTURE_PX = 48.0  # quads covering fewer texture-layer pixels get no fine texture
@@ -243,183 +248,6 @@ def _compute_levels(seed: int, texture_noise: float) -> tuple[U8, ...]:
     return tuple(levels)
 
 
-# --------------------------------------------------------------------------- geometry helpers
-def _clip_polygon(P: F64, planes: F64) -> F64:
-    """Sutherland–Hodgman: the part of convex polygon ``P`` (n, 3) with ``planes @ [p, 1] >= 0``.
-
-    Returns an (m, 3) array, m = 0 when nothing is left.
-    """
-    for L in planes:
-        d = P @ L[:3] + L[3]
-        inside = d >= 0.0
-        if inside.all():
-            continue
-        if not inside.any():
-            return np.empty((0, 3))
-        out: list[F64] = []
-        n = P.shape[0]
-        for i in range(n):
-            j = (i + 1) % n
-            if inside[i]:
-                out.append(P[i])
-            if inside[i] != inside[j]:
-                a = d[i] / (d[i] - d[j])
-                out.append(P[i] + a * (P[j] - P[i]))
-        P = np.asarray(out)
-        if P.shape[0] < 3:
-            return np.empty((0, 3))
-    return P
-
-
-def _inset(X: F64, aa: bool) -> F64:
-    """Cancel OpenCV's polygon dilation: move each edge of convex polygons X (M, n, 2) inward.
-
-    Measured on OpenCV 4/5 against exact coverage (box-filtered supersampling):
-
-    * ``LINE_8`` (``cv2.fillPoly``) fills, on each scanline, the pixels from
-      ``round(x_left)`` to ``round(x_right)`` and the rows ``round(y_min)..round(y_max)``:
-      an edge of unit normal n moves out by about ``0.5·|n_x| + 0.25·|n_y|`` px on average.
-    * ``LINE_AA`` (``cv2.fillConvexPoly``) blends a one-pixel-wide anti-aliased rim: every
-      edge moves out by ``_AA_DILATION_PX`` px, with a scatter of only ~0.03 px.
-
-    Degenerate polygons (tiny, thinner than the inset, or whose vertices would move more than
-    ``_MAX_INSET_MOVE_PX``) are returned unchanged.
-    """
-    E = np.roll(X, -1, axis=1) - X
-    L = np.linalg.norm(E, axis=2)
-    area2 = np.sum(X[:, :, 0] * np.roll(X[:, :, 1], -1, axis=1)
-                   - np.roll(X[:, :, 0], -1, axis=1) * X[:, :, 1], axis=1)
-    sgn = np.sign(area2)[:, None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        N = np.stack([E[:, :, 1], -E[:, :, 0]], axis=2) * (sgn / L)[:, :, None]  # outward
-    if aa:
-        d = np.full(N.shape[:2], _AA_DILATION_PX)
-    else:
-        d = 0.5 * np.abs(N[..., 0]) + 0.25 * np.abs(N[..., 1])
-    c = np.sum(N * X, axis=2) - d  # line i: N_i · x = c_i
-    Np, cp = np.roll(N, 1, axis=1), np.roll(c, 1, axis=1)  # previous edge
-    det = Np[..., 0] * N[..., 1] - Np[..., 1] * N[..., 0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        x = (cp * N[..., 1] - c * Np[..., 1]) / det
-        y = (Np[..., 0] * c - N[..., 0] * cp) / det
-    Y = np.stack([x, y], axis=2)
-    with np.errstate(invalid="ignore"):
-        # valid when finite, no vertex runs away and no edge flips (a sliver thinner than
-        # the inset would turn inside out)
-        ok = (np.abs(area2) > 8.0) & np.all(np.isfinite(Y), axis=(1, 2)) \
-            & np.all(np.linalg.norm(Y - X, axis=2) < _MAX_INSET_MOVE_PX, axis=1) \
-            & np.all(np.sum((np.roll(Y, -1, axis=1) - Y) * E, axis=2) > 0.0, axis=1)
-    out = X.copy()
-    out[ok] = Y[ok]
-    return out
-
-
-def _inset_one(X: F64, aa: bool) -> NDArray[np.int32]:
-    """:func:`_inset` of one convex polygon (n, 2), to fixed point, in plain floats (fast)."""
-    pts = X.tolist()
-    n = len(pts)
-    area2 = 0.0
-    for i in range(n):
-        x0, y0 = pts[i]
-        x1, y1 = pts[(i + 1) % n]
-        area2 += x0 * y1 - x1 * y0
-    out = X
-    if abs(area2) > 8.0:
-        sgn = 1.0 if area2 > 0 else -1.0
-        lines: list[tuple[float, float, float] | None] = []
-        for i in range(n):
-            x0, y0 = pts[i]
-            x1, y1 = pts[(i + 1) % n]
-            ex, ey = x1 - x0, y1 - y0
-            L = math.hypot(ex, ey)
-            if L < 1e-9:
-                lines.append(None)
-                continue
-            nx, ny = sgn * ey / L, -sgn * ex / L
-            d = _AA_DILATION_PX if aa else 0.5 * abs(nx) + 0.25 * abs(ny)
-            lines.append((nx, ny, nx * x0 + ny * y0 - d))
-        res = []
-        ok = True
-        for i in range(n):
-            a, b = lines[i - 1], lines[i]
-            if a is None or b is None:
-                ok = False
-                break
-            det = a[0] * b[1] - a[1] * b[0]
-            if abs(det) < 1e-12:
-                ok = False
-                break
-            x = (a[2] * b[1] - b[2] * a[1]) / det
-            y = (a[0] * b[2] - b[0] * a[2]) / det
-            if math.hypot(x - pts[i][0], y - pts[i][1]) >= _MAX_INSET_MOVE_PX:
-                ok = False
-                break
-            res.append((x, y))
-        if ok:
-            for i in range(n):  # no edge may flip
-                j = (i + 1) % n
-                if ((res[j][0] - res[i][0]) * (pts[j][0] - pts[i][0])
-                        + (res[j][1] - res[i][1]) * (pts[j][1] - pts[i][1])) <= 0.0:
-                    ok = False
-                    break
-        if ok:
-            out = np.array(res)
-    return _to_fixed(out)
-
-
-def _rect_layers(st: F64) -> NDArray[np.int64]:
-    """Drawing layer of each axis-aligned rectangle ``(s0, t0, s1, t1)`` (K, 4), in order.
-
-    A rectangle's layer is one more than the highest layer of the earlier rectangles it
-    overlaps (0 when none), so drawing layer by layer keeps the given painter order while the
-    rectangles of one layer, which never overlap, can be filled by one call.
-    """
-    K = st.shape[0]
-    layers = np.zeros(K, dtype=np.int64)
-    if K < 2:
-        return layers
-    order = np.argsort(st[:, 0], kind="stable")
-    s0 = st[order, 0]
-    hi = np.searchsorted(s0, st[order, 2], side="left")  # sorted j < hi: s0_j < s1_i
-    counts = np.maximum(hi - np.arange(K) - 1, 0)
-    if int(counts.sum()) > 100_000_000:  # pathological: keep the order, one rect per layer
-        layers[:] = np.arange(K)
-        return layers
-    # candidate pairs (i, j > i in s0 order) whose s intervals overlap, in bounded blocks
-    ends = np.cumsum(counts)
-    found_lo: list[NDArray[np.int64]] = []
-    found_up: list[NDArray[np.int64]] = []
-    i0 = 0
-    while i0 < K:
-        i1 = int(np.searchsorted(ends, (ends[i0 - 1] if i0 else 0) + 2_000_000, side="right"))
-        i1 = min(max(i1, i0 + 1), K)
-        c = counts[i0:i1]
-        tot = int(c.sum())
-        if tot:
-            ii = np.repeat(np.arange(i0, i1), c)
-            jj = ii + 1 + np.arange(tot) - np.repeat(np.cumsum(c) - c, c)
-            a, b = order[ii], order[jj]
-            ov = ((st[a, 0] < st[b, 2]) & (st[b, 0] < st[a, 2])
-                  & (st[a, 1] < st[b, 3]) & (st[b, 1] < st[a, 3]))
-            if ov.any():
-                found_lo.append(np.minimum(a[ov], b[ov]))
-                found_up.append(np.maximum(a[ov], b[ov]))
-        i0 = i1
-    if not found_lo:
-        return layers
-    lo, up = np.concatenate(found_lo), np.concatenate(found_up)
-    srt = np.lexsort((lo, up))
-    for i_lo, i_up in zip(lo[srt].tolist(), up[srt].tolist(), strict=True):
-        if layers[i_up] <= layers[i_lo]:
-            layers[i_up] = layers[i_lo] + 1
-    return layers
-
-
-def _to_fixed(X: F64) -> NDArray[np.int32]:
-    """Vertices in supersampled pixels to OpenCV's fixed point with ``_SHIFT`` bits."""
-    return np.rint(X * _SHIFT_SCALE).astype(np.int32)
-
-
 def _pose(T: ArrayLike, name: str) -> F64:
     M = np.asarray(T, dtype=np.float64)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
@@ -585,13 +413,13 @@ class Renderer:
                 Xq = polys[k]
                 X = S * (Xq + 0.5) - 0.5
                 # quad outlines are not landmarks: the cheaper non-AA fill is enough
-                cv2.fillConvexPoly(albedo, _inset_one(X, False), int(self._q_gray[qi]),
-                                   cv2.LINE_8, _SHIFT)
+                cv2.fillConvexPoly(albedo, inset_one(X, False), int(self._q_gray[qi]),
+                                   cv2.LINE_8, SHIFT)
                 for small, (large, large_gray) in rect_groups.get(pos, ()):
                     for g, rect_polys in small:
-                        cv2.fillPoly(albedo, rect_polys, g, cv2.LINE_8, _SHIFT)
+                        cv2.fillPoly(albedo, rect_polys, g, cv2.LINE_8, SHIFT)
                     for pts, g in zip(large, large_gray, strict=True):
-                        cv2.fillConvexPoly(albedo, pts, g, cv2.LINE_AA, _SHIFT)
+                        cv2.fillConvexPoly(albedo, pts, g, cv2.LINE_AA, SHIFT)
                 if use_texture:
                     self._draw_texture(qi, Xq, polys_C[k], R_C_W, p_C_W)
 
@@ -633,12 +461,12 @@ class Renderer:
         P = np.column_stack([rect, np.zeros(4)])
         # keep line·[u, v, 1] <= 0 (the ray points down); reuse the 3-D clipper on z = 0
         L = np.array([[-line[0], -line[1], 0.0, -line[2]]])
-        G = _clip_polygon(P, L)
+        G = clip_polygon(P, L)
         if G.shape[0] >= 3:
             S = self._S
             X = S * (G[:, :2] + 0.5) - 0.5
-            cv2.fillConvexPoly(self._albedo, _inset_one(X, False),
-                               int(round(self.options.road_gray)), cv2.LINE_8, _SHIFT)
+            cv2.fillConvexPoly(self._albedo, inset_one(X, False),
+                               int(round(self.options.road_gray)), cv2.LINE_8, SHIFT)
 
     def _project(self, P_C: F64) -> F64:
         """Pinhole canvas pixels of points (..., 3) in C."""
@@ -672,7 +500,7 @@ class Renderer:
         polys: list[F64] = []
         polys_C: list[F64] = []
         for j in np.flatnonzero(~out_any):
-            P = corners_C[j] if inside[j] else _clip_polygon(corners_C[j], self._guard)
+            P = corners_C[j] if inside[j] else clip_polygon(corners_C[j], self._guard)
             if P.shape[0] < 3:
                 continue
             vis.append(int(cand[j]))
@@ -728,7 +556,7 @@ class Renderer:
         if keys is None:
             a, b = int(self._rect_start[qi]), int(self._rect_start[qi + 1])
             st = np.asarray(self.scene.quads[qi].rects_st, dtype=np.float64).reshape(-1, 4)
-            keys = _rect_layers(st) * 256 + self._rect_gray[a:b]
+            keys = rect_layers(st) * 256 + self._rect_gray[a:b]
             self._rect_key_cache[qi] = keys
         return keys
 
@@ -779,7 +607,7 @@ class Renderer:
             X = S * (uv + 0.5) - 0.5
             sel = np.flatnonzero(~is_large)
             if sel.size:
-                Xi = _to_fixed(_inset(X[sel], False))
+                Xi = to_fixed(inset(X[sel], False))
                 op, ly = owner_pos[ins[sel]], layer_all[ins[sel]]
                 gq = np.minimum((gray_all[ins[sel]] + _SMALL_GRAY_STEP // 2) // _SMALL_GRAY_STEP
                                 * _SMALL_GRAY_STEP, 255)
@@ -790,19 +618,19 @@ class Renderer:
                         (int(gq[a]), list(Xi[a:b])))
             sel = np.flatnonzero(is_large)
             if sel.size:
-                Xi = _to_fixed(_inset(X[sel], True))
+                Xi = to_fixed(inset(X[sel], True))
                 op, ly, gr = owner_pos[ins[sel]], layer_all[ins[sel]], gray_all[ins[sel]]
                 srt = np.lexsort((ly, op))
                 op, ly, gr, Xi = op[srt], ly[srt], gr[srt], Xi[srt]
                 for a, b in runs(op, ly):
                     large[(int(op[a]), int(ly[a]))] = (list(Xi[a:b]), gr[a:b].tolist())
         for j in np.flatnonzero(~inside & ~out_any).tolist():
-            C = _clip_polygon(P[j], self._guard)
+            C = clip_polygon(P[j], self._guard)
             if C.shape[0] < 3:
                 continue
             X = S * (self._project(C) + 0.5) - 0.5
             pl, gl = large.setdefault((int(owner_pos[j]), int(layer_all[j])), ([], []))
-            pl.append(_inset_one(X, True))
+            pl.append(inset_one(X, True))
             gl.append(int(gray_all[j]))
         out: dict[int, list[_RectLayer]] = {}
         no_large: tuple[list[NDArray[np.int32]], list[int]] = ([], [])
@@ -840,7 +668,7 @@ class Renderer:
                     planes.append((0.0, 0.0, 1.0, -z_one * 2.0 ** (k - 1)))
                 if k < k_hi:  # overlap the next band, which blends its rim over this one
                     planes.append((0.0, 0.0, -1.0, z_one * 2.0 ** k * (1.0 + _BAND_OVERLAP)))
-                band = _clip_polygon(P_C, np.array(planes))
+                band = clip_polygon(P_C, np.array(planes))
                 if band.shape[0] < 3:
                     continue
             self._warp_band(qi, A, k, band)
@@ -858,7 +686,7 @@ class Renderer:
         bw, bh = x1 - x0, y1 - y0
         # anti-aliased coverage of the band: no staircase where the texture ends
         mask = np.zeros((bh, bw), dtype=np.uint8)
-        cv2.fillConvexPoly(mask, _inset_one(X - (x0, y0), True), 255, cv2.LINE_AA, _SHIFT)
+        cv2.fillConvexPoly(mask, inset_one(X - (x0, y0), True), 255, cv2.LINE_AA, SHIFT)
         tex = self._tex_levels[level]
         n = tex.shape[0]
         texel = self.options.texture_texel_m * (1 << level)
