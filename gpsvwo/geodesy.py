@@ -61,6 +61,8 @@ __all__ = [
     "utm_convergence_deg",
     "utm_scale_factor",
     "utm_trajectory_to_enu",
+    "enu_poses_to_utm",
+    "enu_trajectory_to_utm",
 ]
 
 # --------------------------------------------------------------------------- ellipsoid
@@ -670,17 +672,26 @@ def enu_trajectory_to_utm(traj: Trajectory, frame: LocalFrame, zone: int = 52,
     n = p_E.shape[0]
     if n == 0:
         return Trajectory(traj.stamps_ns, np.zeros((0, 3)), np.zeros((0, 4)), "UTM", traj.child)
-    lat, lon, alt = frame.to_geodetic(p_E)
-    east, north = geodetic_to_utm(lat, lon, zone=zone, northern=northern)
-    gamma = np.deg2rad(utm_convergence_deg(lat, lon, zone))
-    R_E_L = frame.R_E_ENU(lat, lon)
     q = _as_float(traj.q_A_B, "q_A_B")
     norms = np.linalg.norm(q, axis=1)
     if np.any(norms < 1e-9):
         raise GeodesyError("trajectory holds a zero-norm quaternion")
     R_E_B = Rotation.from_quat(q[:, [1, 2, 3, 0]] / norms[:, None]).as_matrix()
-    R_U_B = _Rz(gamma) @ np.swapaxes(R_E_L, -1, -2) @ R_E_B
+    R_U_B, p_U = enu_poses_to_utm(R_E_B, p_E, frame, zone, northern)
     q_wxyz = Rotation.from_matrix(R_U_B).as_quat()[:, [3, 0, 1, 2]]
     q_wxyz *= np.where(q_wxyz[:, :1] < 0.0, -1.0, 1.0)
-    p_U = np.stack([np.asarray(east), np.asarray(north), np.asarray(alt)], axis=1)
     return Trajectory(traj.stamps_ns, p_U, q_wxyz, parent="UTM", child=traj.child)
+
+
+def enu_poses_to_utm(R_E_B: FloatArray, p_E: FloatArray, frame: LocalFrame, zone: int = 52,
+                     northern: bool = True) -> tuple[FloatArray, FloatArray]:
+    """Poses ``T_E_B`` as ``(R_UTM_B (N, 3, 3), p_UTM_B (N, 3))``: the rotation and the
+    (easting, northing, ellipsoidal height) of :func:`enu_trajectory_to_utm`, without the
+    conversion to quaternions (the simulator writes the matrices to ``global_pose.csv``)."""
+    lat, lon, alt = frame.to_geodetic(p_E)
+    east, north = geodetic_to_utm(lat, lon, zone=zone, northern=northern)
+    gamma = np.deg2rad(utm_convergence_deg(lat, lon, zone))
+    R_E_L = frame.R_E_ENU(lat, lon)
+    R_U_B = _Rz(gamma) @ np.swapaxes(R_E_L, -1, -2) @ R_E_B
+    p_U = np.stack([np.asarray(east), np.asarray(north), np.asarray(alt)], axis=1)
+    return R_U_B, p_U

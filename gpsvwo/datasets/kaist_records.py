@@ -50,17 +50,18 @@ MAX_STAMP_JUMP_NS = 3600 * 10**9
 
 T = TypeVar("T")
 V = TypeVar("V")
+T_co = TypeVar("T_co", covariant=True)
 
 #: ``skip(reason, detail, file, line)``: count (or, in strict mode, raise) one bad record.
 SkipFn = Callable[[str, str, str | None, int | None], None]
 
 
-class Stamped(NamedTuple, Generic[T]):
+class Stamped(NamedTuple, Generic[T_co]):
     """A row of a sensor file with its stamp: the raw fields, or the parsed value (None when
     the row was rejected), and where it stands (file, 1-based line or None)."""
 
     stamp_ns: int
-    value: T
+    value: T_co
     file: str
     line: int | None
 
@@ -410,6 +411,7 @@ def read_global_pose(path: Path, skip: SkipFn) -> Trajectory | None:
     rows = stamped_rows(path, "global_pose", (13,), "13 columns (ns + 3x4)", skip)
     for rec in checked(rows, "global_pose", _pose_values, skip):
         if rec.value is not None:
+            assert rec.line is not None  # a row of a CSV
             stamps.append(rec.stamp_ns)
             mats.extend(rec.value)
             lines.append(rec.line)

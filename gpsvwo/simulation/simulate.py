@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +42,9 @@ from gpsvwo.simulation.config import SimulationConfig
 from gpsvwo.simulation.scene import Scene
 from gpsvwo.simulation.trajectory import DriveTrajectory
 from gpsvwo.types import FloatArray
+
+if TYPE_CHECKING:
+    from gpsvwo.simulation.sensors import EncoderData, GpsData, VrsData
 
 __all__ = ["OutputExistsError", "SimulationReport", "Simulation", "build_simulation",
            "drive_duration_s", "simulate", "camera_stamps_ns", "T_UTM_O_from_E", "SIDE_DIR"]
@@ -183,24 +186,14 @@ def camera_stamps_ns(config: SimulationConfig, duration_s: float) -> NDArray[np.
     return sensor_stamps_ns(config.camera.rate_hz, duration_s, _CAMERA_PHASE_NS)
 
 
-def _Rz(a: FloatArray) -> FloatArray:
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros(a.shape + (3, 3))
-    R[..., 0, 0] = c
-    R[..., 0, 1] = -s
-    R[..., 1, 0] = s
-    R[..., 1, 1] = c
-    R[..., 2, 2] = 1.0
-    return R
-
-
 def T_UTM_O_from_E(R_E_O: FloatArray, p_E_O: FloatArray, origin_lat_lon_alt:
                    tuple[float, float, float], zone: int) -> FloatArray:
     """Vehicle poses in E -> ``T_UTM_O`` rows of ``global_pose.csv``.
 
     The exact inverse of :func:`gpsvwo.geodesy.utm_trajectory_to_enu`: positions go through
     geodetic coordinates point by point (``p_E -> (lat, lon, h) -> (easting, northing), h``)
-    and ``R_UTM_O = Rz(gamma(p)) · R_E_ENU(p)^T · R_E_O`` (gamma: meridian convergence).
+    and ``R_UTM_O = Rz(gamma(p)) · R_E_ENU(p)^T · R_E_O`` (gamma: meridian convergence), by
+    :func:`gpsvwo.geodesy.enu_poses_to_utm`.
 
     Args:
         R_E_O: (N, 3, 3) rotations.
@@ -211,19 +204,13 @@ def T_UTM_O_from_E(R_E_O: FloatArray, p_E_O: FloatArray, origin_lat_lon_alt:
     Returns:
         (N, 3, 4) ``[R_UTM_O | p_UTM_O]`` (easting, northing, ellipsoidal height), m.
     """
-    from gpsvwo.geodesy import GeodeticPoint, LocalFrame, geodetic_to_utm, utm_convergence_deg
+    from gpsvwo.geodesy import GeodeticPoint, LocalFrame, enu_poses_to_utm
 
     frame = LocalFrame(GeodeticPoint(*origin_lat_lon_alt))
-    lat, lon, alt = frame.to_geodetic(p_E_O)
-    east, north = geodetic_to_utm(lat, lon, zone=zone)
-    gamma = np.deg2rad(utm_convergence_deg(lat, lon, zone))
-    R_E_L = frame.R_E_ENU(lat, lon)
-    R_U_O = _Rz(np.asarray(gamma)) @ np.swapaxes(R_E_L, -1, -2) @ R_E_O
+    R_U_O, p_U_O = enu_poses_to_utm(R_E_O, p_E_O, frame, zone)
     out = np.zeros((p_E_O.shape[0], 3, 4))
     out[:, :, :3] = R_U_O
-    out[:, 0, 3] = east
-    out[:, 1, 3] = north
-    out[:, 2, 3] = alt
+    out[:, :, 3] = p_U_O
     return out
 
 
@@ -355,35 +342,94 @@ def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
     return replace(report, out=out, wall_time_s=time.perf_counter() - t_start)
 
 
+class _Stages:
+    """Progress ticks and wall-time laps of the stages of one simulation."""
+
+    def __init__(self, progress: Progress | None) -> None:
+        self.progress = progress
+        self.timings: dict[str, float] = {}
+        self._t0 = time.perf_counter()
+
+    def tick(self, stage: str, done: int, total: int) -> None:
+        """Report ``done`` of ``total`` steps of ``stage``."""
+        if self.progress is not None:
+            self.progress(stage, done, total)
+
+    def lap(self, stage: str) -> None:
+        """Add the time since the previous lap to ``stage``."""
+        t1 = time.perf_counter()
+        self.timings[stage] = self.timings.get(stage, 0.0) + (t1 - self._t0)
+        self._t0 = t1
+
+
 def _simulate_into(config: SimulationConfig, out: Path, *, images: bool,
                    progress: Progress | None) -> SimulationReport:
     """The body of :func:`simulate`: write the drive into the (new, empty) folder ``out``."""
     from gpsvwo import __version__
-    from gpsvwo.datasets.kaist_writer import KaistWriter
-    from gpsvwo.geodesy import GeodeticPoint, LocalFrame, geodetic_to_utm
-    from gpsvwo.simulation import sensors as sn
 
     t_start = time.perf_counter()
-    timings: dict[str, float] = {}
-
-    def tick(stage: str, done: int, total: int) -> None:
-        if progress is not None:
-            progress(stage, done, total)
-
-    def lap(stage: str, t0: float) -> float:
-        t1 = time.perf_counter()
-        timings[stage] = timings.get(stage, 0.0) + (t1 - t0)
-        return t1
-
-    t0 = time.perf_counter()
-    tick("build", 0, 1)
+    stages = _Stages(progress)
+    stages.tick("build", 0, 1)
     sim = build_simulation(config)
-    traj, scene = sim.trajectory, sim.scene
+    traj = sim.trajectory
     duration = traj.duration_s
-    tick("build", 1, 1)
-    t0 = lap("build", t0)
+    stages.tick("build", 1, 1)
+    stages.lap("build")
 
-    # ----------------------------------------------------------------- sensors
+    enc, gps, vrs = _simulate_sensors(sim, config, duration, stages.tick)
+    stages.lap("sensors")
+
+    cam_rel = (camera_stamps_ns(config, duration) if config.camera.enabled
+               else np.zeros(0, np.int64))
+    R_cam, p_cam = traj.pose(cam_rel * 1e-9) if cam_rel.size else (np.zeros((0, 3, 3)),
+                                                                    np.zeros((0, 3)))
+    t_abs0 = int(config.start_time_ns)
+    side = out / SIDE_DIR
+    side.mkdir(parents=True, exist_ok=True)
+    n_features = (_write_features(side, sim, config, cam_rel, R_cam, p_cam, stages.tick)
+                  if cam_rel.size else 0)
+    stages.lap("camera")
+
+    n_images = 0
+    if (images or config.camera.images) and cam_rel.size:
+        n_images = _render_images(out, sim.scene, config, cam_rel, R_cam, p_cam, stages.tick)
+    stages.lap("images")
+
+    stages.tick("write", 0, 1)
+    t_enc = enc.stamps_ns * 1e-9
+    R_gt, p_gt = traj.pose(t_enc)
+    _write_kaist_folder(out, config, enc, gps, vrs, R_gt, p_gt, cam_rel[:n_images])
+    _write_side_files(side, sim.scene, traj, enc.stamps_ns + t_abs0, t_enc, R_gt, p_gt)
+    gps_ate, vrs_ate = _sensor_ates(config, traj, gps, vrs)
+    counts = {"encoder": int(enc.stamps_ns.size), "ground_truth": int(enc.stamps_ns.size),
+              "gps": int(gps.stamps_ns.size),
+              "vrs_gps": int(vrs.stamps_ns.size) if vrs is not None else 0,
+              "camera_frames": int(cam_rel.size), "images": n_images,
+              "features": n_features, "landmarks": int(sim.scene.landmark_ids.size),
+              "quads": len(sim.scene.quads)}
+    truth = _truth_dict(sim, enc, gps, vrs, gps_ate, vrs_ate, counts, __version__, R_gt[0],
+                        p_gt[0])
+    import yaml
+
+    with open(side / "truth.yaml", "w", encoding="utf-8") as fh:
+        yaml.safe_dump(truth, fh, sort_keys=False, default_flow_style=None, width=100)
+    stages.tick("write", 1, 1)
+    stages.lap("write")
+    return SimulationReport(
+        out=out, scenario=config.scenario, seed=config.seed, length_m=traj.length_m,
+        duration_s=duration, counts=counts, gps_model=config.gps.model.value,
+        gps_ate_m=float(gps_ate), vrs_ate_m=float(vrs_ate), outages=list(gps.outages),
+        missed_outages=list(gps.missed_outages),
+        features_per_frame=n_features / max(int(cam_rel.size), 1), images=n_images > 0,
+        wall_time_s=time.perf_counter() - t_start, timings_s=stages.timings)
+
+
+def _simulate_sensors(sim: Simulation, config: SimulationConfig, duration: float,
+                      tick: Progress) -> tuple[EncoderData, GpsData, VrsData | None]:
+    """Encoders, consumer GPS and VRS (None when disabled) along the drive."""
+    from gpsvwo.simulation import sensors as sn
+
+    traj = sim.trajectory
     tick("sensors", 0, 3)
     enc = sn.simulate_encoders(traj, config.wheel, duration, sim.generators["wheel"])
     tick("sensors", 1, 3)
@@ -394,77 +440,85 @@ def _simulate_into(config: SimulationConfig, out: Path, *, images: bool,
                            gps.outages, sim.generators["vrs"], phase_ns=_VRS_PHASE_NS)
            if config.gps.vrs.enabled else None)
     tick("sensors", 3, 3)
-    t0 = lap("sensors", t0)
+    return enc, gps, vrs
 
-    # ----------------------------------------------------------------- camera (features)
-    cam_cfg = config.camera
-    cam_rel = camera_stamps_ns(config, duration) if cam_cfg.enabled else np.zeros(0, np.int64)
-    R_cam, p_cam = traj.pose(cam_rel * 1e-9) if cam_rel.size else (np.zeros((0, 3, 3)),
-                                                                    np.zeros((0, 3)))
+
+def _write_features(side: Path, sim: Simulation, config: SimulationConfig,
+                    cam_rel: NDArray[np.int64], R_cam: FloatArray, p_cam: FloatArray,
+                    tick: Progress) -> int:
+    """The feature-level camera: project the landmarks into every frame, add pixel noise and
+    write ``features.csv`` (unless disabled) and ``camera_stamps.csv``; the feature count."""
+    from gpsvwo.simulation import sensors as sn
+
+    scene, cam_cfg, cam = sim.scene, config.camera, sn.KAIST_CAMERA
     t_abs0 = int(config.start_time_ns)
-    side = out / SIDE_DIR
-    side.mkdir(parents=True, exist_ok=True)
     n_features = 0
-    if cam_rel.size:
-        projector = sn.FeatureProjector(scene, sn.KAIST_CAMERA, sn.KAIST_R_O_C, sn.KAIST_P_O_C,
-                                        max_range_m=cam_cfg.max_range_m,
-                                        min_range_m=cam_cfg.min_range_m)
-        observed = sn.observe_frames(projector, R_cam, p_cam, jobs=cam_cfg.jobs,
-                                     progress=lambda d: tick("camera", d, cam_rel.size))
-        rng_cam = sim.generators["camera"]
-        cam = sn.KAIST_CAMERA
-        feat_path = side / "features.csv"
-        fh = open(feat_path, "w", encoding="utf-8", newline="\n") if cam_cfg.write_features \
-            else None
-        try:
-            for k, (idx, uv) in enumerate(observed):
-                noisy = uv + rng_cam.standard_normal(uv.shape) * cam_cfg.pixel_noise_px \
-                    if cam_cfg.pixel_noise_px > 0 else uv
-                keep = ((noisy[:, 0] >= 0) & (noisy[:, 0] <= cam.width - 1)
-                        & (noisy[:, 1] >= 0) & (noisy[:, 1] <= cam.height - 1))
-                ids = scene.landmark_ids[idx[keep]]
-                nz = noisy[keep]
-                n_features += int(ids.size)
-                if fh is not None and ids.size:
-                    stamp = t_abs0 + int(cam_rel[k])
-                    flat = np.empty((ids.size, 3), dtype=object)
-                    flat[:, 0] = ids.tolist()
-                    flat[:, 1] = nz[:, 0].tolist()
-                    flat[:, 2] = nz[:, 1].tolist()
-                    fh.write((f"{stamp},%d,%.6f,%.6f\n" * ids.size) % tuple(flat.ravel()))
-        finally:
-            if fh is not None:
-                fh.close()
-        (side / "camera_stamps.csv").write_text(
-            "".join(f"{t_abs0 + int(s)}\n" for s in cam_rel), encoding="utf-8")
-    t0 = lap("camera", t0)
+    projector = sn.FeatureProjector(scene, sn.KAIST_CAMERA, sn.KAIST_R_O_C, sn.KAIST_P_O_C,
+                                    max_range_m=cam_cfg.max_range_m,
+                                    min_range_m=cam_cfg.min_range_m)
+    observed = sn.observe_frames(projector, R_cam, p_cam, jobs=cam_cfg.jobs,
+                                 progress=lambda d: tick("camera", d, cam_rel.size))
+    rng_cam = sim.generators["camera"]
+    feat_path = side / "features.csv"
+    fh = open(feat_path, "w", encoding="utf-8", newline="\n") if cam_cfg.write_features \
+        else None
+    try:
+        for k, (idx, uv) in enumerate(observed):
+            noisy = uv + rng_cam.standard_normal(uv.shape) * cam_cfg.pixel_noise_px \
+                if cam_cfg.pixel_noise_px > 0 else uv
+            keep = ((noisy[:, 0] >= 0) & (noisy[:, 0] <= cam.width - 1)
+                    & (noisy[:, 1] >= 0) & (noisy[:, 1] <= cam.height - 1))
+            ids = scene.landmark_ids[idx[keep]]
+            nz = noisy[keep]
+            n_features += int(ids.size)
+            if fh is not None and ids.size:
+                stamp = t_abs0 + int(cam_rel[k])
+                flat = np.empty((ids.size, 3), dtype=object)
+                flat[:, 0] = ids.tolist()
+                flat[:, 1] = nz[:, 0].tolist()
+                flat[:, 2] = nz[:, 1].tolist()
+                fh.write((f"{stamp},%d,%.6f,%.6f\n" * ids.size) % tuple(flat.ravel()))
+    finally:
+        if fh is not None:
+            fh.close()
+    (side / "camera_stamps.csv").write_text(
+        "".join(f"{t_abs0 + int(s)}\n" for s in cam_rel), encoding="utf-8")
+    return n_features
 
-    # ----------------------------------------------------------------- images
-    n_images = 0
-    want_images = images or cam_cfg.images
-    if want_images and cam_rel.size:
-        from gpsvwo.simulation.render import render_frames
 
-        T = np.zeros((cam_rel.size, 4, 4))
-        T[:, :3, :3] = R_cam
-        T[:, :3, 3] = p_cam
-        T[:, 3, 3] = 1.0
-        frames = [(t_abs0 + int(s), T[k]) for k, s in enumerate(cam_rel)]
-        from gpsvwo.datasets.kaist_layout import STEREO_LEFT_DIR
+def _render_images(out: Path, scene: Scene, config: SimulationConfig,
+                   cam_rel: NDArray[np.int64], R_cam: FloatArray, p_cam: FloatArray,
+                   tick: Progress) -> int:
+    """Render the Bayer PNG of every camera frame into the drive; the number of images."""
+    from gpsvwo.datasets.kaist_layout import STEREO_LEFT_DIR
+    from gpsvwo.simulation import sensors as sn
+    from gpsvwo.simulation.render import render_frames
 
-        render_frames(scene, sn.KAIST_CAMERA, sn.KAIST_R_O_C, sn.KAIST_P_O_C, frames,
-                      out / STEREO_LEFT_DIR, jobs=cam_cfg.jobs,
-                      progress=lambda d: tick("images", d, len(frames)))
-        n_images = len(frames)
-    t0 = lap("images", t0)
+    t_abs0 = int(config.start_time_ns)
+    T = np.zeros((cam_rel.size, 4, 4))
+    T[:, :3, :3] = R_cam
+    T[:, :3, 3] = p_cam
+    T[:, 3, 3] = 1.0
+    frames = [(t_abs0 + int(s), T[k]) for k, s in enumerate(cam_rel)]
+    render_frames(scene, sn.KAIST_CAMERA, sn.KAIST_R_O_C, sn.KAIST_P_O_C, frames,
+                  out / STEREO_LEFT_DIR, jobs=config.camera.jobs,
+                  progress=lambda d: tick("images", d, len(frames)))
+    return len(frames)
 
-    # ----------------------------------------------------------------- the KAIST folder
-    tick("write", 0, 1)
+
+def _write_kaist_folder(out: Path, config: SimulationConfig, enc: EncoderData, gps: GpsData,
+                        vrs: VrsData | None, R_gt: FloatArray, p_gt: FloatArray,
+                        image_stamps: NDArray[np.int64]) -> None:
+    """The KAIST files of the drive: calibration, sensors, ground truth and the indexes
+    (``image_stamps``: the stamps, relative to the start, of the rendered images)."""
+    from gpsvwo.datasets.kaist_writer import KaistWriter
+    from gpsvwo.geodesy import GeodeticPoint, LocalFrame, geodetic_to_utm
+    from gpsvwo.simulation import sensors as sn
+
+    t_abs0 = int(config.start_time_ns)
     origin = config.origin_lat_lon_alt
     frame = LocalFrame(GeodeticPoint(*origin))
     zone = config.utm_zone
-    t_enc = enc.stamps_ns * 1e-9
-    R_gt, p_gt = traj.pose(t_enc)
     T_U = T_UTM_O_from_E(R_gt, p_gt, origin, zone)
     with KaistWriter(out) as w:
         w.write_calibration(encoder=enc.written_calibration, camera=sn.KAIST_CAMERA,
@@ -491,20 +545,29 @@ def _simulate_into(config: SimulationConfig, out: Path, *, images: bool,
                               horizontal_precision=float(vrs.hdop[k]),
                               speed_knot=float(vrs.speed_mps[k]) / 0.514444,
                               gnvtg_mode="D", altitude_orthometric=float(valt[k]) - geoid)
-        for k in range(n_images):
-            w.register_image(t_abs0 + int(cam_rel[k]))
+        for s in image_stamps:
+            w.register_image(t_abs0 + int(s))
 
-    # ----------------------------------------------------------------- side files
+
+def _write_side_files(side: Path, scene: Scene, traj: DriveTrajectory,
+                      stamps_ns: NDArray[np.int64], t_enc: NDArray[np.floating[Any]],
+                      R_gt: FloatArray, p_gt: FloatArray) -> None:
+    """``landmarks.csv`` and ``ground_truth.csv``: the pose and body twist of O at
+    ``stamps_ns`` (``t_enc`` s after the start)."""
     _write_csv_rows(side / "landmarks.csv", "%d,%.17g,%.17g,%.17g\n",
                     [scene.landmark_ids, scene.landmarks_W[:, 0], scene.landmarks_W[:, 1],
                      scene.landmarks_W[:, 2]])
     v_O, w_O = traj.twist(t_enc)
     q = _quat_wxyz(R_gt)
-    cols: list[Any] = [enc.stamps_ns + t_abs0]
+    cols: list[Any] = [stamps_ns]
     cols += [p_gt[:, i] for i in range(3)] + [q[:, i] for i in range(4)]
     cols += [v_O[:, i] for i in range(3)] + [w_O[:, i] for i in range(3)]
     _write_csv_rows(side / "ground_truth.csv", "%d" + ",%.17g" * 13 + "\n", cols)
 
+
+def _sensor_ates(config: SimulationConfig, traj: DriveTrajectory, gps: GpsData,
+                 vrs: VrsData | None) -> tuple[float, float]:
+    """The aligned position RMSE of the GPS and of the VRS fixes (NaN below three)."""
     gps_ate = (_aligned_rmse(gps.p_E_G, gps.p_E_O_true) if gps.stamps_ns.size >= 3
                else float("nan"))
     vrs_ate = float("nan")
@@ -512,27 +575,7 @@ def _simulate_into(config: SimulationConfig, out: Path, *, images: bool,
         R_v, p_v = traj.pose(vrs.stamps_ns * 1e-9)
         p_v_G = p_v + R_v @ np.asarray(config.gps.lever_arm_m, dtype=np.float64)
         vrs_ate = _aligned_rmse(vrs.p_E_G, p_v_G)
-    counts = {"encoder": int(enc.stamps_ns.size), "ground_truth": int(enc.stamps_ns.size),
-              "gps": int(gps.stamps_ns.size),
-              "vrs_gps": int(vrs.stamps_ns.size) if vrs is not None else 0,
-              "camera_frames": int(cam_rel.size), "images": n_images,
-              "features": n_features, "landmarks": int(scene.landmark_ids.size),
-              "quads": len(scene.quads)}
-    truth = _truth_dict(sim, enc, gps, vrs, gps_ate, vrs_ate, counts, __version__, R_gt[0],
-                        p_gt[0])
-    import yaml
-
-    with open(side / "truth.yaml", "w", encoding="utf-8") as fh2:
-        yaml.safe_dump(truth, fh2, sort_keys=False, default_flow_style=None, width=100)
-    tick("write", 1, 1)
-    lap("write", t0)
-    return SimulationReport(
-        out=out, scenario=config.scenario, seed=config.seed, length_m=traj.length_m,
-        duration_s=duration, counts=counts, gps_model=config.gps.model.value,
-        gps_ate_m=float(gps_ate), vrs_ate_m=float(vrs_ate), outages=list(gps.outages),
-        missed_outages=list(gps.missed_outages),
-        features_per_frame=n_features / max(int(cam_rel.size), 1), images=n_images > 0,
-        wall_time_s=time.perf_counter() - t_start, timings_s=timings)
+    return gps_ate, vrs_ate
 
 
 def _plain(x: Any) -> Any:
