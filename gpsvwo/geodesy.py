@@ -499,14 +499,8 @@ def utm_scale_factor(lat_deg: ArrayLike, lon_deg: ArrayLike, zone: int = 52) -> 
     """Point scale factor ``k`` of the UTM projection (grid distance / ellipsoid distance).
 
     ``k = 0.9996`` on the central meridian and grows roughly as
-    ``k0 (1 + (dlon cos lat)^2 / 2)`` away from it (about 0.99986 at Daejeon).
-
-    Args:
-        lat_deg, lon_deg: broadcastable scalars or ``(N,)`` arrays, deg.
-        zone: UTM zone 1..60.
-
-    Returns:
-        ``k``, 0-d or ``(N,)``, dimensionless.
+    ``k0 (1 + (dlon cos lat)^2 / 2)`` away from it (about 0.99986 at Daejeon). The arguments
+    are those of :func:`utm_convergence_deg`; ``k`` is 0-d or ``(N,)``, dimensionless.
     """
     _, _, _, k = _tm_forward(lat_deg, lon_deg, zone)
     return k

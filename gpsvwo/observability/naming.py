@@ -210,150 +210,195 @@ def _rigid_rotation_V(layout: TangentLayout, a_V: FloatArray, centre_V: FloatArr
     return v
 
 
+@dataclass(frozen=True)
+class _Facts:
+    """What the families of a layout depend on, found once."""
+
+    layout: TangentLayout
+    ext_t: list[tuple[int, Block]]   # extrinsic translation blocks (offset, block)
+    ext_r: list[tuple[int, Block]]   # extrinsic 3-D rotation blocks
+    ext_a: list[tuple[int, Block]]   # extrinsic single-angle blocks
+    has_v_quantities: bool           # a V-frame position, point or rotation with a value
+    to_E: FloatArray                 # R_E_V, or I when unknown
+    frame: str                       # "E", or "V" when R_E_V is unknown
+    centre: FloatArray | None        # the GPS antenna in V at the reference pose
+
+    @staticmethod
+    def of(layout: TangentLayout) -> _Facts:
+        R_E_V = layout.R_E_V
+        return _Facts(
+            layout, _find(layout, BlockKind.EXT_TRANSLATION),
+            _find(layout, BlockKind.EXT_ROTATION), _find(layout, BlockKind.EXT_ANGLE),
+            any(b.kind in (BlockKind.POSITION, BlockKind.POINT, BlockKind.ROTATION)
+                and b.value is not None for b in layout.blocks),
+            R_E_V if R_E_V is not None else np.eye(3), "E" if R_E_V is not None else "V",
+            _antenna_V(layout))
+
+
 def _families(layout: TangentLayout) -> list[_Family]:
-    n = layout.dim
-    fams: list[_Family] = []
-    R_E_V = layout.R_E_V
-    param = layout.parameterization
-    ext_t = _find(layout, BlockKind.EXT_TRANSLATION)
-    ext_r = _find(layout, BlockKind.EXT_ROTATION)
-    ext_a = _find(layout, BlockKind.EXT_ANGLE)
-    has_v_quantities = any(b.kind in (BlockKind.POSITION, BlockKind.POINT, BlockKind.ROTATION)
-                           and b.value is not None for b in layout.blocks)
-    to_E = R_E_V if R_E_V is not None else np.eye(3)
-    frame = "E" if R_E_V is not None else "V"
+    """The candidate unobservable families of ``layout``, in the order they are named."""
+    f = _Facts.of(layout)
+    return [*_translation_of_V(f), *_rotation_of_V(f), *_rotation_about_antenna(f),
+            *_rotation_of_E_V(f), *_feature_depths(f), *_single_blocks(f)]
 
-    # 1. translation of V
-    if has_v_quantities:
-        B = np.zeros((n, 3))
+
+def _translation_of_V(f: _Facts) -> list[_Family]:
+    """1. Translation of V."""
+    layout = f.layout
+    if not f.has_v_quantities:
+        return []
+    B = np.zeros((layout.dim, 3))
+    for i in range(3):
+        t = np.eye(3)[i]
+        for off, b in zip(layout.offsets(), layout.blocks, strict=True):
+            if b.kind in (BlockKind.POSITION, BlockKind.POINT):
+                B[off:off + 3, i] = t
+        for off, _ in f.ext_t:
+            B[off:off + 3, i] = -f.to_E @ t
+    comp = ", p_E_V by -R_E_V·t" if f.ext_t else ""
+
+    def d_trans(C: FloatArray) -> str:
+        r = C.shape[1]
+        what = "" if r == 3 else f", t along {_axes_text(f.to_E @ C, layout, f.frame)}"
+        return (f"translation of V ({r} DoF): every V-frame position (p_V_O, features) "
+                f"shifts by t{comp}{what}")
+
+    return [_Family(B, d_trans)]
+
+
+def _rotation_of_V(f: _Facts) -> list[_Family]:
+    """2. Rotation of V about its origin, absorbed by the extrinsic rotation."""
+    layout, R_E_V, param = f.layout, f.layout.R_E_V, f.layout.parameterization
+    if not (f.has_v_quantities and (f.ext_r or f.ext_a) and R_E_V is not None):
+        return []
+    if f.ext_r:
+        B = np.zeros((layout.dim, 3))
         for i in range(3):
-            t = np.eye(3)[i]
-            for off, b in zip(layout.offsets(), layout.blocks, strict=True):
-                if b.kind in (BlockKind.POSITION, BlockKind.POINT):
-                    B[off:off + 3, i] = t
-            for off, _ in ext_t:
-                B[off:off + 3, i] = -to_E @ t
-        comp = ", p_E_V by -R_E_V·t" if ext_t else ""
+            a = np.eye(3)[i]
+            B[:, i] = _rigid_rotation_V(layout, a, np.zeros(3))
+            for off, _ in f.ext_r:
+                B[off:off + 3, i] = -a
 
-        def d_trans(C: FloatArray, comp: str = comp) -> str:
+        def d_rot3(C: FloatArray) -> str:
             r = C.shape[1]
-            what = "" if r == 3 else f", t along {_axes_text(to_E @ C, layout, frame)}"
-            return (f"translation of V ({r} DoF): every V-frame position (p_V_O, features) "
-                    f"shifts by t{comp}{what}")
+            return (f"rotation of V about its origin ({r} DoF, "
+                    f"{_axes_text(f.to_E @ C, layout)}): every V-frame quantity rotates "
+                    "and R_E_V compensates (the orientation of V is free)")
 
-        fams.append(_Family(B, d_trans))
+        return [_Family(B, d_rot3)]
+    if param is None or layout.ypr_E_V is None:
+        return []
+    b_E = active_axis_E(param, layout.ypr_E_V)
+    a_V = R_E_V.T @ b_E
+    B = _rigid_rotation_V(layout, a_V, np.zeros(3))[:, None]
+    for off, _ in f.ext_a:
+        B[off, 0] = -1.0
+    angle = param.value
+    where = "E-up" if param is Parameterization.YAW else _fmt_vec(b_E) + " in E"
 
-    # 2. rotation of V about its origin, absorbed by the extrinsic rotation
-    if has_v_quantities and (ext_r or ext_a) and R_E_V is not None:
-        if ext_r:
-            B = np.zeros((n, 3))
-            for i in range(3):
-                a = np.eye(3)[i]
-                B[:, i] = _rigid_rotation_V(layout, a, np.zeros(3))
-                for off, _ in ext_r:
-                    B[off:off + 3, i] = -a
+    def d_rot1(C: FloatArray) -> str:
+        return (f"global {angle} of V jointly with the {angle} of E_V (1 DoF): every "
+                f"V-frame quantity rotates about the {angle} axis ({where}) and the "
+                f"extrinsic {angle} compensates")
 
-            def d_rot3(C: FloatArray) -> str:
-                r = C.shape[1]
-                return (f"rotation of V about its origin ({r} DoF, "
-                        f"{_axes_text(to_E @ C, layout)}): every V-frame quantity rotates "
-                        "and R_E_V compensates (the orientation of V is free)")
+    return [_Family(B, d_rot1)]
 
-            fams.append(_Family(B, d_rot3))
-        elif param is not None and layout.ypr_E_V is not None:
-            b_E = active_axis_E(param, layout.ypr_E_V)
-            a_V = R_E_V.T @ b_E
-            B = _rigid_rotation_V(layout, a_V, np.zeros(3))[:, None]
-            for off, _ in ext_a:
-                B[off, 0] = -1.0
-            angle = param.value
-            where = "E-up" if param is Parameterization.YAW else _fmt_vec(b_E) + " in E"
 
-            def d_rot1(C: FloatArray, angle: str = angle, where: str = where) -> str:
-                return (f"global {angle} of V jointly with the {angle} of E_V (1 DoF): every "
-                        f"V-frame quantity rotates about the {angle} axis ({where}) and the "
-                        f"extrinsic {angle} compensates")
+def _rotation_about_antenna(f: _Facts) -> list[_Family]:
+    """3. Rigid rotation of vehicle and features about the antenna, extrinsic fixed."""
+    layout, centre = f.layout, f.centre
+    if centre is None:
+        return []
+    B = np.zeros((layout.dim, 3))
+    for i in range(3):
+        b_E = np.eye(3)[i]
+        B[:, i] = _rigid_rotation_V(layout, f.to_E.T @ b_E, centre)
 
-            fams.append(_Family(B, d_rot1))
+    def d_body(C: FloatArray) -> str:
+        r = C.shape[1]
+        return (f"rotation of the vehicle and the features about the GPS antenna ({r} DoF, "
+                f"{_axes_text(C, layout, f.frame)}), extrinsic fixed")
 
-    centre = _antenna_V(layout)
-    # 3. rigid rotation of vehicle + features about the antenna, extrinsic fixed
-    if centre is not None:
-        B = np.zeros((n, 3))
+    return [_Family(B, d_body)]
+
+
+def _rotation_of_E_V(f: _Facts) -> list[_Family]:
+    """4. Rotation of E_V about the antenna, p_E_V compensating."""
+    layout, R_E_V, param = f.layout, f.layout.R_E_V, f.layout.parameterization
+    if f.centre is None or R_E_V is None or not f.ext_t or not (f.ext_r or f.ext_a):
+        return []
+    c_E = R_E_V @ f.centre
+    if f.ext_r:
+        B = np.zeros((layout.dim, 3))
         for i in range(3):
             b_E = np.eye(3)[i]
-            B[:, i] = _rigid_rotation_V(layout, to_E.T @ b_E, centre)
+            for off, _ in f.ext_r:
+                B[off:off + 3, i] = R_E_V.T @ b_E
+            for off, _ in f.ext_t:
+                B[off:off + 3, i] = -skew(b_E) @ c_E
 
-        def d_body(C: FloatArray) -> str:
+        def d_ext3(C: FloatArray) -> str:
             r = C.shape[1]
-            return (f"rotation of the vehicle and the features about the GPS antenna ({r} DoF, "
-                    f"{_axes_text(C, layout, frame)}), extrinsic fixed")
+            return (f"rotation of E_V about the GPS antenna ({r} DoF, "
+                    f"{_axes_text(C, layout)}), p_E_V compensating")
 
-        fams.append(_Family(B, d_body))
+        return [_Family(B, d_ext3)]
+    if param is None or layout.ypr_E_V is None:
+        return []
+    axis_E = active_axis_E(param, layout.ypr_E_V)
+    B = np.zeros((layout.dim, 1))
+    for off, _ in f.ext_a:
+        B[off, 0] = 1.0
+    for off, _ in f.ext_t:
+        B[off:off + 3, 0] = -skew(axis_E) @ c_E
+    angle = param.value
 
-    # 4. rotation of E_V about the antenna, p_E_V compensating
-    if centre is not None and R_E_V is not None and ext_t and (ext_r or ext_a):
-        c_E = R_E_V @ centre
-        if ext_r:
-            B = np.zeros((n, 3))
-            for i in range(3):
-                b_E = np.eye(3)[i]
-                for off, _ in ext_r:
-                    B[off:off + 3, i] = R_E_V.T @ b_E
-                for off, _ in ext_t:
-                    B[off:off + 3, i] = -skew(b_E) @ c_E
+    def d_ext1(C: FloatArray) -> str:
+        return (f"{angle} of E_V about the GPS antenna (1 DoF, "
+                f"{_axis_text(axis_E, layout)}), p_E_V compensating")
 
-            def d_ext3(C: FloatArray) -> str:
-                r = C.shape[1]
-                return (f"rotation of E_V about the GPS antenna ({r} DoF, "
-                        f"{_axes_text(C, layout)}), p_E_V compensating")
+    return [_Family(B, d_ext1)]
 
-            fams.append(_Family(B, d_ext3))
-        elif param is not None and layout.ypr_E_V is not None:
-            b_E = active_axis_E(param, layout.ypr_E_V)
-            B = np.zeros((n, 1))
-            for off, _ in ext_a:
-                B[off, 0] = 1.0
-            for off, _ in ext_t:
-                B[off:off + 3, 0] = -skew(b_E) @ c_E
-            angle = param.value
 
-            def d_ext1(C: FloatArray, angle: str = angle, b_E: FloatArray = b_E) -> str:
-                return (f"{angle} of E_V about the GPS antenna (1 DoF, "
-                        f"{_axis_text(b_E, layout)}), p_E_V compensating")
-
-            fams.append(_Family(B, d_ext1))
-
-    # 5. depth of each feature along its camera ray
+def _feature_depths(f: _Facts) -> list[_Family]:
+    """5. Depth of each feature along its camera ray."""
+    layout = f.layout
     pose = _poses(layout).get(layout.reference_pose, {})
-    if layout.p_O_C is not None and "position" in pose and "rotation" in pose:
-        cam = pose["position"][1] + pose["rotation"][1] @ layout.p_O_C
-        for off, b in _find(layout, BlockKind.POINT):
-            if b.value is None:
-                continue
-            B = np.zeros((n, 1))
-            ray = np.asarray(b.value) - cam
-            B[off:off + 3, 0] = ray / np.linalg.norm(ray)
+    if layout.p_O_C is None or "position" not in pose or "rotation" not in pose:
+        return []
+    cam = pose["position"][1] + pose["rotation"][1] @ layout.p_O_C
+    out = []
+    for off, b in _find(layout, BlockKind.POINT):
+        if b.value is None:
+            continue
+        B = np.zeros((layout.dim, 1))
+        ray = np.asarray(b.value) - cam
+        B[off:off + 3, 0] = ray / np.linalg.norm(ray)
 
-            def d_depth(C: FloatArray, name: str = b.name) -> str:
-                return f"depth of {name} along its camera ray (1 DoF)"
+        def d_depth(C: FloatArray, name: str = b.name) -> str:
+            return f"depth of {name} along its camera ray (1 DoF)"
 
-            fams.append(_Family(B, d_depth))
+        out.append(_Family(B, d_depth))
+    return out
 
-    # 6. single blocks
+
+def _single_blocks(f: _Facts) -> list[_Family]:
+    """6. Each block alone."""
+    layout = f.layout
+    out = []
     for off, b in zip(layout.offsets(), layout.blocks, strict=True):
-        B = np.zeros((n, b.dim))
+        B = np.zeros((layout.dim, b.dim))
         B[off:off + b.dim, :] = np.eye(b.dim)
 
         def d_single(C: FloatArray, b: Block = b) -> str:
             r = C.shape[1]
             if b.kind is BlockKind.EXT_ROTATION:
                 return (f"{b.name} alone ({r} of {b.dim} DoF): rotation of E_V about V's "
-                        f"origin, {_axes_text(to_E @ C, layout, frame)}, p_E_V fixed")
+                        f"origin, {_axes_text(f.to_E @ C, layout, f.frame)}, p_E_V fixed")
             return f"{b.name} alone ({r} of {b.dim} DoF)"
 
-        fams.append(_Family(B, d_single))
-    return fams
+        out.append(_Family(B, d_single))
+    return out
 
 
 def _participation(v: FloatArray, layout: TangentLayout) -> str:
