@@ -22,7 +22,8 @@ convention: with ``R_E_V = R̂ Exp(δθ)``, ``∂(R_E_V p_V_G)/∂δθ = -R̂ [p
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import TypedDict, Unpack
 
 import numpy as np
 
@@ -48,6 +49,7 @@ __all__ = [
     "analyze_information",
     "ObservabilityAccumulator",
     "LinearizedWindow",
+    "WindowOptions",
     "simulate_linearized",
     "numeric_analysis",
     "tangent_layout",
@@ -263,6 +265,7 @@ class LinearizedWindow:
         layout: tangent layout at the first state (the point the nullspace refers to).
         state: the first state; params: the constants.
         poses: (K+1, 4, 4) odometer poses ``T_V_O`` along the window.
+        details: how the window was simulated (``window``, ``state``, ``case``), for reports.
     """
 
     O: FloatArray
@@ -270,6 +273,20 @@ class LinearizedWindow:
     state: SystemState
     params: SystemParams
     poses: FloatArray
+    details: dict[str, str] = field(default_factory=dict)
+
+
+class WindowOptions(TypedDict, total=False):
+    """The keyword arguments of :func:`simulate_linearized` (its defaults apply)."""
+
+    seed: int
+    state: SystemState | None
+    params: SystemParams | None
+    n_features: int
+    camera: str
+    steps: int
+    dt: float
+    state_kind: StateKind | str
 
 
 def simulate_linearized(
@@ -311,6 +328,7 @@ def simulate_linearized(
     rng = np.random.default_rng(seed)
     if params is None:
         params = random_params(rng, case.lever_arm)
+    given_state = state is not None
     if state is None:
         state = evaluation_state(state_kind, rng, params, n_features)
     F = state.n_features
@@ -341,43 +359,33 @@ def simulate_linearized(
         layout = replace(layout, motion_direction_E=d / np.linalg.norm(d))
     if camera == "point":
         layout = replace(layout, p_O_C=None)
+    details = {"window": f"{steps} steps of {dt} s, {state.n_features} feature(s), "
+                         f"camera {camera}, twist {case.twist.value}",
+               "state": "given" if given_state else str(state_kind),
+               "case": case.label()}
     return LinearizedWindow(O=acc.matrix(), layout=layout, state=state, params=params,
-                            poses=np.array(poses))
+                            poses=np.array(poses), details=details)
 
 
-def numeric_analysis(
-    case: Case,
-    *,
-    seed: int = 0,
-    state: SystemState | None = None,
-    params: SystemParams | None = None,
-    n_features: int = 3,
-    camera: str = "point",
-    steps: int = 30,
-    dt: float = 0.5,
-    tol: float = 1e-9,
-    state_kind: StateKind | str = StateKind.GENERIC,
-) -> ObservabilityReport:
+def numeric_analysis(case: Case, *, tol: float = 1e-9,
+                     **window: Unpack[WindowOptions]) -> ObservabilityReport:
     """Numeric observability analysis: rank and named nullspace of the simulated stacked H·Φ.
 
-    See :func:`simulate_linearized` for the arguments; ``tol`` is the relative
-    singular-value tolerance.
+    Args:
+        case: the analysis case.
+        tol: the relative singular-value tolerance.
+        **window: the window, as for :func:`simulate_linearized` (``seed``, ``state``,
+            ``params``, ``n_features``, ``camera``, ``steps``, ``dt``, ``state_kind``).
 
     Returns:
         The report (method ``numeric``), nullspace in tangent coordinates at the first state.
     """
-    win = simulate_linearized(case, seed=seed, state=state, params=params,
-                              n_features=n_features, camera=camera, steps=steps, dt=dt,
-                              state_kind=state_kind)
+    win = simulate_linearized(case, **window)
     blocks = [(b.name, b.dim) for b in win.layout.blocks]
-    details = {"window": f"{steps} steps of {dt} s, {win.state.n_features} feature(s), "
-                         f"camera {camera}, twist {case.twist.value}",
-               "state": "given" if state is not None else str(state_kind),
-               "case": case.label()}
     return analyze_matrix(win.O, blocks, tol, kind="jacobian", layout=win.layout,
                           parameterization=case.parameterization.value,
                           lever_arm=case.lever_arm, motion=case.motion.value,
-                          anchored=case.anchored, method="numeric", details=details)
+                          anchored=case.anchored, method="numeric", details=win.details)
 
 
 # --------------------------------------------------------------------------- Appendix
