@@ -7,6 +7,7 @@ OpenCV and rosbags are imported only by the commands that need them, never for `
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
 import sys
@@ -15,6 +16,7 @@ from typing import Any
 
 from gpsvwo import __version__
 from gpsvwo.errors import GpsvwoError
+from gpsvwo.outputs import RUN_OUTPUTS
 
 #: Exit codes. A GpsvwoError exits with its ``exit_code``: EXIT_ERROR, or EXIT_USAGE for a
 #: request that cannot be run as given (a scenario too short for its events); argparse's
@@ -35,6 +37,56 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="only errors on stderr")
 
 
+#: The subcommands, in ``--help`` order: name -> (the module of :mod:`gpsvwo.commands` with
+#: its ``add_arguments`` and ``run``, or "" for ``info`` here; one-line help; description).
+_COMMANDS: dict[str, tuple[str, str, str]] = {
+    "info": (
+        "", "show the sensors, rates, distances, calibration and skipped records of a data set",
+        "Show what a data set holds. DATASET is a KAIST-format folder, a ROS1 .bag file or a "
+        "ROS2 bag folder."),
+    "simulate": (
+        "simulate", "write a simulated KAIST-format drive with exact ground truth",
+        "Simulate a car driving through a city and write a complete KAIST-format folder "
+        "(encoders, GPS, VRS, ground truth, calibration, feature-level camera side file; "
+        "images with --images)."),
+    "eval": (
+        "evaluate", "evaluate a trajectory against ground truth (ATE, RPE)",
+        "Evaluate an estimated TUM trajectory against ground truth: a TUM file in E or any "
+        "data set gpsvwo reads."),
+    "groundtruth": (
+        "groundtruth", "write a data set's ground truth as a TUM file (in E or UTM)",
+        "Write the ground truth of a data set as a TUM file: in E, the frame gpsvwo run "
+        "evaluates in (for gpsvwo eval --gt or evo_ape), or in UTM as the data set holds it."),
+    "track": (
+        "track", "run the visual front-end on a data set and write the tracks",
+        "Run the KLT (or simulated) tracker on every image of a data set; write "
+        "t_ns,track_id,u_px,v_px and print tracking statistics."),
+    "run": (
+        "run", "run an estimator (msckf or smoother) on a data set",
+        f"Run an estimator on a data set and write {', '.join(RUN_OUTPUTS)} (trajectory.tum: "
+        "the pose of O in E)."),
+    "observability": (
+        "observability", "observability analysis of the extrinsic parameterizations",
+        "Rank and unobservable directions of the GPS-VWO system (Lie derivatives, paper "
+        "Sec. IV) for a state design."),
+    "bench": (
+        "bench", "run the benchmark suite and write Table I",
+        "Run every sequence x back-end x variant (plus the raw GPS row) on local processes or "
+        "Dask, and write results.json, a Table I shaped table.md and the Figs. 4-6 plots of "
+        "each sequence."),
+    "config": (
+        "config", "print the full configuration (commented YAML) or its reference; validate a "
+        "config file",
+        "Print every configuration key with its default and its documentation (--dump, YAML "
+        "that loads back as is), the Markdown reference (--markdown), or check a config file "
+        "(--config FILE)."),
+    "demo": (
+        "demo", "simulate a short drive and compare every method (no arguments)",
+        "Simulate a short city drive, run GPS / VWO / GPS-VWO-fixed / GPS-VWO on both "
+        "back-ends, print the table and write the plots."),
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (cheap: imports nothing heavy)."""
     parser = argparse.ArgumentParser(
@@ -42,11 +94,26 @@ def build_parser() -> argparse.ArgumentParser:
         description="GPS-aided visual-wheel odometry: read, simulate, estimate and evaluate.")
     parser.add_argument("--version", action="version", version=f"gpsvwo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text, description) in _COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=description)
+        if module:
+            command = importlib.import_module(f"gpsvwo.commands.{module}")
+            add_arguments, run = command.add_arguments, command.run
+        else:
+            add_arguments, run = _info_arguments, _cmd_info
+        add_arguments(p)
+        _add_common(p)
+        p.set_defaults(func=run)
+    for name, (help_text, planned) in _PLANNED.items():
+        q = sub.add_parser(name, help=f"{help_text} [not available yet]",
+                           description=f"{help_text}. Not available yet ({planned}).")
+        q.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        _add_common(q)
+        q.set_defaults(func=_not_available(name, planned))
+    return parser
 
-    p = sub.add_parser("info", help="show the sensors, rates, distances, calibration and "
-                       "skipped records of a data set",
-                       description="Show what a data set holds. DATASET is a KAIST-format "
-                       "folder, a ROS1 .bag file or a ROS2 bag folder.")
+
+def _info_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", metavar="DATASET", nargs="?", help="data-set path")
     p.add_argument("--sample", action="store_true",
                    help="use the small KAIST-format sample shipped with gpsvwo")
@@ -55,107 +122,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true",
                    help="stop at the first malformed record instead of skipping it")
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
-    _add_common(p)
-    p.set_defaults(func=_cmd_info)
-
-    p = sub.add_parser("simulate", help="write a simulated KAIST-format drive with exact "
-                       "ground truth",
-                       description="Simulate a car driving through a city and write a complete "
-                       "KAIST-format folder (encoders, GPS, VRS, ground truth, calibration, "
-                       "feature-level camera side file; images with --images).")
-    from gpsvwo.commands import simulate
-
-    simulate.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=simulate.run)
-
-    from gpsvwo.commands import evaluate
-
-    p = sub.add_parser("eval", help="evaluate a trajectory against ground truth (ATE, RPE)",
-                       description="Evaluate an estimated TUM trajectory against ground truth: "
-                       "a TUM file in E or any data set gpsvwo reads.")
-    evaluate.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=evaluate.run)
-
-    from gpsvwo.commands import groundtruth
-
-    p = sub.add_parser("groundtruth", help="write a data set's ground truth as a TUM file "
-                       "(in E or UTM)",
-                       description="Write the ground truth of a data set as a TUM file: in E, "
-                       "the frame gpsvwo run evaluates in (for gpsvwo eval --gt or evo_ape), "
-                       "or in UTM as the data set holds it.")
-    groundtruth.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=groundtruth.run)
-
-    from gpsvwo.commands import track
-
-    p = sub.add_parser("track", help="run the visual front-end on a data set and write the tracks",
-                       description="Run the KLT (or simulated) tracker on every image of a data "
-                       "set; write t_ns,track_id,u_px,v_px and print tracking statistics.")
-    track.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=track.run)
-
-    from gpsvwo.commands import run as run_cmd
-
-    p = sub.add_parser("run", help="run an estimator (msckf or smoother) on a data set",
-                       description="Run an estimator on a data set and write "
-                       f"{', '.join(run_cmd.RUN_OUTPUTS)} (trajectory.tum: the pose of O "
-                       "in E).")
-    run_cmd.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=run_cmd.run)
-
-    from gpsvwo.commands import observability
-
-    p = sub.add_parser("observability",
-                       help="observability analysis of the extrinsic parameterizations",
-                       description="Rank and unobservable directions of the GPS-VWO system "
-                       "(Lie derivatives, paper Sec. IV) for a state design.")
-    observability.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=observability.run)
-
-    from gpsvwo.commands import bench
-
-    p = sub.add_parser("bench", help="run the benchmark suite and write Table I",
-                       description="Run every sequence x back-end x variant (plus the raw GPS "
-                       "row) on local processes or Dask, and write results.json, a Table I "
-                       "shaped table.md and the Figs. 4-6 plots of each sequence.")
-    bench.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=bench.run)
-
-    from gpsvwo.commands import config as config_cmd
-
-    p = sub.add_parser("config", help="print the full configuration (commented YAML) or "
-                       "its reference; validate a config file",
-                       description="Print every configuration key with its default and its "
-                       "documentation (--dump, YAML that loads back as is), the Markdown "
-                       "reference (--markdown), or check a config file (--config FILE).")
-    config_cmd.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=config_cmd.run)
-
-    from gpsvwo.commands import demo
-
-    p = sub.add_parser("demo", help="simulate a short drive and compare every method "
-                       "(no arguments)",
-                       description="Simulate a short city drive, run GPS / VWO / GPS-VWO-fixed "
-                       "/ GPS-VWO on both back-ends, print the table and write the plots.")
-    demo.add_arguments(p)
-    _add_common(p)
-    p.set_defaults(func=demo.run)
-
-    for name, (help_text, planned) in _PLANNED.items():
-        q = sub.add_parser(name, help=f"{help_text} [not available yet]",
-                           description=f"{help_text}. Not available yet ({planned}).")
-        q.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-        _add_common(q)
-        q.set_defaults(func=_not_available(name, planned))
-    return parser
 
 
 def _not_available(name: str, planned: str) -> Callable[[argparse.Namespace], int]:
