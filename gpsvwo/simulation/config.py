@@ -53,6 +53,11 @@ def _non_negative(key: str, v: float) -> None:
     _check(_finite(v) and v >= 0, key, f"must be finite and >= 0, got {v!r}")
 
 
+def _within(key: str, v: float, lo: float, hi: float, unit: str = "") -> None:
+    _check(_finite(v) and lo <= v <= hi, key,
+           f"must be in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}, got {v!r}")
+
+
 def _range(key: str, pair: tuple[float, float], lo: float = 0.0) -> None:
     a, b = pair
     _check(_finite(a) and _finite(b) and lo <= a <= b, key,
@@ -127,15 +132,12 @@ class TrajectoryConfig:
 
     def __post_init__(self) -> None:
         p = "trajectory"
-        _check(_finite(self.length_km) and 0.05 <= self.length_km <= 50.0, f"{p}.length_km",
-               f"must be in [0.05, 50] km, got {self.length_km!r}")
+        _within(f"{p}.length_km", self.length_km, 0.05, 50.0, "km")
         if self.duration_s is not None:
-            _check(_finite(self.duration_s) and 1.0 <= self.duration_s <= 20000.0,
-                   f"{p}.duration_s", f"must be in [1, 20000] s, got {self.duration_s!r}")
+            _within(f"{p}.duration_s", self.duration_s, 1.0, 20000.0, "s")
         _range(f"{p}.block_m", self.block_m, lo=40.0)
         for k in ("turn_probability", "stop_probability"):
-            v = getattr(self, k)
-            _check(_finite(v) and 0.0 <= v <= 1.0, f"{p}.{k}", f"must be in [0, 1], got {v!r}")
+            _within(f"{p}.{k}", getattr(self, k), 0.0, 1.0)
         _range(f"{p}.stop_s", self.stop_s)
         _range(f"{p}.speed_mps", self.speed_mps)
         _check(self.speed_mps[0] >= 1.0 and self.speed_mps[1] <= 40.0, f"{p}.speed_mps",
@@ -196,8 +198,7 @@ class WorldConfig:
 
     def __post_init__(self) -> None:
         p = "world"
-        _check(_finite(self.road_half_width_m) and 3.0 <= self.road_half_width_m <= 20.0,
-               f"{p}.road_half_width_m", f"must be in [3, 20] m, got {self.road_half_width_m!r}")
+        _within(f"{p}.road_half_width_m", self.road_half_width_m, 3.0, 20.0, "m")
         _range(f"{p}.setback_m", self.setback_m, lo=3.5)
         _range(f"{p}.building_width_m", self.building_width_m, lo=3.0)
         _range(f"{p}.building_gap_m", self.building_gap_m, lo=0.5)
@@ -211,8 +212,7 @@ class WorldConfig:
         dash, gap = self.lane_dash_m
         _check(_finite(dash) and _finite(gap) and dash >= 0 and (dash == 0 or gap > 0),
                f"{p}.lane_dash_m", f"must be [dash >= 0, gap > 0], got {list(self.lane_dash_m)}")
-        _check(_finite(self.brick_fraction) and 0 <= self.brick_fraction <= 1,
-               f"{p}.brick_fraction", f"must be in [0, 1], got {self.brick_fraction!r}")
+        _within(f"{p}.brick_fraction", self.brick_fraction, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -249,16 +249,14 @@ class WheelConfig:
 
     def __post_init__(self) -> None:
         p = "wheel"
-        _check(_finite(self.rate_hz) and 1.0 <= self.rate_hz <= 1000.0, f"{p}.rate_hz",
-               f"must be in [1, 1000] Hz, got {self.rate_hz!r}")
+        _within(f"{p}.rate_hz", self.rate_hz, 1.0, 1000.0, "Hz")
         _check(isinstance(self.resolution, int) and 1 <= self.resolution <= 10**7,
                f"{p}.resolution", f"must be an integer in [1, 1e7], got {self.resolution!r}")
         for k in ("left_diameter_m", "right_diameter_m", "wheelbase_m"):
             _positive(f"{p}.{k}", getattr(self, k))
         for k in ("written_left_diameter_scale", "written_right_diameter_scale",
                   "written_wheelbase_scale"):
-            v = getattr(self, k)
-            _check(_finite(v) and 0.5 <= v <= 1.5, f"{p}.{k}", f"must be in [0.5, 1.5], got {v!r}")
+            _within(f"{p}.{k}", getattr(self, k), 0.5, 1.5)
         _non_negative(f"{p}.slip_bursts_per_km", self.slip_bursts_per_km)
         _range(f"{p}.slip_burst_s", self.slip_burst_s)
         _range(f"{p}.slip_fraction", self.slip_fraction)
@@ -287,8 +285,7 @@ class VrsConfig:
 
     def __post_init__(self) -> None:
         p = "gps.vrs"
-        _check(_finite(self.rate_hz) and 0.1 <= self.rate_hz <= 100.0, f"{p}.rate_hz",
-               f"must be in [0.1, 100] Hz, got {self.rate_hz!r}")
+        _within(f"{p}.rate_hz", self.rate_hz, 0.1, 100.0, "Hz")
         _positive(f"{p}.sigma_h_m", self.sigma_h_m)
         _positive(f"{p}.sigma_v_m", self.sigma_v_m)
         _check(_finite(self.geoid_height_m), f"{p}.geoid_height_m", "must be finite")
@@ -354,8 +351,7 @@ class GpsConfig:
         p = "gps"
         _check(isinstance(self.model, GpsModel), f"{p}.model",
                f"must be one of {[m.value for m in GpsModel]}, got {self.model!r}")
-        _check(_finite(self.rate_hz) and 0.1 <= self.rate_hz <= 100.0, f"{p}.rate_hz",
-               f"must be in [0.1, 100] Hz, got {self.rate_hz!r}")
+        _within(f"{p}.rate_hz", self.rate_hz, 0.1, 100.0, "Hz")
         _check(len(self.lever_arm_m) == 3 and all(_finite(v) and abs(v) < 10
                                                    for v in self.lever_arm_m),
                f"{p}.lever_arm_m", f"must be 3 finite values within 10 m, got {self.lever_arm_m}")
@@ -431,8 +427,7 @@ class CameraSimConfig:
 
     def __post_init__(self) -> None:
         p = "camera"
-        _check(_finite(self.rate_hz) and 0.1 <= self.rate_hz <= 100.0, f"{p}.rate_hz",
-               f"must be in [0.1, 100] Hz, got {self.rate_hz!r}")
+        _within(f"{p}.rate_hz", self.rate_hz, 0.1, 100.0, "Hz")
         _non_negative(f"{p}.pixel_noise_px", self.pixel_noise_px)
         _positive(f"{p}.max_range_m", self.max_range_m)
         _non_negative(f"{p}.min_range_m", self.min_range_m)
