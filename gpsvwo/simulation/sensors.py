@@ -48,6 +48,7 @@ __all__ = [
     "KAIST_P_O_C",
     "KAIST_CAMERA",
     "EncoderData",
+    "AntennaFixes",
     "GpsData",
     "VrsData",
     "simulate_encoders",
@@ -302,12 +303,24 @@ def _gauss_markov(rng: np.random.Generator, t: ArrayLike, sigma: ArrayLike,
 
 
 @dataclass(frozen=True, eq=False)
-class GpsData:
-    """Simulated consumer-GPS fixes (only those outside the outages).
+class AntennaFixes:
+    """Simulated fixes of a receiver (the common part of :class:`GpsData` and
+    :class:`VrsData`).
 
     Attributes:
         stamps_ns: (N,) stamps relative to the start, ns.
         p_E_G: (N, 3) measured antenna positions in E, m.
+    """
+
+    stamps_ns: IntArray
+    p_E_G: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class GpsData(AntennaFixes):
+    """Simulated consumer-GPS fixes (only those outside the outages).
+
+    Attributes:
         p_E_G_true: (N, 3) true antenna positions, m.
         p_E_O_true: (N, 3) true vehicle positions at the same stamps, m.
         cov_enu: (N, 3, 3) reported ENU covariances, m².
@@ -318,8 +331,6 @@ class GpsData:
         multipath_events: ``{"t_s", "duration_s", "offset_m"}`` for each jump.
     """
 
-    stamps_ns: IntArray
-    p_E_G: FloatArray
     p_E_G_true: FloatArray
     p_E_O_true: FloatArray
     cov_enu: FloatArray
@@ -438,20 +449,16 @@ def _optimistic_windows(rng: np.random.Generator, t: ArrayLike, duration_s: floa
 
 
 @dataclass(frozen=True, eq=False)
-class VrsData:
+class VrsData(AntennaFixes):
     """Simulated VRS/RTK fixes.
 
     Attributes:
-        stamps_ns: (N,) stamps relative to the start, ns.
-        p_E_G: (N, 3) measured antenna positions in E, m.
         sigma_enu: (3,) reported 1-sigma (east, north, up), m.
         speed_mps: (N,) ground speed, m/s.
         n_satellites: (N,) satellites used.
         hdop: (N,) horizontal dilution of precision.
     """
 
-    stamps_ns: IntArray
-    p_E_G: FloatArray
     sigma_enu: FloatArray
     speed_mps: FloatArray
     n_satellites: IntArray
