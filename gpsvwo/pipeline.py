@@ -429,6 +429,7 @@ class Estimator:
         newest = None
         for ev in events():
             if self._backend is None:        # a perturbed start: built at the first event
+                assert self._calibration is not None    # start() set both
                 source = self._initial_extrinsic
                 init = source(getattr(ev, "stamp_ns", None)) if callable(source) else source
                 self._backend = self._make_backend(self._calibration, self._origin_E, init)

@@ -62,7 +62,6 @@ def test_every_public_name_resolves_and_is_listed():
         "INITIALIZING", "VWO_ONLY", "GPS_ALIGNED", "DEGRADED"]
 
 
-@pytest.mark.slow
 def test_mypy_strict_on_the_public_api():
     pytest.importorskip("mypy")
     files = ["tests/typing_client.py", "gpsvwo/__init__.py", "gpsvwo/pipeline.py",
