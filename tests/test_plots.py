@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpsvwo.bench import BACKEND_COLUMNS, VARIANTS, _label, figure_title
+from gpsvwo.bench import BACKEND_COLUMNS, VARIANTS, figure_title
+from gpsvwo.bench.plots import _label
 from gpsvwo.evaluation.metrics import ErrorSeries
 from gpsvwo.evaluation.palette import GPS_COLOR, GROUND_TRUTH_COLOR, OUTAGE_COLOR, style
 from gpsvwo.types import Trajectory
