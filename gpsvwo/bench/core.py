@@ -94,6 +94,68 @@ def _failed_run(job: _RunJob, error: str) -> dict[str, Any]:
             "wall_s": 0.0, "warnings": []}
 
 
+def _run_calls(spec: BenchSpec, seqs: list[SequenceSpec], failed: set[str], config: Any
+               ) -> tuple[list[tuple[Any, ...]], int]:
+    """The jobs of phase 2, longest sequences first: the raw GPS row of each sequence (the
+    first ``n`` calls), then every back-end x variant run, GPS-VWO first (the slowest)."""
+    def est_len(s: SequenceSpec) -> float:
+        return -(s.duration_s or (s.length_km or 1e3) * 1e3) if s.scenario else -1e7
+
+    calls: list[tuple[Any, ...]] = []
+    jobs: list[_RunJob] = []
+    deadline = (None if spec.time_budget_s is None
+                else time.time() + spec.time_budget_s)
+    for s in sorted(seqs, key=est_len):
+        if s.id in failed:
+            continue
+        calls.append((s, str(spec.out / "runs" / s.id / "gps"), config, spec.max_seconds))
+        for v in sorted(spec.variants, key=lambda v: -VARIANTS.index(v)):
+            for b in spec.backends:
+                jobs.append(_RunJob(s.id, s.path, b, v,
+                                    str(spec.out / "runs" / s.id / b / v), config,
+                                    spec.max_seconds, deadline, spec.time_budget_s))
+    n_desc = len(calls)
+    calls.extend((j,) for j in jobs)
+    return calls, n_desc
+
+
+def _records(spec: BenchSpec, seqs: list[SequenceSpec], desc_and_runs: list[dict[str, Any]],
+             n_desc: int, sim_error: Mapping[str, str], sim_report: Mapping[str, Any],
+             config: Any) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The sequence records and the run records of phase 2, in the spec's order; a sequence
+    whose simulation failed gets a failed record, and so does each of its runs."""
+    seq_recs = {r["id"]: r for r in desc_and_runs[:n_desc]}
+    run_recs = desc_and_runs[n_desc:]
+    for s in seqs:
+        if s.id in sim_error:
+            seq_recs[s.id] = {"id": s.id, "path": s.path, "scenario": s.scenario,
+                              "seed": s.seed, "real": False, "status": "failed",
+                              "error": sim_error[s.id]}
+            run_recs.extend(
+                _failed_run(_RunJob(s.id, s.path, b, v, str(spec.out / "runs" / s.id / b / v),
+                                    config, spec.max_seconds), sim_error[s.id])
+                for b in spec.backends for v in spec.variants)
+        if s.id in sim_report:
+            seq_recs[s.id]["simulation"] = sim_report[s.id]
+    order = {s.id: i for i, s in enumerate(seqs)}
+    bpos = {b: i for i, b in enumerate(spec.backends)}
+    vpos = {v: i for i, v in enumerate(spec.variants)}
+    run_recs.sort(key=lambda r: (order[r["sequence"]], bpos[r["backend"]],
+                                 vpos[r["variant"]]))
+    return [seq_recs[s.id] for s in seqs], run_recs
+
+
+def _spec_record(spec: BenchSpec, config: Any) -> dict[str, Any]:
+    """The ``spec`` of ``results.json``."""
+    return {"datasets": list(spec.datasets), "scenarios": list(spec.scenarios),
+            "backends": list(spec.backends), "variants": list(spec.variants),
+            "jobs": spec.jobs, "seed": spec.seed, "duration_s": spec.duration_s,
+            "length_km": spec.length_km,
+            "images": spec.images, "max_seconds": spec.max_seconds,
+            "time_budget_s": spec.time_budget_s,
+            "config": config if isinstance(config, str | type(None)) else "custom"}
+
+
 def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
     """Run the whole benchmark of ``spec``; write ``results.json``, ``table.md`` and the plots.
 
@@ -131,49 +193,13 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
         sim_report = {r["id"]: r.get("report") for r in sim_recs}
 
         # phase 2: the raw GPS row and every run, longest sequences first
-        def est_len(s: SequenceSpec) -> float:
-            return -(s.duration_s or (s.length_km or 1e3) * 1e3) if s.scenario else -1e7
-
-        calls: list[tuple[Any, ...]] = []
-        jobs: list[_RunJob] = []
-        deadline = (None if spec.time_budget_s is None
-                    else time.time() + spec.time_budget_s)
-        for s in sorted(seqs, key=est_len):
-            if s.id in sim_error:
-                continue
-            calls.append((s, str(spec.out / "runs" / s.id / "gps"), config, spec.max_seconds))
-            # GPS-VWO first: it is the slowest variant (iterated updates while converging)
-            for v in sorted(spec.variants, key=lambda v: -VARIANTS.index(v)):
-                for b in spec.backends:
-                    jobs.append(_RunJob(s.id, s.path, b, v,
-                                        str(spec.out / "runs" / s.id / b / v), config,
-                                        spec.max_seconds, deadline, spec.time_budget_s))
-        n_desc = len(calls)
-        calls.extend((j,) for j in jobs)
+        calls, n_desc = _run_calls(spec, seqs, set(sim_error), config)
         drive = {s.id: _drive_s(s) for s in seqs}
-
         desc_and_runs = ex.map(_dispatch, [(c,) for c in calls],
                                lambda c, m: _dispatch_error(c[0], m), "run", progress,
                                weights=[_job_weight(c, drive) for c in calls])
-        seq_recs = {r["id"]: r for r in desc_and_runs[:n_desc]}
-        run_recs = desc_and_runs[n_desc:]
-        for s in seqs:
-            if s.id in sim_error:
-                seq_recs[s.id] = {"id": s.id, "path": s.path, "scenario": s.scenario,
-                                  "seed": s.seed, "real": False, "status": "failed",
-                                  "error": sim_error[s.id]}
-                run_recs.extend(
-                    _failed_run(_RunJob(s.id, s.path, b, v, str(spec.out / "runs" / s.id / b / v),
-                                        config, spec.max_seconds), sim_error[s.id])
-                    for b in spec.backends for v in spec.variants)
-            if s.id in sim_report:
-                seq_recs[s.id]["simulation"] = sim_report[s.id]
-        order = {s.id: i for i, s in enumerate(seqs)}
-        bpos = {b: i for i, b in enumerate(spec.backends)}
-        vpos = {v: i for i, v in enumerate(spec.variants)}
-        run_recs.sort(key=lambda r: (order[r["sequence"]], bpos[r["backend"]],
-                                     vpos[r["variant"]]))
-        sequences = [seq_recs[s.id] for s in seqs]
+        sequences, run_recs = _records(spec, seqs, desc_and_runs, n_desc, sim_error,
+                                       sim_report, config)
 
         # phase 3: plots
         plot_recs: list[dict[str, Any]] = []
@@ -192,13 +218,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
         "started": started,
         "machine": _machine(),
         "executor": executor_desc,
-        "spec": {"datasets": list(spec.datasets), "scenarios": list(spec.scenarios),
-                 "backends": list(spec.backends), "variants": list(spec.variants),
-                 "jobs": spec.jobs, "seed": spec.seed, "duration_s": spec.duration_s,
-                 "length_km": spec.length_km,
-                 "images": spec.images, "max_seconds": spec.max_seconds,
-                 "time_budget_s": spec.time_budget_s,
-                 "config": config if isinstance(config, str | type(None)) else "custom"},
+        "spec": _spec_record(spec, config),
         "backends": list(spec.backends),
         "variants": list(spec.variants),
         "sequences": sequences,

@@ -243,6 +243,154 @@ def _fmt(x: float | None, fmt: str = ".2f") -> str:
     return "–" if x is None else f"{x:{fmt}}"
 
 
+Cell = tuple[str, float | None]
+ColFn = Callable[[Mapping[str, Any]], Cell]
+
+
+class _Table:
+    """The columns and cells of one :func:`build_table`; footnotes gather in ``notes``
+    (message -> number) in the order the cells are made."""
+
+    def __init__(self, results: Mapping[str, Any], alignment: str) -> None:
+        self.ix = _Index(results, alignment)
+        self.alignment = alignment
+        backends = self.ix.backends
+        self.primary = "msckf" if "msckf" in backends else (backends[0] if backends else "msckf")
+        self.notes: dict[str, int] = {}
+        self.gv_backends = list(BACKEND_COLUMNS) + [b for b in backends
+                                                    if b not in BACKEND_COLUMNS]
+        self.cols, self.ate_cols = self._columns()
+
+    def _note(self, msg: str) -> int:
+        return self.notes.setdefault(msg, len(self.notes) + 1)
+
+    def cell(self, sid: str, b: str, v: str) -> Cell:
+        """An ATE cell: the value, ``× [k]`` (failed), ``n/a [k]`` or ``–`` (not run)."""
+        r = self.ix.run(sid, b, v)
+        if r is None:
+            return "–", None
+        if r.get("status") != "ok" and _finished(r):
+            return f"n/a [{self._note('finished; no ground truth, so no ATE')}]", None
+        if r.get("status") != "ok":
+            return f"× [{self._note(str(r.get('error') or 'failed'))}]", None
+        m = r.get("metrics") or {}
+        val = _num(m.get(self.ix.ate_key))
+        if (self.alignment == "se3" and val is not None
+                and m.get("ate_alignment") not in (None, "se3")):
+            return f"{_fmt(val)} [{self._note(FALLBACK_NOTE)}]", val
+        return _fmt(val), val
+
+    def metric(self, sid: str, b: str, key: str) -> float | None:
+        """A runtime metric of the back-end's GPS-VWO run (or the next variant that ran)."""
+        for v in ("gps-vwo", *reversed(VARIANTS)):
+            r = self.ix.run(sid, b, v)
+            if r is not None and _finished(r):
+                return _num((r.get("metrics") or {}).get(key))
+        return None
+
+    def gps(self, s: Mapping[str, Any]) -> Cell:
+        """The raw GPS cell of a sequence."""
+        text, val = _gps_cell(self.ix, s, self.notes)
+        if self.alignment == "se3" and val is not None and s.get("gps_ate_alignment") not in (
+                None, "se3"):
+            text += f" [{self._note(FALLBACK_NOTE)}]"
+        return text, val
+
+    def _columns(self) -> tuple[list[tuple[str, ColFn]], int]:
+        def ate_col(b: str, v: str) -> ColFn:
+            return lambda s: self.cell(str(s["id"]), b, v)
+
+        def runtime_col(b: str, key: str) -> ColFn:
+            def fn(s: Mapping[str, Any]) -> Cell:
+                x = self.metric(str(s["id"]), b, key)
+                return _fmt(x, ".1f"), x
+            return fn
+
+        primary, backends = self.primary, self.ix.backends
+        cols: list[tuple[str, ColFn]] = [("GPS", self.gps)]
+        for v in ("vwo", "gps-vwo-fixed"):
+            cols.append((VARIANT_LABELS[v] if primary == "msckf" else _label(primary, v),
+                         ate_col(primary, v)))
+        for b in self.gv_backends:
+            cols.append((_label(b, "gps-vwo"), ate_col(b, "gps-vwo")))
+        for b in backends:
+            if b == primary:
+                continue
+            for v in ("vwo", "gps-vwo-fixed"):
+                if self.ix.requested(b, v):
+                    cols.append((_label(b, v), ate_col(b, v)))
+        ate_cols = len(cols)
+        for b in backends:
+            cols.append((f"ms/frame ({b})", runtime_col(b, "ms_per_frame_median")))
+        for b in backends:
+            cols.append((f"× realtime ({b})", runtime_col(b, "realtime_factor")))
+        return cols, ate_cols
+
+    def rows(self) -> list[str]:
+        """The header, a row per sequence, the means and the means over GPS."""
+        header = ["ID", "length (km)"] + [c[0] for c in self.cols]
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        values: list[list[float | None]] = []
+        lengths: list[float | None] = []
+        for s in self.ix.sequences:
+            km = _num(s.get("length_km"))
+            lengths.append(km)
+            row = [str(s["id"]) + (" (real)" if s.get("real") else ""),
+                   _fmt(km, ".1f" if km is None or km >= 1 else ".2f")]
+            vals = []
+            for _, fn in self.cols:
+                text, val = fn(s)
+                row.append(text)
+                vals.append(val)
+            values.append(vals)
+            lines.append("| " + " | ".join(row) + " |")
+        n = len(self.ix.sequences)
+
+        def mean_cell(j: int) -> str:
+            m, k = _mean(v[j] for v in values)
+            fmt = ".2f" if j < self.ate_cols else ".1f"
+            return _fmt(m, fmt) + ("" if k == n or m is None else f" ({k}/{n})")
+
+        km_mean, km_k = _mean(lengths)
+        lines.append("| **mean** | " + _fmt(km_mean, ".1f" if (km_mean or 0) >= 1 else ".2f")
+                     + ("" if km_k == n or km_mean is None else f" ({km_k}/{n})") + " | "
+                     + " | ".join(mean_cell(j) for j in range(len(self.cols))) + " |")
+        ratio_cells = []
+        for j in range(len(self.cols)):
+            if j >= self.ate_cols:
+                ratio_cells.append("")
+                continue
+            r = _ratio_of_means([(v[0], v[j]) for v in values])
+            ratio_cells.append("–" if r is None else f"{r:.2f}")
+        lines.append("| **mean / GPS** | | " + " | ".join(ratio_cells) + " |")
+        return lines
+
+    def ratio_line(self) -> str | None:
+        """The mean ratio GPS-VWO / GPS of each back-end, as the paper reports it."""
+        ix = self.ix
+        ratios = []
+        for b in self.gv_backends:
+            if not ix.requested(b, "gps-vwo"):
+                continue
+            pairs = [(ix.gps(s), ix.ate(str(s["id"]), b, "gps-vwo")) for s in ix.sequences
+                     if s.get("gps_ate_error") != "no ground truth"]
+            both = _complete(pairs)
+            failed = sum(1 for _, e in pairs if e is None)
+            r_means = _ratio_of_means(pairs)
+            if r_means is not None:
+                r_each = sum(e / g for g, e in both) / len(both)
+                txt = f"{b} **{r_means:.2f}** (mean of per-sequence ratios {r_each:.2f})"
+                if failed:
+                    txt += f", {failed} failed"
+            else:
+                txt = f"{b} × (no successful run)"
+            ratios.append(txt)
+        if not ratios:
+            return None
+        return (f"Mean ratio GPS-VWO / GPS (mean over mean, as the paper's {PAPER_RATIO}): "
+                + "; ".join(ratios) + ".")
+
+
 def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
     """The Markdown table of a results set, shaped like the paper's Table I.
 
@@ -258,148 +406,26 @@ def build_table(results: Mapping[str, Any], alignment: str = "se3") -> str:
     run is ``× [k]`` with footnote k giving the reason; ``–`` is not run. Footer: the means,
     the means over GPS, then the mean ratio GPS-VWO / GPS and the goals (met/missed).
     """
-    ix = _Index(results, alignment)
-    ate_text = _ate_keys(alignment)[2]
-    backends = ix.backends
-    primary = "msckf" if "msckf" in backends else (backends[0] if backends else "msckf")
-    notes: dict[str, int] = {}
-
-    def cell(sid: str, b: str, v: str) -> tuple[str, float | None]:
-        r = ix.run(sid, b, v)
-        if r is None:
-            return "–", None
-        if r.get("status") != "ok" and _finished(r):
-            k = notes.setdefault("finished; no ground truth, so no ATE", len(notes) + 1)
-            return f"n/a [{k}]", None
-        if r.get("status") != "ok":
-            k = notes.setdefault(str(r.get("error") or "failed"), len(notes) + 1)
-            return f"× [{k}]", None
-        m = r.get("metrics") or {}
-        val = _num(m.get(ix.ate_key))
-        if alignment == "se3" and val is not None and m.get("ate_alignment") not in (None, "se3"):
-            k = notes.setdefault(FALLBACK_NOTE, len(notes) + 1)
-            return f"{_fmt(val)} [{k}]", val
-        return _fmt(val), val
-
-    def metric(sid: str, b: str, key: str) -> float | None:
-        for v in ("gps-vwo", *reversed(VARIANTS)):
-            r = ix.run(sid, b, v)
-            if r is not None and _finished(r):
-                return _num((r.get("metrics") or {}).get(key))
-        return None
-
-    Cell = tuple[str, float | None]
-    ColFn = Callable[[Mapping[str, Any]], Cell]
-
-    def ate_col(b: str, v: str) -> ColFn:
-        return lambda s: cell(str(s["id"]), b, v)
-
-    def runtime_col(b: str, key: str) -> ColFn:
-        def fn(s: Mapping[str, Any]) -> Cell:
-            x = metric(str(s["id"]), b, key)
-            return _fmt(x, ".1f"), x
-        return fn
-
-    def gps_col(s: Mapping[str, Any]) -> Cell:
-        text, val = _gps_cell(ix, s, notes)
-        if alignment == "se3" and val is not None and s.get("gps_ate_alignment") not in (
-                None, "se3"):
-            text += f" [{notes.setdefault(FALLBACK_NOTE, len(notes) + 1)}]"
-        return text, val
-
-    cols: list[tuple[str, ColFn]] = [("GPS", gps_col)]
-    for v in ("vwo", "gps-vwo-fixed"):
-        cols.append((VARIANT_LABELS[v] if primary == "msckf" else _label(primary, v),
-                     ate_col(primary, v)))
-    gv_backends = list(BACKEND_COLUMNS) + [b for b in backends if b not in BACKEND_COLUMNS]
-    for b in gv_backends:
-        cols.append((_label(b, "gps-vwo"), ate_col(b, "gps-vwo")))
-    for b in backends:
-        if b == primary:
-            continue
-        for v in ("vwo", "gps-vwo-fixed"):
-            if ix.requested(b, v):
-                cols.append((_label(b, v), ate_col(b, v)))
-    ate_cols = len(cols)
-    for b in backends:
-        cols.append((f"ms/frame ({b})", runtime_col(b, "ms_per_frame_median")))
-    for b in backends:
-        cols.append((f"× realtime ({b})", runtime_col(b, "realtime_factor")))
-
-    header = ["ID", "length (km)"] + [c[0] for c in cols]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    values: list[list[float | None]] = []
-    lengths: list[float | None] = []
-    for s in ix.sequences:
-        sid = str(s["id"])
-        km = _num(s.get("length_km"))
-        lengths.append(km)
-        row = [sid + (" (real)" if s.get("real") else ""),
-               _fmt(km, ".1f" if km is None or km >= 1 else ".2f")]
-        vals = []
-        for _, fn in cols:
-            text, val = fn(s)
-            row.append(text)
-            vals.append(val)
-        values.append(vals)
-        lines.append("| " + " | ".join(row) + " |")
-    n = len(ix.sequences)
-
-    def mean_cell(j: int) -> str:
-        m, k = _mean(v[j] for v in values)
-        fmt = ".2f" if j < ate_cols else ".1f"
-        return _fmt(m, fmt) + ("" if k == n or m is None else f" ({k}/{n})")
-
-    km_mean, km_k = _mean(lengths)
-    lines.append("| **mean** | " + _fmt(km_mean, ".1f" if (km_mean or 0) >= 1 else ".2f")
-                 + ("" if km_k == n or km_mean is None else f" ({km_k}/{n})") + " | "
-                 + " | ".join(mean_cell(j) for j in range(len(cols))) + " |")
-    ratio_cells = []
-    for j in range(len(cols)):
-        if j >= ate_cols:
-            ratio_cells.append("")
-            continue
-        r = _ratio_of_means([(v[0], v[j]) for v in values])
-        ratio_cells.append("–" if r is None else f"{r:.2f}")
-    lines.append("| **mean / GPS** | | " + " | ".join(ratio_cells) + " |")
-
-    out = [_title(results, alignment), "", *lines, ""]
-    ratios = []
-    for b in gv_backends:
-        if not ix.requested(b, "gps-vwo"):
-            continue
-        pairs = [(ix.gps(s), ix.ate(str(s["id"]), b, "gps-vwo")) for s in ix.sequences
-                 if s.get("gps_ate_error") != "no ground truth"]
-        both = _complete(pairs)
-        failed = sum(1 for _, e in pairs if e is None)
-        r_means = _ratio_of_means(pairs)
-        if r_means is not None:
-            r_each = sum(e / g for g, e in both) / len(both)
-            txt = f"{b} **{r_means:.2f}** (mean of per-sequence ratios {r_each:.2f})"
-            if failed:
-                txt += f", {failed} failed"
-        else:
-            txt = f"{b} × (no successful run)"
-        ratios.append(txt)
-    if ratios:
-        out.append(f"Mean ratio GPS-VWO / GPS (mean over mean, as the paper's {PAPER_RATIO}): "
-                   + "; ".join(ratios) + ".")
-        out.append("")
+    t = _Table(results, alignment)
+    out = [_title(results, alignment), "", *t.rows(), ""]
+    ratio = t.ratio_line()
+    if ratio is not None:
+        out += [ratio, ""]
     goals = results.get(GOALS_KEY[alignment])
     checks = ([GoalCheck(**g) for g in goals] if goals else evaluate_goals(results, alignment))
     for chk in checks:
         out.append(f"- **Goal** {chk.name}: **{chk.status}** — {chk.detail}")
     out.append("")
-    out.append(f"ATE: {ate_text} in metres against the ground truth"
+    out.append(f"ATE: {_ate_keys(alignment)[2]} in metres against the ground truth"
                + (" (Table I)" if alignment == "se3" else
                   "; VWO is the odometry placed in E by its initial GPS alignment") + ". GPS: the "
-               f"consumer fixes against the true antenna. VWO and GPS-VWO-fixed: the {primary} "
-               "back-end. Runtime columns: the GPS-VWO run's median ms per camera frame and "
-               "data seconds per wall second (all jobs shared the machine). × = failed "
-               "(below), – = not run." + _tracker_note(results))
-    if notes:
+               f"consumer fixes against the true antenna. VWO and GPS-VWO-fixed: the "
+               f"{t.primary} back-end. Runtime columns: the GPS-VWO run's median ms per camera "
+               "frame and data seconds per wall second (all jobs shared the machine). × = "
+               "failed (below), – = not run." + _tracker_note(results))
+    if t.notes:
         out.append("")
-        for msg, k in notes.items():
+        for msg, k in t.notes.items():
             out.append(f"[{k}] {msg}" if msg.startswith("finished") or msg == FALLBACK_NOTE
                        else f"[{k}] failed: {msg}")
     return "\n".join(out) + "\n"
