@@ -293,15 +293,9 @@ class Estimator:
         return None if o is None else GeodeticPoint(*o)
 
     def _origin(self, dataset: Any) -> Any:
-        from gpsvwo.geodesy import GeodeticPoint
+        from gpsvwo.datasets.base import origin_of_E
 
-        o = self.config.dataset.origin_lat_lon_alt
-        if o is not None:
-            return GeodeticPoint(*o)
-        for m in dataset.stream(sensors={"gps"}):
-            if isinstance(m, GpsFix) and m.source is GpsSource.GPS:
-                return GeodeticPoint(m.lat_deg, m.lon_deg, m.alt_m)
-        return None
+        return origin_of_E(dataset, self.config.dataset)
 
     # ------------------------------------------------------------------ streaming
     def start(self, source: Calibration | Dataset, *, origin: Any = None,

@@ -28,9 +28,7 @@ Every writer of a committed result (``gpsvwo bench``'s ``results.json`` and the 
 
 from __future__ import annotations
 
-import dataclasses
 import datetime
-import enum
 import hashlib
 import importlib.metadata
 import json
@@ -42,6 +40,8 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+from gpsvwo.outputs import plain
 
 __all__ = ["FIELDS", "PROVENANCE_KEY", "RESULT_PATHS", "command_line", "config_sha256",
            "git_state", "machine", "missing_fields", "process_times", "provenance", "repo_root"]
@@ -114,28 +114,6 @@ def command_line(argv: Sequence[str] | None = None, root: Path | None = None) ->
     return shlex.join([*head, *args[1:]])
 
 
-def _plain(x: Any) -> Any:
-    """``x`` as JSON data: dataclasses field by field, enums by value, paths as strings."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {f.name: _plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
-    if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, enum.Enum):
-        return _plain(x.value)
-    if isinstance(x, list | tuple | set | frozenset):
-        items = [_plain(v) for v in x]
-        return sorted(items, key=repr) if isinstance(x, set | frozenset) else items
-    if isinstance(x, Path):
-        return str(x)
-    if hasattr(x, "tolist") and callable(x.tolist):
-        return _plain(x.tolist())  # a numpy array or scalar
-    if hasattr(x, "__dict__") and type(x).__name__ == "Namespace":
-        return _plain(vars(x))  # argparse.Namespace
-    if x is None or isinstance(x, bool | int | float | str):
-        return x
-    return repr(x)
-
-
 def config_sha256(config: Any) -> str:
     """sha256 of the canonical JSON of ``config`` (sorted keys, no spaces).
 
@@ -143,8 +121,8 @@ def config_sha256(config: Any) -> str:
     such and of plain values, or ``None``; the hash is the same for equal configurations,
     whatever their key order.
     """
-    text = json.dumps(_plain(config), sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-                      allow_nan=True)
+    text = json.dumps(plain(config, nonfinite="keep"), sort_keys=True, separators=(",", ":"),
+                      ensure_ascii=False, allow_nan=True)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 

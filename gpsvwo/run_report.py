@@ -23,11 +23,10 @@ import numpy as np
 
 from gpsvwo.datasets.base import SENSOR_NAMES
 from gpsvwo.errors import DatasetError, GpsvwoError
-from gpsvwo.outputs import RUN_OUTPUTS_REQUIRED
+from gpsvwo.outputs import RUN_OUTPUTS_REQUIRED, plain
 from gpsvwo.run_config import Config, TrackerKind
 from gpsvwo.types import (
     Estimate,
-    EstimateStatus,
     GpsFix,
     GpsSource,
     Image,
@@ -219,9 +218,9 @@ def report_run(config: Config, dataset: Any, rec: RunRecorder, *, runtime_s: flo
                                                                 diag)]
     if out_dir is not None:
         _write_extrinsic_csv(out_dir / "extrinsic.csv", ext)
-        (out_dir / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2)
+        (out_dir / "metrics.json").write_text(json.dumps(plain(metrics), indent=2)
                                               + "\n", encoding="utf-8")
-        (out_dir / "diagnostics.json").write_text(json.dumps(_jsonable(diag), indent=2)
+        (out_dir / "diagnostics.json").write_text(json.dumps(plain(diag), indent=2)
                                                   + "\n", encoding="utf-8")
     fm = np.asarray(frame_ms, dtype=np.float64)
     timings = {"runtime_s": runtime_s, "duration_s": duration_s,
@@ -541,22 +540,6 @@ def _read_extrinsic_csv(path: Path) -> ExtrinsicHistory:
                 raise DatasetError(f"{path}:{i}: bad extrinsic row ({e})") from None
     a = np.asarray(rows, dtype=np.float64).reshape(-1, 6)
     return ExtrinsicHistory(np.asarray(stamps, dtype=np.int64), a[:, :3], a[:, 3:])
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return _jsonable(x.item())
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, EstimateStatus):
-        return x.value
-    return x
 
 
 class _OutputWriter:

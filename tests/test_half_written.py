@@ -153,3 +153,19 @@ def test_completed_run_without_poses_still_writes_its_trajectory(tmp_path) -> No
     assert len(res.trajectory) == 0
     assert (out / "trajectory.tum").read_text().startswith("# stamp_s")
     assert (out / "metrics.json").is_file()
+
+
+def test_forked_simulation_workers_do_not_inherit_the_commands_signal_handlers():
+    """``gpsvwo simulate`` turns SIGTERM into KeyboardInterrupt; a forked sensor worker that
+    kept that handler printed a traceback whenever the pool stopped it (1 run in 4)."""
+    code = ("import os, signal\n"
+            "from gpsvwo.simulation.sensors import _pool_worker_init\n"
+            "def raise_ki(signum, frame):\n"
+            "    raise KeyboardInterrupt\n"
+            "signal.signal(signal.SIGTERM, raise_ki)\n"
+            "_pool_worker_init()\n"
+            "os.kill(os.getpid(), signal.SIGTERM)\n"
+            "import time; time.sleep(5)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == -signal.SIGTERM and out.stderr == ""

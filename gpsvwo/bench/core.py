@@ -16,7 +16,6 @@ from typing import Any
 
 from gpsvwo.bench.executor import Progress, _drive_s, _Executor, _job_weight
 from gpsvwo.bench.jobs import (
-    _jsonable,
     _load_root_config,
     _RunJob,
     check_sequences,
@@ -28,6 +27,7 @@ from gpsvwo.bench.plots import plot_sequence
 from gpsvwo.bench.spec import _OUTPUTS, VARIANTS, BenchSpec, SequenceSpec, resolve_sequences
 from gpsvwo.bench.table import GOALS_KEY, build_table, evaluate_goals
 from gpsvwo.errors import GpsvwoError
+from gpsvwo.outputs import plain
 from gpsvwo.provenance import PROVENANCE_KEY, provenance
 
 log = logging.getLogger("gpsvwo.bench")
@@ -227,7 +227,7 @@ def run_bench(spec: BenchSpec, progress: Progress | None = None) -> BenchReport:
     }
     _add_goals(results)
     results["wall_s"] = time.perf_counter() - wall0
-    results = _jsonable(results)
+    results = plain(results)
     table = build_table(results)
     results_path = spec.out / "results.json"
     table_path = spec.out / "table.md"
@@ -264,7 +264,7 @@ def retable(results: Mapping[str, Any], config: Any = None,
         seqs.append(new)
     out["sequences"] = seqs
     _add_goals(out)
-    return _jsonable(out)
+    return plain(out)
 
 
 def _add_goals(results: dict[str, Any]) -> None:

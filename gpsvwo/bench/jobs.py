@@ -15,6 +15,7 @@ from typing import Any
 
 from gpsvwo.bench.spec import OUTAGE_MIN_S, BackendUnavailableError, SequenceSpec
 from gpsvwo.errors import ConfigError, GpsvwoError
+from gpsvwo.outputs import plain
 
 log = logging.getLogger("gpsvwo.bench")
 
@@ -54,23 +55,6 @@ def _captured_warnings(sink: list[str], limit: int = 20) -> Iterator[None]:
             lg.removeHandler(handler)
             lg.propagate = prop
             lg.setLevel(level)
-
-
-def _jsonable(x: Any) -> Any:
-    """Plain JSON types (NaN/inf → None, numpy scalars and arrays → Python)."""
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if hasattr(x, "tolist") and not isinstance(x, str | bytes):
-        return _jsonable(x.tolist())
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, Path):
-        return str(x)
-    if hasattr(x, "value") and not isinstance(x, int | float | str | bool):
-        return x.value
-    return x
 
 
 def _load_root_config(source: Any) -> Any:
@@ -167,7 +151,7 @@ def simulate_sequence(seq: SequenceSpec) -> dict[str, Any]:
     except Exception as e:  # noqa: BLE001 - every failure becomes a row entry
         rec.update(status="failed", error=f"simulation failed: {_error_text(e)}")
     rec["wall_s"] = time.perf_counter() - t0
-    return _jsonable(rec)
+    return plain(rec)
 
 
 # --------------------------------------------------------------------------- phase 2: runs
@@ -190,16 +174,9 @@ class _BudgetExceededError(GpsvwoError):
 
 def _origin(dataset: Any, config: Any) -> Any:
     """E's origin exactly as the pipeline picks it (config, else the first consumer fix)."""
-    from gpsvwo.geodesy import GeodeticPoint
-    from gpsvwo.types import GpsFix, GpsSource
+    from gpsvwo.datasets.base import origin_of_E
 
-    o = config.dataset.origin_lat_lon_alt
-    if o is not None:
-        return GeodeticPoint(*o)
-    for m in dataset.stream(sensors={"gps"}):
-        if isinstance(m, GpsFix) and m.source is GpsSource.GPS:
-            return GeodeticPoint(m.lat_deg, m.lon_deg, m.alt_m)
-    return None
+    return origin_of_E(dataset, config.dataset)
 
 
 def _antenna_truth(gt_E: Any, p_O_G: Any) -> Any:
@@ -250,7 +227,7 @@ def describe_sequence(seq: SequenceSpec, out_dir: str, config: Any = None,
         rec["real"] = not (Path(seq.path) / "simulation").is_dir()
     rec["warnings"] = warnings
     rec["wall_s"] = time.perf_counter() - t0
-    return _jsonable(rec)
+    return plain(rec)
 
 
 def _describe(seq: SequenceSpec, out: Path, cfg: Any, max_seconds: float | None
@@ -382,7 +359,7 @@ def run_variant(job: _RunJob) -> dict[str, Any]:
         _write_error(out, e)
     rec["warnings"] = warnings
     rec["wall_s"] = time.perf_counter() - t0
-    return _jsonable(rec)
+    return plain(rec)
 
 
 NO_TRUTH = "no_truth"

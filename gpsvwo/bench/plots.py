@@ -14,12 +14,12 @@ from gpsvwo.bench.jobs import (
     _captured_warnings,
     _crop,
     _error_text,
-    _jsonable,
     _load_root_config,
     _origin,
 )
 from gpsvwo.bench.spec import OUTAGE_MIN_S, VARIANT_LABELS, VARIANTS
 from gpsvwo.errors import GpsvwoError
+from gpsvwo.outputs import plain
 
 log = logging.getLogger("gpsvwo.bench")
 
@@ -71,7 +71,7 @@ def plot_sequence(seq: Mapping[str, Any], runs: Sequence[Mapping[str, Any]], plo
         rec["error"] = _error_text(e)
     rec["warnings"] = warnings
     rec["wall_s"] = time.perf_counter() - t0
-    return _jsonable(rec)
+    return plain(rec)
 
 
 def _plot(seq: Mapping[str, Any], runs: Sequence[Mapping[str, Any]], plots_dir: Path,

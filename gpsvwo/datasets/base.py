@@ -13,12 +13,16 @@ from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gpsvwo.errors import DataFormatError
 from gpsvwo.types import Calibration, Measurement, Trajectory
+
+if TYPE_CHECKING:
+    from gpsvwo.config import DatasetConfig
+    from gpsvwo.geodesy import GeodeticPoint
 
 log = logging.getLogger("gpsvwo.datasets")
 
@@ -245,3 +249,19 @@ class Dataset(abc.ABC):
         """The recording's length, s, when it is known without reading the data (for a
         progress bar's total); None otherwise."""
         return None
+
+
+def origin_of_E(dataset: Dataset, config: DatasetConfig) -> GeodeticPoint | None:
+    """The origin of E, picked the same way by every part of gpsvwo (run, eval, groundtruth,
+    bench): ``dataset.origin_lat_lon_alt`` when it is set, else the data set's first
+    consumer-GPS fix; None without either."""
+    from gpsvwo.geodesy import GeodeticPoint
+    from gpsvwo.types import GpsFix, GpsSource
+
+    o = config.origin_lat_lon_alt
+    if o is not None:
+        return GeodeticPoint(*o)
+    for m in dataset.stream(sensors={"gps"}):
+        if isinstance(m, GpsFix) and m.source is GpsSource.GPS:
+            return GeodeticPoint(m.lat_deg, m.lon_deg, m.alt_m)
+    return None

@@ -808,12 +808,24 @@ def observe_frames(projector: FeatureProjector, R_W_O: FloatArray, p_W_O: FloatA
     _POOL_STATE.update(projector=projector, R=R_W_O, p=p_W_O)
     try:
         ctx = multiprocessing.get_context("fork")
-        with ctx.Pool(processes=min(jobs, len(bounds))) as pool:
+        with ctx.Pool(processes=min(jobs, len(bounds)), initializer=_pool_worker_init) as pool:
             done = 0
             for part in pool.imap(_observe_chunk, bounds):
                 yield from part
                 done += len(part)
                 if progress is not None:
                     progress(done)
+            pool.close()     # the workers end on their own; leaving the block would kill them
+            pool.join()
     finally:
         _POOL_STATE.clear()
+
+
+def _pool_worker_init() -> None:
+    """A forked worker's signals: the parent's handlers (``gpsvwo simulate`` turns SIGTERM
+    into KeyboardInterrupt) would print a traceback when the pool stops its workers, and
+    Ctrl-C is the parent's to handle."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -578,24 +578,6 @@ def _sensor_ates(config: SimulationConfig, traj: DriveTrajectory, gps: GpsData,
     return gps_ate, vrs_ate
 
 
-def _plain(x: Any) -> Any:
-    """numpy -> plain Python for YAML."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating | float):
-        v = float(x)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
-
-
 def _truth_dict(sim: Simulation, enc: Any, gps: Any, vrs: Any, gps_ate: float, vrs_ate: float,
                 counts: dict[str, int], version: str, R_E_V: FloatArray,
                 p_E_V: FloatArray) -> dict[str, Any]:
@@ -616,7 +598,7 @@ def _truth_dict(sim: Simulation, enc: Any, gps: Any, vrs: Any, gps_ate: float, v
                 "end_ns": t0 + int(round((a + d) * 1e9))} for a, d in gps.outages]
     stops = [[a, d] for a, d, _ in traj.profile.stops]
     written_ok = enc_dict(enc.true_calibration) == enc_dict(enc.written_calibration)
-    return _plain({
+    return _yaml_plain({
         "gpsvwo_version": version,
         "scenario": cfg.scenario,
         "seed": cfg.seed,
@@ -653,3 +635,10 @@ def _truth_dict(sim: Simulation, enc: Any, gps: Any, vrs: Any, gps_ate: float, v
         "counts": counts,
         "config": to_dict(cfg),
     })
+
+
+def _yaml_plain(x: Any) -> Any:
+    """numpy -> plain Python for YAML (a non-finite float as its text)."""
+    from gpsvwo.outputs import plain
+
+    return plain(x, nonfinite="text")
