@@ -1,11 +1,11 @@
 """The MSCKF GPS-VWO back-end: Jacobians, numerics, initialization, and synthetic drives.
 
-Scenario tests run on ``tests/msckf_synth.py`` (independent of the simulator). NEES bounds:
-with M Monte-Carlo runs and a d-dimensional error, the average NEES over the runs at one
-time, ``ε̄ = (1/M) Σ εᵢ``, satisfies ``M ε̄ ~ χ²(M d)`` for a consistent filter, so its
-two-sided 95% interval is ``[χ²₀.₀₂₅(Md)/M, χ²₀.₉₇₅(Md)/M]``. We check (i) that the time
-average of ``ε̄`` lies inside that interval (conservative: averaging over time only shrinks
-the spread) and (ii) that most keyframes' ``ε̄`` do.
+Scenario tests run on the synthetic drives of ``gpsvwo.testing.drive`` (back-end events).
+NEES bounds: with M Monte-Carlo runs and a d-dimensional error, the average NEES over the
+runs at one time, ``ε̄ = (1/M) Σ εᵢ``, satisfies ``M ε̄ ~ χ²(M d)`` for a consistent filter,
+so its two-sided 95% interval is ``[χ²₀.₀₂₅(Md)/M, χ²₀.₉₇₅(Md)/M]``. We check (i) that the
+time average of ``ε̄`` lies inside that interval (conservative: averaging over time only
+shrinks the spread) and (ii) that most keyframes' ``ε̄`` do.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 from scipy.stats import chi2
 
 from gpsvwo.alignment import AlignMode, align_se3
@@ -36,6 +35,7 @@ from gpsvwo.backends.msckf.models import (
 )
 from gpsvwo.backends.msckf.state import POSE, ExtrinsicState, MsckfState, clone_name
 from gpsvwo.backends.msckf.visual import FeatureStore, compress, triangulate, visual_update
+from gpsvwo.blas import single_threaded_blas
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError, NumericalError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
@@ -49,12 +49,13 @@ from gpsvwo.geometry import (
     ypr_from_rot,
 )
 from gpsvwo.testing import LazyMap, numerical_jacobian, ulp_tolerance
+from gpsvwo.testing.drive import P_O_C, R_O_C, SynthConfig, SynthDrive, make_drive
 from gpsvwo.types import Calibration, EstimateStatus
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _one_blas_thread() -> Iterator[None]:
-    """Small matrices: OpenBLAS threads only cost (see msckf_synth.single_threaded_blas)."""
+    """Small matrices: OpenBLAS threads only cost (see gpsvwo.blas.single_threaded_blas)."""
     with single_threaded_blas():
         yield
 
@@ -507,7 +508,6 @@ def test_triangulation_recovers_points_and_rejects_bad_ones():
 
 def test_visual_update_with_100_features_is_fast_and_consistent(seeded_rng):
     rng = seeded_rng
-    from msckf_synth import P_O_C, R_O_C
     st = MsckfState(0, np.eye(3), np.zeros(3), 1e-8 * np.eye(6))
     store = FeatureStore()
     lm = np.column_stack([rng.uniform(15, 60, 100), rng.uniform(-15, 15, 100),
@@ -539,7 +539,6 @@ def test_visual_update_with_100_features_is_fast_and_consistent(seeded_rng):
 
 def _window_with_features(rng: np.random.Generator) -> tuple[MsckfState, FeatureStore]:
     """11 clones 1 m apart seeing 60 landmarks (1 px noise); FEJ = the clones' estimates."""
-    from msckf_synth import P_O_C, R_O_C
     st = MsckfState(0, np.eye(3), np.zeros(3), 1e-8 * np.eye(6))
     store = FeatureStore()
     lm = np.column_stack([rng.uniform(8, 40, 60), rng.uniform(-10, 10, 60),
@@ -561,7 +560,6 @@ def test_visual_update_fej_flag_chooses_the_linearization_point(seeded_rng):
     ``fej=True`` linearizes at the first estimates, ``fej=False`` at the current ones."""
     import copy
 
-    from msckf_synth import P_O_C, R_O_C
     st, store = _window_with_features(seeded_rng)
     dx = np.zeros(st.dim)
     for s in st.clones:                        # a common 0.8 m shift and 0.5° of yaw

@@ -7,7 +7,7 @@
   checked against a perturbed re-solve, and the claimed yaw sigma against Monte-Carlo yaw
   errors with a Gauss-Markov GPS error (normalized RMS ~1, where white noise claims far
   too little);
-* on synthetic drives (``tests/msckf_synth.py``) whose fixes carry a Gauss-Markov bias the
+* on synthetic drives (``gpsvwo.testing.drive``) whose fixes carry a Gauss-Markov bias the
   bias state lowers the ATE; a long persistent disagreement triggers one recovery (status
   DEGRADED meanwhile), and 50-500 m jumps lasting seconds are rejected without one.
 """
@@ -21,18 +21,18 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
 from gpsvwo.alignment import align_4dof, align_se3, alignment_covariance, alignment_gain, retract
 from gpsvwo.backends.common.gps_init import AlignmentDeferred, GpsAligner
 from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig
 from gpsvwo.backends.msckf.models import gauss_markov_transition, gps_residual
 from gpsvwo.backends.msckf.state import EXTRINSIC, GPS_BIAS, POSE
+from gpsvwo.blas import single_threaded_blas
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent
-from gpsvwo.geodesy import LocalFrame
 from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
 from gpsvwo.testing import assert_close_ulps, numerical_jacobian, ulp_tolerance
+from gpsvwo.testing.drive import SynthConfig, SynthDrive, make_drive, with_gps_error
 from gpsvwo.types import EstimateStatus
 
 
@@ -51,25 +51,6 @@ def gauss_markov(rng: np.random.Generator, t_s: np.ndarray, sigma: np.ndarray,
         phi = math.exp(-(t_s[i] - t_s[i - 1]) / tau_s)
         b[i] = phi * b[i - 1] + rng.normal(0.0, sigma * math.sqrt(1.0 - phi * phi))
     return b
-
-
-def with_gps_error(drive: SynthDrive, err: np.ndarray, reported_sigma: tuple[float, ...]
-                   ) -> SynthDrive:
-    """The drive with its fixes replaced by ``truth + err`` (N, 3) and a reported sigma."""
-    frame = LocalFrame(drive.origin)
-    cov = np.diag(np.square(reported_sigma))
-    p = drive.gps_true_E + err
-    events, k = [], 0
-    for ev in drive.events:
-        if isinstance(ev, GpsEvent):
-            lat, lon, alt = frame.to_geodetic(p[k])
-            fix = replace(ev.fix, lat_deg=float(lat), lon_deg=float(lon), alt_m=float(alt),
-                          covariance_enu=cov)
-            ev = replace(ev, fix=fix)
-            k += 1
-        events.append(ev)
-    assert k == len(p)
-    return replace(drive, events=events, gps_E=p)
 
 
 def run(drive: SynthDrive, cfg: MsckfConfig, truth: bool = False):

@@ -8,20 +8,20 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from msckf_synth import SynthConfig, make_drive, single_threaded_blas
 from scipy.linalg import subspace_angles
 
 from gpsvwo.backends.msckf import MsckfBackend
-from gpsvwo.commands.observability import MsckfProbe, msckf_filter_check, to_event
+from gpsvwo.blas import single_threaded_blas
+from gpsvwo.commands.observability import MsckfProbe, filter_check_drive, msckf_filter_check
 from gpsvwo.geometry import ypr_from_rot
 from gpsvwo.observability.filter_check import (
     FilterCheck,
     analyze_filter_covariance,
     information_added,
     run_filter_check,
-    synthetic_drive,
 )
 from gpsvwo.testing import ulp_tolerance
+from gpsvwo.testing.drive import SynthConfig, make_drive
 
 ALL = ("yaw", "pitch", "roll", "3dof")
 G1 = "jointly with the {0} of E_V (1 DoF)"  # the global angle of V traded with the extrinsic's
@@ -88,15 +88,15 @@ def test_analysis_names_the_gauge_of_a_linear_model():
 
 def test_the_anchor_copy_changes_nothing_in_the_filter():
     """Same drive with and without the anchor block: same estimates, same covariance."""
-    drive = synthetic_drive("general", duration_s=12.0, noise=True, seed=4)
+    drive = filter_check_drive("general", duration_s=12.0, noise=True, seed=4)
     probe = MsckfProbe(drive.calibration, "yaw", anchored=True, R_E_V=drive.R_E_V,
                        p_E_V=drive.p_E_V, origin=drive.origin)
     plain = MsckfBackend(drive.calibration, probe.config, origin=drive.origin,
                          initial_extrinsic=(drive.R_E_V, drive.p_E_V))
-    c = run_filter_check(probe, drive.records, parameterization="yaw", anchored=True,
+    c = run_filter_check(probe, drive.events, parameterization="yaw", anchored=True,
                          p_O_G=drive.calibration.p_O_G)
-    for rec in drive.records:
-        plain.process(to_event(rec))
+    for ev in drive.events:
+        plain.process(ev)
     a, b = probe.backend.estimate(), plain.estimate()
     assert a is not None and b is not None
     assert np.allclose(a.T_E_O, b.T_E_O, atol=1e-9)
@@ -179,8 +179,9 @@ def test_the_camera_does_not_change_the_nullspace():
     assert np.max(angles) < 1e-6
 
 
-def test_an_independent_drive_generator_gives_the_same_result():
-    """tests/msckf_synth.py (lever arm, acceleration from rest, its own turns), noise-free."""
+def test_another_drive_gives_the_same_result():
+    """The tests' default drive (random turns, lever arm, acceleration from rest; no camera)
+    instead of the built-in one, noise-free."""
     drv = make_drive(SynthConfig(duration_s=30.0, camera=False, wheel_noise=False,
                                  gps_sigma_m=(0.0, 0.0, 0.0)))
     out = {}

@@ -1,6 +1,6 @@
 """The GTSAM fixed-lag smoother back-end: factor Jacobians, variants, convergence, failure guards.
 
-Scenario tests run on ``tests/msckf_synth.py``'s synthetic drives (independent of the
+Scenario tests run on ``gpsvwo.testing.drive``'s synthetic drives (independent of the
 simulator), the same data the MSCKF tests use, so the two back-ends are compared side by side.
 """
 
@@ -15,7 +15,6 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 import pytest
-from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
 from gpsvwo.alignment import align_se3
 from gpsvwo.backends.base import Backend, ExtrinsicParam, Variant, get_backend
@@ -36,6 +35,7 @@ from gpsvwo.backends.smoother.factors import (
     yaw_sigma_of_rotation_cov,
     yaw_translation_cov,
 )
+from gpsvwo.blas import single_threaded_blas
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
@@ -47,12 +47,13 @@ from gpsvwo.geometry import (
     ypr_from_rot,
 )
 from gpsvwo.testing import LazyMap, assert_close_ulps, numerical_jacobian
+from gpsvwo.testing.drive import SynthConfig, SynthDrive, make_drive
 from gpsvwo.types import EstimateStatus
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _one_blas_thread() -> Iterator[None]:
-    """Small matrices: OpenBLAS threads only cost (see msckf_synth.single_threaded_blas)."""
+    """Small matrices: OpenBLAS threads only cost (see gpsvwo.blas.single_threaded_blas)."""
     with single_threaded_blas():
         yield
 

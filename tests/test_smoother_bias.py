@@ -2,7 +2,7 @@
 
 * the Gauss-Markov bias factor (exact discretization, C++) and the GPS factors with a bias:
   Jacobians against numerical differentiation;
-* a synthetic drive (``tests/msckf_synth.py``) whose GPS carries a simulated first-order
+* a synthetic drive (``gpsvwo.testing.drive``) whose GPS carries a simulated first-order
   Gauss-Markov bias: with the bias modelled the smoother stops following it;
 * the reject-streak re-anchor (a yaw locked 30° off with a tiny sigma) and the blow-up guard.
 """
@@ -17,7 +17,6 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 import pytest
-from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
 from gpsvwo.alignment import align_se3
 from gpsvwo.backends.smoother import SmootherBackend, SmootherConfig
@@ -32,12 +31,14 @@ from gpsvwo.backends.smoother.factors import (
     gps_yaw_factor,
     rot_pr,
 )
+from gpsvwo.blas import single_threaded_blas
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import LocalFrame
 from gpsvwo.geometry import rot_from_ypr, se3_retract, so3_exp
 from gpsvwo.testing import numerical_jacobian
+from gpsvwo.testing.drive import SynthConfig, SynthDrive, make_drive
 from gpsvwo.types import EstimateStatus
 
 

@@ -2,7 +2,7 @@
 
 Noise-free (the filter linearizes at the truth, so the information is the linearized
 system's): every parameterization × V free/anchored × general/straight/still × without/with
-the lever arm, on the built-in drive of :func:`gpsvwo.observability.filter_check.synthetic_drive`.
+the lever arm, on the built-in drive of :func:`gpsvwo.commands.observability.filter_check_drive`.
 Noisy: yaw and 3-DoF, V free/anchored, general motion, several seeds, at the default
 configuration and, for V free, with single-step GPS updates (``gps_iterations = 1``) and
 without FEJ: the information the noisy run gains along the noise-free run's unobservable

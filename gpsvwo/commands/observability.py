@@ -11,10 +11,11 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import numpy as np
 
-    from gpsvwo.observability.filter_check import FilterCheck, SyntheticDrive
+    from gpsvwo.observability.filter_check import FilterCheck
+    from gpsvwo.testing.drive import SynthDrive
     from gpsvwo.types import Calibration
 
-__all__ = ["add_arguments", "run", "MsckfProbe", "to_event", "msckf_filter_check"]
+__all__ = ["add_arguments", "run", "MsckfProbe", "filter_check_drive", "msckf_filter_check"]
 
 _PARAMETERIZATIONS = ("yaw", "pitch", "roll", "3dof")
 _MOTIONS = ("general", "straight", "still")
@@ -133,29 +134,39 @@ def _short(description: str) -> str:
 
 
 # --------------------------------------------------------------------------- --method filter
-# The MSCKF side of gpsvwo.observability.filter_check: it lives here because only the CLI
-# layer, the pipeline and gpsvwo.evaluation may import backends/ and frontend/.
+# The MSCKF side of gpsvwo.observability.filter_check and its drive: they live here because
+# only the CLI layer (with gpsvwo.testing), the pipeline and gpsvwo.evaluation may import
+# backends/ and frontend/.
 _ANCHOR = "observability:anchor"
 
 
-def to_event(record: Any) -> Any:
-    """A record of :func:`~gpsvwo.observability.filter_check.synthetic_drive` as a front-end event.
+def filter_check_drive(motion: str = "general", *, duration_s: float = 40.0,
+                       lever_arm: bool = False, camera: bool = True, noise: bool = False,
+                       seed: int = 0) -> SynthDrive:
+    """The built-in drive of ``--method filter``, a :func:`gpsvwo.testing.drive.make_drive`.
 
-    Front-end events (``KeyframeEvent``, ``GpsEvent``) are returned unchanged.
+    ``general`` is straight for 3 s, then turns with a varying rate (up to ~0.4 rad/s) at a
+    varying speed (8 m/s ± 25 %); ``straight`` keeps 8 m/s and its heading; ``still`` stands.
+    Keyframes at 10 Hz, GPS at 5 Hz (30 ms after the keyframes), the 1280×560 camera without
+    distortion, 0.5 landmarks per metre and side. Every measurement carries its nominal
+    covariance; with ``noise=False`` (the default) the values themselves are exact.
+
+    Args:
+        motion: ``general``, ``straight`` or ``still``.
+        duration_s: length, s.
+        lever_arm: GPS antenna at ``(-0.32, 0, 1.75)`` m in O, else at O.
+        camera: camera features.
+        noise: noisy wheel deltas, pixels and fixes.
+        seed: seeds the landmarks and the noise.
     """
-    from gpsvwo.frontend.events import FeatureObservations, GpsEvent, KeyframeEvent, WheelDelta
-    from gpsvwo.observability.filter_check import GpsRecord, KeyframeRecord, MeasuredDelta
+    from gpsvwo.testing.drive import P_O_G, SynthConfig, make_drive
 
-    def delta(d: MeasuredDelta) -> WheelDelta:
-        return WheelDelta(d.t0_ns, d.t1_ns, d.R, d.p, d.covariance, d.distance_m)
-
-    if isinstance(record, KeyframeRecord):
-        feats = FeatureObservations(record.stamp_ns, record.track_ids, record.uv, record.xn)
-        return KeyframeEvent(record.stamp_ns, delta(record.wheel), feats,
-                             record.lost_track_ids, has_image=record.has_image)
-    if isinstance(record, GpsRecord):
-        return GpsEvent(record.fix, record.keyframe_stamp_ns, delta(record.wheel_from_keyframe))
-    return record
+    lever = (float(P_O_G[0]), float(P_O_G[1]), float(P_O_G[2])) if lever_arm else (0.0, 0.0, 0.0)
+    return make_drive(SynthConfig(
+        motion=motion, duration_s=duration_s, speed_mps=8.0, accel_mps2=0.0,
+        first_straight_s=3.0, landmarks_per_m=0.5, seed=seed, camera=camera,
+        wheel_noise=noise, pixel_noise=noise, gps_noise=noise,
+        p_O_G=lever, distortion=(0.0, 0.0, 0.0, 0.0, 0.0)))
 
 
 class MsckfProbe:
@@ -206,8 +217,8 @@ class MsckfProbe:
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None
 
     def process(self, record: Any) -> None:
-        """Feed a record or a front-end event to the filter."""
-        self.backend.process(to_event(record))
+        """Feed a front-end event (a keyframe or a GPS fix) to the filter."""
+        self.backend.process(record)
 
     def add_anchor(self) -> bool:
         """Append the anchor copy of the pose once the filter has a state (first keyframe)."""
@@ -261,13 +272,13 @@ def msckf_filter_check(parameterization: str = "yaw", *, anchored: bool = False,
                        motion: str = "general", lever_arm: bool = False, seed: int = 0,
                        duration_s: float = 40.0, noise: bool = False,
                        camera: bool | None = None,
-                       tol: float = 1e-5, drive: SyntheticDrive | None = None,
+                       tol: float = 1e-5, drive: SynthDrive | None = None,
                        **probe_options: Any) -> FilterCheck:
     """The empirical observability check of the MSCKF on the built-in synthetic drive.
 
-    Runs :class:`MsckfProbe` over :func:`~gpsvwo.observability.filter_check.synthetic_drive`
-    (single-threaded BLAS) and analyses the information the drive added about the first pose
-    and the extrinsic (:func:`~gpsvwo.observability.filter_check.run_filter_check`).
+    Runs :class:`MsckfProbe` over :func:`filter_check_drive` (single-threaded BLAS) and
+    analyses the information the drive added about the first pose and the extrinsic
+    (:func:`~gpsvwo.observability.filter_check.run_filter_check`).
 
     Args:
         parameterization: ``yaw``, ``pitch``, ``roll`` or ``3dof``.
@@ -289,26 +300,27 @@ def msckf_filter_check(parameterization: str = "yaw", *, anchored: bool = False,
     """
     from gpsvwo.blas import single_threaded_blas
     from gpsvwo.geometry import ypr_from_rot
-    from gpsvwo.observability.filter_check import run_filter_check, synthetic_drive
+    from gpsvwo.observability.filter_check import run_filter_check
 
     if drive is None:
         cam = motion != "still" if camera is None else camera
-        drive = synthetic_drive(motion, duration_s=duration_s, lever_arm=lever_arm,
-                                camera=cam, noise=noise, seed=seed)
+        drive = filter_check_drive(motion, duration_s=duration_s, lever_arm=lever_arm,
+                                   camera=cam, noise=noise, seed=seed)
     probe = MsckfProbe(drive.calibration, parameterization, anchored=anchored,
                        R_E_V=drive.R_E_V, p_E_V=drive.p_E_V, origin=drive.origin,
                        **probe_options)
-    details = {"drive": f"{drive.motion}, {drive.duration_s:.0f} s, {drive.distance_m:.0f} m, "
+    details = {"drive": f"{drive.config.motion}, {drive.duration_s:.0f} s, "
+                        f"{drive.distance_m:.0f} m, "
                         f"{'camera' if drive.calibration.camera is not None else 'no camera'}, "
-                        f"{'noisy' if drive.noise else 'noise-free'} measurements",
+                        f"{'noisy' if drive.config.noisy else 'noise-free'} measurements",
                "filter": "MSCKF gps-vwo, truth start, p_E_V fixed, V "
                          + ("anchored (prior 1e-6 on the first pose)" if anchored else
                             f"free (prior {probe.config.init_pose_sigma_m:g} m, "
                             f"{probe.config.init_pose_sigma_rad:g} rad on the first pose)")}
     with single_threaded_blas():
-        check = run_filter_check(probe, drive.records, parameterization=parameterization,
+        check = run_filter_check(probe, drive.events, parameterization=parameterization,
                                  anchored=anchored, p_O_G=drive.calibration.p_O_G,
-                                 motion=drive.motion,
+                                 motion=drive.config.motion,
                                  motion_direction_E=drive.motion_direction_E,
                                  truth_ypr_E_V=ypr_from_rot(drive.R_E_V), tol=tol,
                                  details=details)

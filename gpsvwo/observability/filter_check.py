@@ -25,16 +25,16 @@ Method (the *anchor copy*, a stochastic clone of the first pose):
    counterpart used in :mod:`~gpsvwo.observability.empirical`, and free of the cancellation of
    ``10¹²``-sized prior information on the pose).
 
-The measurements of the built-in drive (:func:`synthetic_drive`) are noise-free by default,
-while the filter still weights them with its nominal noise: the estimate then stays at the
-truth and the filter's Jacobians are those of the true trajectory, so ``I`` is exactly the
-linearized system's information. With noise the Jacobians move with the estimate, and
-information along an unobservable direction is the signature of an inconsistent filter.
+The drive ``gpsvwo observability --method filter`` runs (``gpsvwo.testing.drive``, through
+``gpsvwo.commands.observability``) is noise-free by default, while the filter still weights
+its measurements with their nominal noise: the estimate then stays at the truth and the
+filter's Jacobians are those of the true trajectory, so ``I`` is exactly the linearized
+system's information. With noise the Jacobians move with the estimate, and information along
+an unobservable direction is the signature of an inconsistent filter.
 
-This module imports neither ``frontend`` nor ``backends`` (docs/architecture.md): the drive is
-returned as plain records that mirror the front-end's events one for one, and the filter is
-reached through the :class:`FilterProbe` protocol. ``gpsvwo.commands.observability`` holds the
-MSCKF probe and the conversion of the records to events.
+This module imports neither ``frontend`` nor ``backends`` (docs/architecture.md): it takes the
+drive's events as opaque records and reaches the filter through the :class:`FilterProbe`
+protocol. ``gpsvwo.commands.observability`` holds the MSCKF probe and the drive.
 """
 
 from __future__ import annotations
@@ -48,20 +48,13 @@ import numpy as np
 import scipy.linalg
 
 from gpsvwo.errors import ConfigError, NumericalError
-from gpsvwo.geodesy import GeodeticPoint, LocalFrame
-from gpsvwo.geometry import FloatArray, rot_from_ypr, rot_z, se3_exp, so3_log
+from gpsvwo.geometry import FloatArray, rot_from_ypr, so3_log
 from gpsvwo.observability.core import analyze_matrix
-from gpsvwo.observability.model import Motion, Parameterization
+from gpsvwo.observability.model import Parameterization
 from gpsvwo.observability.naming import Block, BlockKind, TangentLayout
 from gpsvwo.observability.report import ObservabilityReport
-from gpsvwo.types import Calibration, CameraCalibration, GpsFix
 
 __all__ = [
-    "MeasuredDelta",
-    "KeyframeRecord",
-    "GpsRecord",
-    "SyntheticDrive",
-    "synthetic_drive",
     "FilterProbe",
     "FilterCheck",
     "information_added",
@@ -70,292 +63,6 @@ __all__ = [
 ]
 
 NS = 1_000_000_000
-_DT_NS = 10_000_000  # 10 ms integration grid
-R_O_C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-P_O_C = np.array([1.7, 0.0, 1.4])
-P_O_G = np.array([-0.32, 0.0, 1.75])
-ORIGIN = GeodeticPoint(36.3724, 127.3604, 80.0)
-
-
-# --------------------------------------------------------------------------- the drive
-@dataclass(frozen=True, eq=False)
-class MeasuredDelta:
-    """A measured wheel delta ``T_O0_O1`` (the fields of ``gpsvwo.frontend.events.WheelDelta``).
-
-    Attributes:
-        t0_ns: start stamp, ns.
-        t1_ns: end stamp, ns.
-        R: (3, 3) rotation of O at t1 into O at t0.
-        p: (3,) position of O at t1 in O at t0, m.
-        covariance: (6, 6) covariance of the right perturbation ``(δθ, δp)``.
-        distance_m: distance rolled, m.
-    """
-
-    t0_ns: int
-    t1_ns: int
-    R: FloatArray
-    p: FloatArray
-    covariance: FloatArray
-    distance_m: float
-
-
-@dataclass(frozen=True, eq=False)
-class KeyframeRecord:
-    """One keyframe (the fields of ``gpsvwo.frontend.events.KeyframeEvent``).
-
-    Attributes:
-        stamp_ns: stamp, ns.
-        wheel: delta from the previous keyframe (the identity at the first).
-        track_ids: (n,) ids of the features seen.
-        uv: (n, 2) pixels.
-        xn: (n, 2) normalized (undistorted) coordinates.
-        lost_track_ids: (L,) tracks seen before and not any more.
-        has_image: whether a camera image belongs to the keyframe.
-    """
-
-    stamp_ns: int
-    wheel: MeasuredDelta
-    track_ids: np.ndarray
-    uv: FloatArray
-    xn: FloatArray
-    lost_track_ids: np.ndarray
-    has_image: bool
-
-
-@dataclass(frozen=True, eq=False)
-class GpsRecord:
-    """One GPS fix (the fields of ``gpsvwo.frontend.events.GpsEvent``).
-
-    Attributes:
-        fix: the fix (geodetic, with its covariance).
-        keyframe_stamp_ns: the last keyframe at or before the fix.
-        wheel_from_keyframe: delta from that keyframe to the fix.
-    """
-
-    fix: GpsFix
-    keyframe_stamp_ns: int
-    wheel_from_keyframe: MeasuredDelta
-
-
-@dataclass(frozen=True, eq=False)
-class SyntheticDrive:
-    """A simulated planar drive, as records in time order, with its truth.
-
-    Attributes:
-        motion: ``general`` (turns and speed changes), ``straight`` or ``still``.
-        records: keyframes and GPS fixes in time order.
-        calibration: camera (pinhole, no distortion) and lever arm ``p_O_G``.
-        origin: origin of E.
-        R_E_V: (3, 3) true extrinsic rotation (V = O at the first keyframe).
-        p_E_V: (3,) true extrinsic translation, m.
-        keyframe_ns: (K,) keyframe stamps.
-        R_E_O: (K, 3, 3) true attitudes at the keyframes.
-        p_E_O: (K, 3) true positions at the keyframes, m.
-        motion_direction_E: (3,) direction of travel of a straight drive, else None.
-        noise: whether the measurements are noisy.
-        gps_sigma_m: nominal GPS 1-sigma (east, north, up), m.
-    """
-
-    motion: str
-    records: tuple[KeyframeRecord | GpsRecord, ...]
-    calibration: Calibration
-    origin: GeodeticPoint
-    R_E_V: FloatArray
-    p_E_V: FloatArray
-    keyframe_ns: np.ndarray
-    R_E_O: FloatArray
-    p_E_O: FloatArray
-    motion_direction_E: FloatArray | None
-    noise: bool
-    gps_sigma_m: tuple[float, float, float]
-
-    @property
-    def duration_s(self) -> float:
-        """Time from the first to the last keyframe, s."""
-        return float(self.keyframe_ns[-1] - self.keyframe_ns[0]) / NS
-
-    @property
-    def distance_m(self) -> float:
-        """Length of the path, m."""
-        return float(np.sum(np.linalg.norm(np.diff(self.p_E_O, axis=0), axis=1)))
-
-
-def _profile(motion: Motion, t: FloatArray, speed: float) -> tuple[FloatArray, FloatArray]:
-    """Speed (m/s) and yaw rate (rad/s) on the grid ``t``."""
-    if motion is Motion.STILL:
-        return np.zeros_like(t), np.zeros_like(t)
-    if motion is Motion.STRAIGHT:
-        return np.full_like(t, speed), np.zeros_like(t)
-    v = speed * (1.0 + 0.25 * np.sin(2.0 * np.pi * t / 17.0))
-    w = np.where(t < 3.0, 0.0, 0.3 * np.sin(2.0 * np.pi * (t - 3.0) / 14.0)
-                 + 0.12 * np.sin(2.0 * np.pi * (t - 3.0) / 5.3))
-    return v, w
-
-
-def _delta(T0: FloatArray, T1: FloatArray, t0: int, t1: int, q: FloatArray, dist: float,
-           rng: np.random.Generator | None) -> MeasuredDelta:
-    T: FloatArray = np.asarray(np.linalg.solve(T0, T1), dtype=np.float64)
-    S = np.diag(q) * ((t1 - t0) / NS)
-    if rng is not None and t1 > t0:
-        T = T @ se3_exp(-rng.multivariate_normal(np.zeros(6), S))
-    return MeasuredDelta(int(t0), int(t1), T[:3, :3].copy(), T[:3, 3].copy(), S, float(dist))
-
-
-def synthetic_drive(
-    motion: Motion | str = Motion.GENERAL,
-    *,
-    duration_s: float = 40.0,
-    speed_mps: float = 8.0,
-    lever_arm: bool = False,
-    camera: bool = True,
-    noise: bool = False,
-    seed: int = 0,
-    keyframe_hz: float = 10.0,
-    gps_hz: float = 5.0,
-    gps_sigma_m: tuple[float, float, float] = (1.0, 1.0, 2.0),
-    pixel_sigma_px: float = 1.0,
-    q_rot: tuple[float, float, float] = (1e-5, 1e-5, 4e-6),
-    q_pos: tuple[float, float, float] = (1e-3, 1e-3, 1e-4),
-    yaw0_deg: float = 30.0,
-    landmarks_per_m: float = 0.5,
-) -> SyntheticDrive:
-    """A short planar drive in E (z = 0) with wheel deltas, GPS fixes and camera features.
-
-    ``general`` starts straight for 3 s, then turns with a varying rate (up to ~0.4 rad/s) at a
-    varying speed (``speed_mps`` ± 25 %); ``straight`` keeps ``speed_mps`` and its heading;
-    ``still`` stands. Poses are integrated exactly on 10 ms arcs; keyframes at
-    ``keyframe_hz``, GPS at ``gps_hz`` (30 ms after the keyframes). Every measurement carries
-    its nominal covariance (wheel ``diag(q_rot, q_pos)·Δt``, GPS ``diag(gps_sigma_m²)``,
-    pixel ``pixel_sigma_px``); with ``noise=False`` (the default) the values themselves are
-    exact. The camera is a 1280×560 pinhole without distortion looking forward; landmarks
-    line both sides of the road. V is the odometer frame at the first keyframe.
-
-    Args:
-        motion: ``general``, ``straight`` or ``still``.
-        duration_s: length, s.
-        speed_mps: (mean) speed, m/s.
-        lever_arm: GPS antenna at ``(-0.32, 0, 1.75)`` m in O, else at O.
-        camera: generate camera features.
-        noise: add noise to the measurements.
-        seed: seeds the landmarks and the noise.
-        keyframe_hz, gps_hz: rates, Hz.
-        gps_sigma_m, pixel_sigma_px, q_rot, q_pos: nominal noise (see above).
-        yaw0_deg: initial heading in E (the extrinsic yaw), deg.
-        landmarks_per_m: landmarks per metre of road and side.
-
-    Returns:
-        The :class:`SyntheticDrive`.
-    """
-    mot = Motion(motion)
-    if not (duration_s > 0 and speed_mps >= 0 and keyframe_hz > 0 and gps_hz > 0):
-        raise ConfigError("need duration_s > 0, speed_mps >= 0 and positive rates")
-    rng = np.random.default_rng(seed)
-    noise_rng = np.random.default_rng(seed + 1) if noise else None
-    n = int(round(duration_s * NS / _DT_NS)) + 1
-    dt = _DT_NS / NS
-    t: FloatArray = np.arange(n, dtype=np.float64) * dt
-    v, w = _profile(mot, t, speed_mps)
-    psi = np.empty(n)
-    p = np.zeros((n, 3))
-    psi[0] = math.radians(yaw0_deg)
-    p[0] = np.array([3.0, -2.0, 0.0])
-    for k in range(n - 1):
-        if abs(w[k]) < 1e-12:
-            dx, dy = v[k] * dt, 0.0
-        else:
-            dx = v[k] / w[k] * math.sin(w[k] * dt)
-            dy = v[k] / w[k] * (1.0 - math.cos(w[k] * dt))
-        c, s = math.cos(psi[k]), math.sin(psi[k])
-        p[k + 1] = p[k] + np.array([c * dx - s * dy, s * dx + c * dy, 0.0])
-        psi[k + 1] = psi[k] + w[k] * dt
-    dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-
-    def T_at(i: int) -> FloatArray:
-        T = np.eye(4)
-        T[:3, :3] = rot_z(psi[i])
-        T[:3, 3] = p[i]
-        return T
-
-    p_O_G = P_O_G.copy() if lever_arm else np.zeros(3)
-    qv = np.concatenate([q_rot, q_pos]).astype(np.float64)
-    K = np.array([[800.0, 0.0, 640.0], [0.0, 800.0, 280.0], [0.0, 0.0, 1.0]])
-    cam = CameraCalibration(1280, 560, K, np.zeros(5))
-    lm = np.zeros((0, 3))
-    if camera:
-        n_lm = int(dist[-1] * landmarks_per_m)
-        idx = rng.integers(0, n, size=2 * n_lm)
-        lat = rng.uniform(4.0, 30.0, 2 * n_lm) * np.repeat([1.0, -1.0], n_lm)
-        lon = rng.uniform(-0.5, 0.5, 2 * n_lm)
-        ci, si = np.cos(psi[idx]), np.sin(psi[idx])
-        lm = np.column_stack([p[idx, 0] + ci * lon - si * lat, p[idx, 1] + si * lon + ci * lat,
-                              rng.uniform(0.0, 8.0, 2 * n_lm)])
-        a, b = rng.uniform(-10.0, 60.0, 200), rng.uniform(-30.0, 30.0, 200)
-        c0, s0 = math.cos(psi[0]), math.sin(psi[0])
-        ahead = np.column_stack([p[0, 0] + c0 * a - s0 * b, p[0, 1] + s0 * a + c0 * b,
-                                 rng.uniform(0.0, 8.0, 200)])
-        lm = np.vstack([lm, ahead])
-
-    def observe(i: int) -> tuple[np.ndarray, FloatArray, FloatArray]:
-        T = T_at(i)
-        R_E_C = T[:3, :3] @ R_O_C
-        p_C = (lm - (T[:3, 3] + T[:3, :3] @ P_O_C)) @ R_E_C
-        ids = np.flatnonzero((p_C[:, 2] > 1.0) & (p_C[:, 2] < 80.0))
-        xn = p_C[ids, :2] / p_C[ids, 2:3]
-        uv = xn @ K[:2, :2].T + K[:2, 2]
-        if noise_rng is not None:
-            uv = uv + noise_rng.normal(0.0, pixel_sigma_px, uv.shape)
-        ok = (uv[:, 0] >= 2) & (uv[:, 0] <= cam.width - 2) & (uv[:, 1] >= 2) & (
-            uv[:, 1] <= cam.height - 2)
-        ids, uv = ids[ok], uv[ok]
-        xn = (uv - K[:2, 2]) / np.diag(K)[:2]
-        return ids.astype(np.int64), uv, xn
-
-    frame = LocalFrame(ORIGIN)
-    kf_step = int(round(NS / keyframe_hz))
-    gps_step = int(round(NS / gps_hz))
-    last = (n - 1) * _DT_NS
-    kf_ns = np.arange(0, last + 1, kf_step, dtype=np.int64)
-    gps_ns = np.arange(30_000_000, last + 1, gps_step, dtype=np.int64)
-    records: list[KeyframeRecord | GpsRecord] = []
-    prev: set[int] = set()
-    sig = np.asarray(gps_sigma_m, dtype=np.float64)
-    for k, tk in enumerate(kf_ns.tolist()):
-        ik = tk // _DT_NS
-        if k == 0:
-            wheel = MeasuredDelta(tk, tk, np.eye(3), np.zeros(3), np.zeros((6, 6)), 0.0)
-        else:
-            t0 = int(kf_ns[k - 1])
-            i0 = t0 // _DT_NS
-            wheel = _delta(T_at(i0), T_at(ik), t0, tk, qv, dist[ik] - dist[i0], noise_rng)
-        if camera:
-            ids, uv, xn = observe(ik)
-        else:
-            ids, uv, xn = np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2))
-        cur = set(ids.tolist())
-        lost = np.array(sorted(prev - cur), dtype=np.int64)
-        prev = cur
-        records.append(KeyframeRecord(tk, wheel, ids, uv, xn, lost, camera))
-        t_next = int(kf_ns[k + 1]) if k + 1 < len(kf_ns) else last + 1
-        for tg in gps_ns[(gps_ns >= tk) & (gps_ns < t_next)].tolist():
-            ig = tg // _DT_NS
-            Tg = T_at(ig)
-            ant = Tg[:3, 3] + Tg[:3, :3] @ p_O_G
-            if noise_rng is not None:
-                ant = ant + noise_rng.normal(0.0, 1.0, 3) * sig
-            lat, lon, alt = frame.to_geodetic(ant)
-            fix = GpsFix(int(tg), float(lat), float(lon), float(alt), np.diag(sig**2))
-            d = _delta(T_at(ik), Tg, tk, tg, qv, dist[ig] - dist[ik], noise_rng)
-            records.append(GpsRecord(fix, tk, d))
-    kidx = (kf_ns // _DT_NS).astype(int)
-    R_E_O = np.array([rot_z(psi[i]) for i in kidx])
-    calib = Calibration(camera=cam if camera else None, R_O_C=R_O_C if camera else None,
-                        p_O_C=P_O_C if camera else None, p_O_G=p_O_G)
-    md = None
-    if mot is Motion.STRAIGHT:
-        md = R_E_O[0][:, 0].copy()
-    return SyntheticDrive(mot.value, tuple(records), calib, ORIGIN, R_E_O[0].copy(),
-                          p[0].copy(), kf_ns, R_E_O, p[kidx].copy(), md, noise,
-                          (float(sig[0]), float(sig[1]), float(sig[2])))
 
 
 # --------------------------------------------------------------------------- the check
@@ -368,14 +75,14 @@ class FilterProbe(Protocol):
     """
 
     def process(self, record: Any) -> None:
-        """Feed one record (or event) to the filter."""
+        """Feed one event (a keyframe or a GPS fix) to the filter."""
         ...
 
     def add_anchor(self) -> bool:
         """Append the anchor copy of the first pose once the filter has a state.
 
         Returns:
-            Whether the anchor exists (call after every record until it does).
+            Whether the anchor exists (call after every event until it does).
         """
         ...
 
@@ -601,7 +308,7 @@ def analyze_filter_covariance(
 
 
 def _stamp_s(record: Any) -> float | None:
-    if hasattr(record, "stamp_ns"):  # keyframes only (GPS records carry fix.stamp_ns)
+    if hasattr(record, "stamp_ns"):  # keyframes only (a GPS event's fix carries its stamp)
         return float(record.stamp_ns) / NS
     return None
 
@@ -621,13 +328,13 @@ def run_filter_check(
 ) -> FilterCheck:
     """Run a filter over a drive with the anchor copy and analyse what the drive taught it.
 
-    Feeds every record to ``probe``, appends the anchor copy as soon as the filter has a
+    Feeds every event to ``probe``, appends the anchor copy as soon as the filter has a
     state, records the extrinsic's sigma at every keyframe, then calls
     :func:`analyze_filter_covariance` on the prior and the final joint covariance.
 
     Args:
         probe: the running filter (e.g. ``gpsvwo.commands.observability.MsckfProbe``).
-        records: the drive's records (or events) in time order.
+        records: the drive's events in time order (keyframes carry ``stamp_ns``).
         parameterization: the filter's extrinsic parameterization.
         anchored: whether the probe's prior anchors V.
         p_O_G: (3,) the lever arm of the drive.
