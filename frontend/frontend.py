@@ -309,6 +309,12 @@ class Frontend:
 
     # ------------------------------------------------------------------- public
     @property
+    def pending(self) -> int:
+        """Images and GPS fixes waiting for wheel data to cover their stamps (at most
+        ``config.max_pending``)."""
+        return len(self._pending)
+
+    @property
     def stats(self) -> dict[str, int]:
         """Counters: ``keyframes``, ``keyframes_image``, ``keyframes_wheel_only``,
         ``gps_events``, the drop reasons of the class docstring, and the wheel model's and

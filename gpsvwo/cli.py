@@ -27,8 +27,9 @@ EXIT_NOT_AVAILABLE = 2
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
-#: Commands that later issues build: name -> (one-line help, where it is planned).
-_PLANNED: dict[str, tuple[str, str]] = {}
+#: Commands that later issues build: name -> (one-line help, where it is planned). Each is
+#: listed in ``--help`` and, when called, says it is not available yet and exits 2.
+PLANNED: dict[str, tuple[str, str]] = {}
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -89,13 +90,24 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (cheap: imports nothing heavy)."""
+    return _build()[0]
+
+
+def command_parsers() -> dict[str, argparse.ArgumentParser]:
+    """The parser of every subcommand by name, as :func:`build_parser` makes them (for the
+    docs and the tests: ``command_parsers()["run"].get_default("out")``)."""
+    return _build()[1]
+
+
+def _build() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    parsers: dict[str, argparse.ArgumentParser] = {}
     parser = argparse.ArgumentParser(
         prog="gpsvwo",
         description="GPS-aided visual-wheel odometry: read, simulate, estimate and evaluate.")
     parser.add_argument("--version", action="version", version=f"gpsvwo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text, description) in _COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=description)
+        p = parsers[name] = sub.add_parser(name, help=help_text, description=description)
         if module:
             command = importlib.import_module(f"gpsvwo.commands.{module}")
             add_arguments, run = command.add_arguments, command.run
@@ -104,13 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
         add_arguments(p)
         _add_common(p)
         p.set_defaults(func=run)
-    for name, (help_text, planned) in _PLANNED.items():
-        q = sub.add_parser(name, help=f"{help_text} [not available yet]",
-                           description=f"{help_text}. Not available yet ({planned}).")
+    for name, (help_text, planned) in PLANNED.items():
+        q = parsers[name] = sub.add_parser(
+            name, help=f"{help_text} [not available yet]",
+            description=f"{help_text}. Not available yet ({planned}).")
         q.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
         _add_common(q)
         q.set_defaults(func=_not_available(name, planned))
-    return parser
+    return parser, parsers
 
 
 def _info_arguments(p: argparse.ArgumentParser) -> None:

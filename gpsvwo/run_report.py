@@ -204,11 +204,11 @@ def report_run(config: Config, dataset: Any, rec: RunRecorder, *, runtime_s: flo
     source_of = getattr(dataset, "source_of", lambda _sensor: None)
     in_use = {"wheel", "gps"} | ({"camera"} if tracker_kind is not TrackerKind.NONE
                                  else set())
-    coverage = _coverage({k: (v[0], v[1]) for k, v in rec.spans.items()}, rec.t_first,
-                         traj.stamps_ns, in_use=in_use,
-                         ground_truth_ns=None if gt_E is None or not len(gt_E) else
-                         (int(gt_E.stamps_ns[0]), int(gt_E.stamps_ns[-1])),
-                         sources={k: source_of(k) for k in SENSOR_NAMES})
+    coverage = sensor_coverage({k: (v[0], v[1]) for k, v in rec.spans.items()}, rec.t_first,
+                               traj.stamps_ns, in_use=in_use,
+                               ground_truth_ns=None if gt_E is None or not len(gt_E) else
+                               (int(gt_E.stamps_ns[0]), int(gt_E.stamps_ns[-1])),
+                               sources={k: source_of(k) for k in SENSOR_NAMES})
     for w in coverage["warnings"]:
         log.warning("%s: %s", dataset.name, w)
     if metrics.get("ate_alignment_warning"):        # the fallback of a degenerate SE(3)
@@ -356,11 +356,12 @@ _SENSOR_OF: dict[type, str] = {WheelTicks: "wheel", WheelTwist: "wheel", WheelAn
 COVERAGE_TOLERANCE_S = 2.0
 
 
-def _coverage(spans_ns: Mapping[str, tuple[int, int]], t0_ns: int | None,
-              trajectory_ns: np.ndarray, *, in_use: set[str],
-              ground_truth_ns: tuple[int, int] | None = None,
-              sources: Mapping[str, str | None] | None = None) -> dict[str, Any]:
-    """What each sensor covered and which ones start late or end early.
+def sensor_coverage(spans_ns: Mapping[str, tuple[int, int]], t0_ns: int | None,
+                    trajectory_ns: np.ndarray, *, in_use: set[str],
+                    ground_truth_ns: tuple[int, int] | None = None,
+                    sources: Mapping[str, str | None] | None = None) -> dict[str, Any]:
+    """What each sensor covered and which ones start late or end early (the keys it returns
+    go into metrics.json).
 
     Args:
         spans_ns: sensor -> (first, last) stamp of what the run streamed, ns.

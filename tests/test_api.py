@@ -51,8 +51,13 @@ def test_names_resolve_on_first_use_without_gtsam_or_opencv():
 
 
 def test_every_public_name_resolves_and_is_listed():
-    assert set(gpsvwo.__all__) == {"__version__", *gpsvwo._LAZY}
-    for name in gpsvwo._LAZY:
+    # the names a fresh ``import gpsvwo`` offers (dir) but has not loaded (vars): the lazy ones
+    out = subprocess.run([sys.executable, "-c", "import json, gpsvwo; print(json.dumps("
+                          "sorted(set(dir(gpsvwo)) - set(vars(gpsvwo)))))"],
+                         capture_output=True, text=True, check=True, cwd=REPO)
+    lazy = set(json.loads(out.stdout))
+    assert set(gpsvwo.__all__) == {"__version__", *lazy}
+    for name in lazy:
         assert getattr(gpsvwo, name) is not None, name
     assert "Estimator" in dir(gpsvwo)
     with pytest.raises(AttributeError, match="no attribute 'Estimater'"):

@@ -420,7 +420,7 @@ def test_eta_schedules_what_is_left_on_the_workers(monkeypatch):
     # the pace of a stage: 7 jobs (the demo's) on 2 FIFO workers, a fake clock
     clock = [0.0]
     monkeypatch.setattr(bench.executor.time, "perf_counter", lambda: clock[0])
-    pace = bench.executor._Pace([12, 150, 150, 150, 150, 82.5, 82.5], 2)
+    pace = bench.executor.Pace([12, 150, 150, 150, 150, 82.5, 82.5], 2)
     clock[0] = 4.0
     assert pace.finished(0, 4.0) is None      # the light GPS row does not set the pace
     clock[0] = 38.0                           # job 1 took 38 s: 38/150 s per unit

@@ -9,7 +9,8 @@ import pytest
 from conftest import shared_data
 from kaist_handmade import R_PUBLISHED, T_PUBLISHED, make_handmade
 
-from gpsvwo.cli import _PLANNED, main
+from gpsvwo import cli
+from gpsvwo.cli import main
 
 COMMANDS = ["info", "simulate", "track", "run", "eval", "groundtruth", "bench", "demo",
             "observability"]
@@ -37,14 +38,11 @@ def test_help_does_not_import_heavy_modules():
     assert r.stdout.strip().splitlines()[-1] == "[]"
 
 
-def test_unbuilt_commands_say_so_and_exit_2(capsys):
+def test_unbuilt_commands_say_so_and_exit_2(capsys, monkeypatch):
     """Every command is built now; the mechanism for planned ones still says so and exits 2."""
-    import argparse
-
-    from gpsvwo.cli import _not_available
-
-    assert _PLANNED == {}
-    assert _not_available("future", "issue 99")(argparse.Namespace()) == 2
+    assert cli.PLANNED == {}
+    monkeypatch.setitem(cli.PLANNED, "future", ("a later command", "issue 99"))
+    assert main(["future", "x", "--some-option"]) == 2
     captured = capsys.readouterr()
     assert "not available yet" in captured.err and "issue 99" in captured.err
     assert captured.out == ""

@@ -105,17 +105,16 @@ def test_no_page_or_docstring_points_at_the_maintainers_shared_folder():
 
 
 def test_gitignore_lists_every_default_output_folder():
-    from gpsvwo.cli import build_parser
+    from gpsvwo.cli import command_parsers
     from gpsvwo.demo import DEMO_OUT
 
     ignored = {ln.strip().strip("/") for ln in (REPO / ".gitignore").read_text().splitlines()
                if ln.strip() and not ln.startswith("#")}
-    sub = next(a for a in build_parser()._actions if a.dest == "command")
     defaults = {str(DEMO_OUT)}
-    for p in sub.choices.values():
-        for a in p._actions:
-            if a.dest in ("out", "work") and a.default is not None:
-                defaults.add(str(a.default))
+    for p in command_parsers().values():
+        for dest in ("out", "work"):
+            if p.get_default(dest) is not None:
+                defaults.add(str(p.get_default(dest)))
     assert "gpsvwo-demo" in defaults
     assert defaults <= ignored, defaults - ignored
 

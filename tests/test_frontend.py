@@ -322,7 +322,7 @@ def test_pending_queue_is_bounded_when_the_wheel_data_stop():
     for k in range(1, 200):  # the wheels stop; images and fixes keep coming
         fe.process(image(T0 + k * 100 * MS))
         fe.process(fix(T0 + k * 100 * MS + 50 * MS))
-        assert len(fe._pending) <= 20
+        assert fe.pending <= 20
     st = fe.stats
     assert st["images_pending_overflow"] + st["gps_pending_overflow"] == 2 * 199 - 20
     # the newest items survive: once the wheels resume they are emitted

@@ -61,18 +61,17 @@ def test_interrupted_simulate_leaves_no_half_folder(tmp_path, sig) -> None:
     assert list(tmp_path.iterdir()) == []         # the hidden work folder is gone too
 
 
-def test_interrupt_in_process_cleans_up_and_keeps_an_earlier_drive(tmp_path,
-                                                                   monkeypatch) -> None:
+def test_interrupt_in_process_cleans_up_and_keeps_an_earlier_drive(tmp_path) -> None:
     out = tmp_path / "drive"
     simulate(_small(), out, images=False)
     before = sorted(p.relative_to(out) for p in out.rglob("*"))
 
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
+    def interrupted(stage: str, done: int, total: int) -> None:
+        if stage == "write" and done == 0:        # Ctrl-C as the data files are written
+            raise KeyboardInterrupt
 
-    monkeypatch.setattr(simulate_module, "_write_csv_rows", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        simulate(_small(14.0), out, images=False, force=True)
+        simulate(_small(14.0), out, images=False, force=True, progress=interrupted)
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
     assert [p.name for p in tmp_path.iterdir()] == ["drive"]
     assert main(["info", str(out)]) == 0              # still the earlier, complete drive
@@ -159,11 +158,11 @@ def test_forked_simulation_workers_do_not_inherit_the_commands_signal_handlers()
     """``gpsvwo simulate`` turns SIGTERM into KeyboardInterrupt; a forked sensor worker that
     kept that handler printed a traceback whenever the pool stopped it (1 run in 4)."""
     code = ("import os, signal\n"
-            "from gpsvwo.simulation.sensors import _pool_worker_init\n"
+            "from gpsvwo.simulation.sensors import pool_worker_init\n"
             "def raise_ki(signum, frame):\n"
             "    raise KeyboardInterrupt\n"
             "signal.signal(signal.SIGTERM, raise_ki)\n"
-            "_pool_worker_init()\n"
+            "pool_worker_init()\n"
             "os.kill(os.getpid(), signal.SIGTERM)\n"
             "import time; time.sleep(5)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -31,6 +31,7 @@ from gpsvwo.blas import single_threaded_blas
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent
 from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
+from gpsvwo.simulation.sensors import gauss_markov
 from gpsvwo.testing import assert_close_ulps, numerical_jacobian, ulp_tolerance
 from gpsvwo.testing.drive import SynthConfig, SynthDrive, make_drive, with_gps_error
 from gpsvwo.types import EstimateStatus
@@ -40,17 +41,6 @@ from gpsvwo.types import EstimateStatus
 def _one_blas_thread() -> Iterator[None]:
     with single_threaded_blas():
         yield
-
-
-def gauss_markov(rng: np.random.Generator, t_s: np.ndarray, sigma: np.ndarray,
-                 tau_s: float) -> np.ndarray:
-    """A first-order Gauss-Markov sample path (N, 3) at the times ``t_s``, stationary start."""
-    b = np.empty((t_s.size, 3))
-    b[0] = rng.normal(0.0, sigma)
-    for i in range(1, t_s.size):
-        phi = math.exp(-(t_s[i] - t_s[i - 1]) / tau_s)
-        b[i] = phi * b[i - 1] + rng.normal(0.0, sigma * math.sqrt(1.0 - phi * phi))
-    return b
 
 
 def run(drive: SynthDrive, cfg: MsckfConfig, truth: bool = False):

@@ -25,7 +25,7 @@ from gpsvwo.commands.run import (
 )
 from gpsvwo.datasets import open_dataset
 from gpsvwo.outputs import RUN_OUTPUTS
-from gpsvwo.run_report import COVERAGE_TOLERANCE_S, _coverage
+from gpsvwo.run_report import COVERAGE_TOLERANCE_S, sensor_coverage
 
 NS = 10**9
 
@@ -62,7 +62,7 @@ def test_coverage_names_the_sensor_that_ends_early_or_starts_late() -> None:
     spans = {"wheel": (t0, t0 + 30_800_000_000), "gps": (t0 + 7_000_000, t0 + 59_900_000_000),
              "camera": (t0 + 3_000_000, t0 + 59_903_000_000)}
     traj = [t0 + NS, t0 + 30 * NS]
-    c = _coverage(spans, t0, traj, in_use={"wheel", "gps", "camera"},
+    c = sensor_coverage(spans, t0, traj, in_use={"wheel", "gps", "camera"},
                   sources={"wheel": "sensor_data/encoder.csv"})
     assert c["sensor_spans_s"]["wheel"] == [0.0, 30.8]
     assert c["trajectory_span_s"] == [1.0, 30.0]
@@ -71,19 +71,19 @@ def test_coverage_names_the_sensor_that_ends_early_or_starts_late() -> None:
     # the others (gps, camera) are not blamed for the wheel's end
     # a late start, against the earliest start of the others; within the tolerance: nothing
     late = {"wheel": (t0, t0 + 60 * NS), "gps": (t0 + 12 * NS, t0 + 60 * NS)}
-    c = _coverage(late, t0, traj, in_use={"wheel", "gps"}, sources={"gps": "x.bag:/fix"})
+    c = sensor_coverage(late, t0, traj, in_use={"wheel", "gps"}, sources={"gps": "x.bag:/fix"})
     assert len(c["warnings"]) == 1
     assert c["warnings"][0].startswith("gps data (x.bag:/fix) starts at 12.0 s, 12.0 s after")
     near = {"wheel": (t0, t0 + 60 * NS),
             "gps": (t0 + int(0.9 * COVERAGE_TOLERANCE_S * NS), t0 + 60 * NS)}
-    assert _coverage(near, t0, traj, in_use={"wheel", "gps"})["warnings"] == []
+    assert sensor_coverage(near, t0, traj, in_use={"wheel", "gps"})["warnings"] == []
 
 
 def test_coverage_ignores_unused_sensors_and_checks_the_ground_truth() -> None:
     t0 = 0
     spans = {"wheel": (0, 60 * NS), "gps": (0, 60 * NS), "camera": (0, 10 * NS)}
     # the camera ends early, but the run did not use it (--no-camera)
-    c = _coverage(spans, t0, [], in_use={"wheel", "gps"}, ground_truth_ns=(0, 40 * NS),
+    c = sensor_coverage(spans, t0, [], in_use={"wheel", "gps"}, ground_truth_ns=(0, 40 * NS),
                   sources={"ground_truth": "global_pose.csv"})
     assert c["trajectory_span_s"] is None
     assert c["sensor_spans_s"]["camera"] == [0.0, 10.0]
@@ -91,7 +91,7 @@ def test_coverage_ignores_unused_sensors_and_checks_the_ground_truth() -> None:
     assert len(c["warnings"]) == 1 and "ground truth data (global_pose.csv) ends at 40.0 s, " \
         "20.0 s before the sensors" in c["warnings"][0]
     # one sensor alone has nobody to disagree with
-    assert _coverage({"wheel": (0, NS)}, 0, [], in_use={"wheel", "gps"})["warnings"] == []
+    assert sensor_coverage({"wheel": (0, NS)}, 0, [], in_use={"wheel", "gps"})["warnings"] == []
 
 
 def test_truncated_encoder_is_a_warning_of_the_run(tmp_path, drive, capsys, caplog) -> None:

@@ -415,7 +415,7 @@ def test_kaist_gps_ate_lies_in_table_one_range(traj3km):
 
 def test_gauss_markov_bias_statistics():
     t = np.arange(0.0, 40000.0, 1.0)
-    b = sn._gauss_markov(np.random.default_rng(1), t, np.array([4.0]), 40.0)[:, 0]
+    b = sn.gauss_markov(np.random.default_rng(1), t, np.array([4.0]), 40.0)[:, 0]
     assert np.std(b) == pytest.approx(4.0, rel=0.1)
     r = np.corrcoef(b[:-40], b[40:])[0, 1]
     assert r == pytest.approx(math.exp(-1.0), abs=0.06)

@@ -16,7 +16,6 @@ import pytest
 from gpsvwo.alignment import SE3_MIN_CONDITIONING, align_for_ate, align_se3
 from gpsvwo.errors import AlignmentError
 from gpsvwo.evaluation.metrics import ate
-from gpsvwo.simulation.simulate import _aligned_rmse
 from gpsvwo.types import Trajectory
 
 REPO = Path(__file__).resolve().parents[1]
@@ -154,14 +153,16 @@ def test_no_error_message_names_a_python_alignment_name():
 
 
 def test_simulator_gps_ate_on_a_straight_line():
+    """The simulator reports its GPS ATE (``SimulationReport.gps_ate_m``, truth.yaml) with
+    ``align_for_ate(..., "se3")``: finite on a straight line (the 4-DoF route)."""
     rng = np.random.default_rng(4)
     x = np.linspace(0.0, 300.0, 150)
     truth = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
     noisy = truth + rng.standard_normal(truth.shape) * [1.0, 1.0, 2.0]
-    r = _aligned_rmse(noisy, truth)
-    assert np.isfinite(r) and 1.2 < r < 3.0
-    assert r == pytest.approx(align_for_ate(noisy, truth)[0].rmse_m, rel=1e-12)
+    res, choice = align_for_ate(noisy, truth, "se3")
+    assert choice.used.value == "4dof"
+    assert np.isfinite(res.rmse_m) and 1.2 < res.rmse_m < 3.0
     # a curved path takes the SE(3) route and gives a similar number
     curved = truth + np.stack([np.zeros_like(x), 1e-1 * (x - 150) ** 2, np.zeros_like(x)], 1)
-    assert align_for_ate(noisy - truth + curved, curved)[1].used.value == "se3"
-    assert 1.2 < _aligned_rmse(curved + (noisy - truth), curved) < 3.0
+    res, choice = align_for_ate(curved + (noisy - truth), curved, "se3")
+    assert choice.used.value == "se3" and 1.2 < res.rmse_m < 3.0

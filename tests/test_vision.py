@@ -17,6 +17,12 @@ from gpsvwo.frontend.events import FeatureObservations
 from gpsvwo.frontend.vision.camera import CameraModel
 from gpsvwo.frontend.vision.database import FeatureDatabase
 from gpsvwo.frontend.vision.klt import KltConfig, KltTracker, RansacModel, epipolar_inliers
+from gpsvwo.frontend.vision.motion import (
+    CameraMotion,
+    block_centres_xn,
+    mask_short_life,
+    repeat_motion,
+)
 from gpsvwo.frontend.vision.sim_tracker import SimTracker
 from gpsvwo.frontend.vision.summary import TrackingSummary
 from gpsvwo.types import CameraCalibration, Image, ImageEncoding
@@ -299,18 +305,16 @@ def test_motion_prediction_repeats_the_camera_motion(seeded_rng):
     uv0, uv1, uv2 = (cam.project(P)[0] for P in (P0, P1, P2))
     xn0, xn1 = cam.undistort(uv0), cam.undistort(uv1)
     tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    trk = KltTracker(cam, KltConfig())
-    pred = trk._predict_motion(tx @ R, xn0, xn1)
-    assert pred is not None and np.isfinite(pred).all()
+    pred, motion = repeat_motion(tx @ R, xn0, xn1, cam)
+    assert pred is not None and motion is not None and np.isfinite(pred).all()
     err = np.linalg.norm(pred - uv2, axis=1)
     assert np.median(err) < 1e-3 and err.max() < 0.05
     velocity = np.linalg.norm(2 * uv1 - uv0 - uv2, axis=1)     # constant image velocity
     assert np.median(velocity) > 1.0
     # the inverse depth kept for new corners is that of the current frame, in units of |t|
-    _, _, xn_kept, rho = trk._motion
-    np.testing.assert_allclose(rho, np.linalg.norm(t) / P1[:, 2], rtol=1e-6)
-    assert len(xn_kept) == len(P1)
-    assert trk._predict_motion(tx @ R, xn0[:5], xn1[:5]) is None     # too few tracks
+    np.testing.assert_allclose(motion.rho, np.linalg.norm(t) / P1[:, 2], rtol=1e-6)
+    assert len(motion.xn) == len(P1)
+    assert repeat_motion(tx @ R, xn0[:5], xn1[:5], cam) == (None, None)   # too few tracks
 
 
 def test_predicted_life_detection_skips_the_margins_a_forward_drive_leaves():
@@ -318,17 +322,23 @@ def test_predicted_life_detection_skips_the_margins_a_forward_drive_leaves():
     would leave the image within that many frames of the same motion; the centre stays open."""
     cam = CameraModel(PINHOLE)
     life = 5
-    trk = KltTracker(cam, KltConfig(motion_min_life=life))
+    cfg = KltConfig(motion_min_life=life)
     g = np.stack(np.meshgrid(np.linspace(-0.55, 0.55, 9), np.linspace(-0.4, 0.4, 7)),
                  -1).reshape(-1, 2)
     rho = 0.1                                # depth 10 steps of the motion, everywhere
-    trk._motion = (np.eye(3), np.array([0.0, 0.0, -1.0]), g, np.full(len(g), rho))
+    blocks = block_centres_xn(cam, (H, W))
+
+    def short_life(mask, motion):
+        mask_short_life(mask, motion, cam, blocks, min_life=cfg.motion_min_life,
+                        neighbours=cfg.motion_neighbours, border_px=cfg.border_px)
+
+    forward = np.array([0.0, 0.0, -1.0])
     mask = np.full((H, W), 255, np.uint8)
-    trk._mask_short_life(mask)
+    short_life(mask, CameraMotion(np.eye(3), forward, g, np.full(len(g), rho)))
     # after `life` steps a point at depth 1 is at depth 1 - life*rho: its image radius grows
     # by 1 / (1 - life * rho) = 2 about the principal point (240, 180)
     k = 1.0 / (1.0 - life * rho)
-    b = trk.config.border_px
+    b = cfg.border_px
     assert mask[180, 240] == 255 and mask[5, 5] == 0 and mask[H - 5, W - 5] == 0
     for u, v in ((240 + 60, 180), (240 - 60, 180 + 40), (240, 180 - 50)):
         assert mask[v, u] == 255                      # 2x the offset stays inside
@@ -339,8 +349,7 @@ def test_predicted_life_detection_skips_the_margins_a_forward_drive_leaves():
     assert abs(open_frac - expect) < 0.12             # 32 px blocks
     # too few tracks to borrow a depth from: nothing is masked
     mask2 = np.full((H, W), 255, np.uint8)
-    trk._motion = (np.eye(3), np.array([0.0, 0.0, -1.0]), g[:4], np.full(4, rho))
-    trk._mask_short_life(mask2)
+    short_life(mask2, CameraMotion(np.eye(3), forward, g[:4], np.full(4, rho)))
     assert (mask2 == 255).all()
 
 
@@ -742,11 +751,9 @@ def test_track_command_needs_a_camera_calibration(tmp_path, seeded_rng):
 
 
 @pytest.mark.parametrize("chunk_bytes", [64, 1000, 1 << 20])
-def test_sim_tracker_reads_the_same_in_any_block_size(tmp_path, monkeypatch, chunk_bytes):
+def test_sim_tracker_reads_the_same_in_any_block_size(tmp_path, chunk_bytes):
     # numpy parses whole blocks; a block with a bad line is read line by line, and its skips
     # are reported when a row-by-row reader would meet them, whatever the block size
-    import gpsvwo.frontend.vision.sim_tracker as st
-
     rows = [f"{t},{k},{100.0 + k + 0.001 * t:.6f},{50.5 + k:.3f}"
             for t in range(100, 400, 10) for k in range(5)]
     rows[7] = "110,3,oops,1.0"                         # bad number inside frame 110
@@ -756,8 +763,7 @@ def test_sim_tracker_reads_the_same_in_any_block_size(tmp_path, monkeypatch, chu
     rows.insert(120, "")                                # a blank line
     f = tmp_path / "features.csv"
     f.write_text("t_ns,landmark_id,u_px,v_px\n" + "\n".join(rows) + "\n")
-    monkeypatch.setattr(st, "_CHUNK_BYTES", chunk_bytes)
-    sim = SimTracker(f, CameraModel(KAIST_LEFT))
+    sim = SimTracker(f, CameraModel(KAIST_LEFT), chunk_bytes=chunk_bytes)
     frames = {s: sim.process(s) for s in (110, 160, 175, 300, 390)}
     assert frames[110].track_ids.tolist() == [0, 1, 3, 4]
     assert frames[160].track_ids.tolist() == [0, 1, 2, 4]

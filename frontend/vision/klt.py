@@ -38,6 +38,14 @@ from numpy.typing import NDArray
 from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError
 from gpsvwo.frontend.events import FeatureObservations
 from gpsvwo.frontend.vision.camera import CameraModel
+from gpsvwo.frontend.vision.motion import (
+    CameraMotion,
+    block_centres_xn,
+    inside_image,
+    mask_short_life,
+    predict_new_corners,
+    repeat_motion,
+)
 from gpsvwo.types import Image
 
 F64 = NDArray[np.float64]
@@ -361,7 +369,7 @@ class KltTracker:
         self._prev_flow: F32 = np.zeros((0, 2), np.float32)
         self._prev_age: I64 = np.zeros(0, np.int64)
         self._prev_geo: NDArray[np.bool_] = np.zeros(0, bool)
-        self._motion: tuple[F64, F64, F64, F64] | None = None
+        self._motion: CameraMotion | None = None
         self._block_xn: F64 | None = None
         self._n_rescued = 0
         self._prev_xn: F64 = np.zeros((0, 2))
@@ -422,7 +430,9 @@ class KltTracker:
         self._next_id += len(new_uv)
         new_xn = self.camera.undistort(new_uv.astype(np.float64))
         new_flow = self._predict_new_flow(uv, flow, new_uv)
-        nxt = self._predict_new_motion(new_xn) if self.config.motion_new else None
+        nxt = (predict_new_corners(self._motion, new_xn, self.camera,
+                                   self.config.motion_neighbours)
+               if self.config.motion_new else None)
         new_geo = np.zeros(len(new_ids), bool)
         if nxt is not None:
             fin = np.isfinite(nxt).all(axis=1)
@@ -471,12 +481,7 @@ class KltTracker:
         return np.ascontiguousarray(arr)
 
     def _inside(self, uv: F32) -> NDArray[np.bool_]:
-        b = self.config.border_px
-        h, w = self.camera.height, self.camera.width
-        with np.errstate(invalid="ignore"):
-            return np.asarray(np.isfinite(uv).all(axis=1)
-                              & (uv[:, 0] >= b) & (uv[:, 0] <= w - 1 - b)
-                              & (uv[:, 1] >= b) & (uv[:, 1] <= h - 1 - b))
+        return inside_image(self.camera, uv, self.config.border_px)
 
     def _track(self, gray: NDArray[np.uint8]
                ) -> tuple[F32, I64, F64, F32, I64, NDArray[np.bool_], int, int, float]:
@@ -547,116 +552,12 @@ class KltTracker:
         geo1 = np.zeros(len(idx), bool)
         self._motion = None
         if self.config.predict_motion and E is not None:
-            nxt = self._predict_motion(E, xn0, xn1)
+            nxt, self._motion = repeat_motion(E, xn0, xn1, self.camera)
             if nxt is not None:
                 geo1 = np.asarray(np.isfinite(nxt).all(axis=1))
                 flow[geo1] = nxt[geo1] - uv[geo1]
         return (uv, self._prev_ids[idx].copy(), xn1, flow, self._prev_age[idx] + 1, geo1, n_fb,
                 n_rs, ratio)
-
-    def _predict_motion(self, E: F64, xn0: F64, xn1: F64) -> F32 | None:
-        """(M, 2) raw pixels where the tracks ``xn0 -> xn1`` (undistorted normalized, RANSAC
-        inliers of ``E``) will be in the next frame if the camera repeats its motion (constant
-        velocity in 3-D, not in the image: a near point's image motion grows as it approaches),
-        NaN where unknown; None when the motion cannot be recovered.
-
-        ``R, t`` (unit ``|t|``) from ``E``; each track's inverse depth ``rho`` in the previous
-        frame, in units of the translation, from ``x1 ~ R x0 + rho t`` (least squares); the
-        prediction is ``x2 ~ R (R x0 + rho t) + rho t``.
-        """
-        n = len(xn0)
-        if n < 8:
-            return None
-        h0 = np.column_stack([xn0, np.ones(n)])
-        h1 = np.column_stack([xn1, np.ones(n)])
-        n_good, R, t, _ = self._cv2.recoverPose(E, xn0.reshape(-1, 1, 2), xn1.reshape(-1, 1, 2),
-                                                np.eye(3))
-        if n_good < 0.5 * n:
-            return None
-        t = t.ravel()
-        y = h0 @ R.T  # R x0
-        a = np.cross(h1, y)
-        b = np.cross(h1, t)
-        bb = np.einsum("ij,ij->i", b, b)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rho = -np.einsum("ij,ij->i", a, b) / bb
-        # near the epipole rho is ill-conditioned but barely moves the point; behind the camera
-        # or closer than two baselines is noise
-        rho = np.clip(np.nan_to_num(rho, nan=0.0), 0.0, 0.5)
-        X1 = y + rho[:, None] * t
-        X2 = X1 @ R.T + rho[:, None] * t
-        front = (X1[:, 2] > 1e-6) & (X2[:, 2] > 1e-6)
-        out = self._pixels_in_front(X2, front)
-        # inverse depth in the current frame, for new corners near these tracks
-        self._motion = (np.asarray(R, np.float64), np.asarray(t, np.float64), xn1[front],
-                        rho[front] / X1[front, 2])
-        return out.astype(np.float32)
-
-    def _neighbour_rho(self, q: F64, xn: F64, rho: F64) -> F64:
-        """(K,) median inverse depth of the ``motion_neighbours`` tracks ``xn`` nearest to each
-        of the points ``q`` (K, 2)."""
-        from scipy.spatial import cKDTree
-
-        k = min(self.config.motion_neighbours, len(xn))
-        if k == 1:
-            return np.asarray(rho[cKDTree(xn).query(q, k=1)[1]])
-        return np.asarray(np.median(rho[cKDTree(xn).query(q, k=k)[1]], axis=1))
-
-    def _mask_short_life(self, mask: NDArray[np.uint8], block: int = 32) -> None:
-        """Clear the blocks of ``mask`` whose centre, at the median inverse depth of its nearest
-        tracks, would leave the image within ``motion_min_life`` frames of repeated motion."""
-        R, t, xn, rho = self._motion  # type: ignore[misc]
-        if len(xn) < 8:
-            return
-        h, w = mask.shape
-        nby, nbx = -(-h // block), -(-w // block)
-        if self._block_xn is None:
-            by, bx = np.mgrid[0:nby, 0:nbx]
-            uv = np.column_stack([np.minimum((bx.ravel() + 0.5) * block, w - 1),
-                                  np.minimum((by.ravel() + 0.5) * block, h - 1)])
-            self._block_xn = self.camera.undistort(uv)
-        # only the blocks where a corner may still be detected
-        cv2 = self._cv2
-        padded = cv2.copyMakeBorder(mask, 0, nby * block - h, 0, nbx * block - w,
-                                    cv2.BORDER_CONSTANT, value=0)
-        # exact block means (integer factor): > 0 where any pixel is open
-        open_ = np.asarray(cv2.resize(padded, (nbx, nby), interpolation=cv2.INTER_AREA)
-                           ).ravel() > 0
-        if not open_.any():
-            return
-        bxn = self._block_xn[open_]
-        r = self._neighbour_rho(bxn, xn, rho)
-        X = np.column_stack([bxn, np.ones(len(bxn))])
-        front = np.ones(len(X), bool)
-        for _ in range(self.config.motion_min_life):
-            X = X @ R.T + r[:, None] * t
-            front &= X[:, 2] > 1e-6
-        # the image motion of a forward drive only expands: checking the last frame suffices
-        p = self._pixels_in_front(X, front)
-        alive = np.full(nby * nbx, 255, np.uint8)
-        alive[np.flatnonzero(open_)] = 255 * self._inside(p.astype(np.float32))
-        keep = cv2.resize(alive.reshape(nby, nbx), (nbx * block, nby * block),
-                          interpolation=cv2.INTER_NEAREST)
-        cv2.bitwise_and(mask, np.ascontiguousarray(keep[:h, :w]), dst=mask)
-
-    def _predict_new_motion(self, new_xn: F64) -> F32 | None:
-        """(K, 2) raw pixels of new corners (undistorted normalized ``new_xn``) in the next frame
-        under the repeated camera motion, with the median inverse depth of their nearest
-        tracks; None without a motion."""
-        if self._motion is None or len(self._motion[2]) < 8 or len(new_xn) == 0:
-            return None
-        R, t, xn, rho = self._motion
-        r = self._neighbour_rho(new_xn, xn, rho)
-        X = np.column_stack([new_xn, np.ones(len(new_xn))]) @ R.T + r[:, None] * t
-        return self._pixels_in_front(X, X[:, 2] > 1e-6).astype(np.float32)
-
-    def _pixels_in_front(self, X: F64, front: NDArray[np.bool_]) -> F64:
-        """(K, 2) raw pixels of the camera-frame points ``X`` (K, 3); NaN where not
-        ``front``."""
-        out = np.full((len(X), 2), np.nan)
-        if front.any():
-            out[front] = self.camera.normalized_to_pixels(X[front, :2] / X[front, 2:3])[0]
-        return out
 
     def _lk_fb(self, gray: NDArray[np.uint8], p0c: F32, pred: F32, lk: dict[str, Any]
                ) -> tuple[F32, NDArray[np.bool_], NDArray[np.bool_]]:
@@ -716,7 +617,11 @@ class KltTracker:
             i, j = divmod(cell, cols)
             mask[ys[i]:ys[i + 1], xs[j]:xs[j + 1]] = 0
         if c.motion_min_life > 0 and self._motion is not None:
-            self._mask_short_life(mask)
+            if self._block_xn is None:
+                self._block_xn = block_centres_xn(self.camera, (h, w))
+            mask_short_life(mask, self._motion, self.camera, self._block_xn,
+                            min_life=c.motion_min_life, neighbours=c.motion_neighbours,
+                            border_px=c.border_px)
         xy, score = self._candidates(gray, mask, free, xs, ys)
         if len(xy) == 0:
             return np.zeros((0, 2), np.float32)

@@ -37,6 +37,9 @@ log = logging.getLogger("gpsvwo.frontend.vision")
 
 #: Where a KAIST-format sequence keeps the side file.
 FEATURES_CSV = Path("simulation") / "features.csv"
+#: Bytes of the feature file parsed at a time (about 20 000 rows).
+_CHUNK_BYTES = 1 << 20
+
 
 class SimTracker:
     """Replay simulated feature tracks frame by frame.
@@ -47,6 +50,8 @@ class SimTracker:
         strict: raise :class:`DataFormatError` at the first bad row instead of skipping it.
         tolerance_ns: a row belongs to a requested stamp when ``|t - stamp| <= tolerance_ns``.
         max_logged: warnings logged per skip reason (the rest are only counted).
+        chunk_bytes: bytes of the file parsed at a time (a block with a bad line is read line
+            by line); what is read does not depend on it.
 
     Attributes:
         skips: counts of skipped rows by reason.
@@ -58,7 +63,8 @@ class SimTracker:
     """
 
     def __init__(self, features_csv: str | Path, camera: CameraModel, *, strict: bool = False,
-                 tolerance_ns: int = 0, max_logged: int = 5) -> None:
+                 tolerance_ns: int = 0, max_logged: int = 5,
+                 chunk_bytes: int = _CHUNK_BYTES) -> None:
         self.path = Path(features_csv)
         if not self.path.is_file():
             raise DatasetError(f"{self.path}: no simulated feature file (expected rows "
@@ -69,6 +75,7 @@ class SimTracker:
         self.strict = strict
         self.tolerance_ns = int(tolerance_ns)
         self.max_logged = max_logged
+        self.chunk_bytes = int(chunk_bytes)
         self.skips: Counter[str] = Counter()
         self.skip_examples: dict[str, list[str]] = {}
         self.last_stats: KltStats | None = None
@@ -219,7 +226,7 @@ class SimTracker:
         bad line, comment, blank or decreasing stamp goes through :meth:`_parse_lines`)."""
         if self._fh is None:
             self._fh = open(self.path, encoding="utf-8", newline="")
-        lines = self._fh.readlines(_CHUNK_BYTES)
+        lines = self._fh.readlines(self.chunk_bytes)
         if not lines:
             self._eof = True
             self._fh.close()
@@ -305,8 +312,6 @@ class SimTracker:
                      np.array(line_out, dtype=np.int64))
 
 
-#: Bytes of the feature file parsed at a time (about 20 000 rows).
-_CHUNK_BYTES = 1 << 20
 _I64_MIN, _I64_MAX = int(np.iinfo(np.int64).min), int(np.iinfo(np.int64).max)
 _ROW_DTYPE = np.dtype([("t", np.int64), ("id", np.int64), ("u", np.float64), ("v", np.float64)])
 

@@ -49,7 +49,7 @@ def eta_s(running_left_s: Sequence[float], queued_s: Sequence[float],
     return max(free, default=0.0)
 
 
-class _Pace:
+class Pace:
     """The ETA of one stage: which jobs run since when, and what a unit of weight takes.
 
     The executor runs the jobs in submission order on ``workers`` workers (FIFO), so job
@@ -210,7 +210,7 @@ class _Executor:
         if not total:
             return []
         done = 0
-        pace = _Pace([1.0] * total if weights is None else weights, self.jobs)
+        pace = Pace([1.0] * total if weights is None else weights, self.jobs)
         job_done = getattr(progress, "job_done", None)
 
         def report(i: int) -> None:

@@ -25,7 +25,8 @@ log = logging.getLogger("gpsvwo.bench")
 
 
 # --------------------------------------------------------------------------- phase 3: plots
-def _label(backend: str, variant: str) -> str:
+def method_label(backend: str, variant: str) -> str:
+    """A method's name in the plots and the table, e.g. ``GPS-VWO (smoother)``."""
     return f"{VARIANT_LABELS.get(variant, variant)} ({backend})"
 
 
@@ -107,7 +108,7 @@ def _plot(seq: Mapping[str, Any], runs: Sequence[Mapping[str, Any]], plots_dir: 
             pass
     curves: dict[str, Any] = {}
     for r in ok:
-        label = _label(str(r["backend"]), str(r["variant"]))
+        label = method_label(str(r["backend"]), str(r["variant"]))
         traj_path = Path(r["out_dir"]) / "trajectory.tum"
         try:
             traj = read_tum(traj_path)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gpsvwo.bench.jobs import _finished
-from gpsvwo.bench.plots import _label
+from gpsvwo.bench.plots import method_label
 from gpsvwo.bench.spec import (
     BACKEND_COLUMNS,
     GOAL_RATIO,
@@ -309,16 +309,16 @@ class _Table:
         primary, backends = self.primary, self.ix.backends
         cols: list[tuple[str, ColFn]] = [("GPS", self.gps)]
         for v in ("vwo", "gps-vwo-fixed"):
-            cols.append((VARIANT_LABELS[v] if primary == "msckf" else _label(primary, v),
+            cols.append((VARIANT_LABELS[v] if primary == "msckf" else method_label(primary, v),
                          ate_col(primary, v)))
         for b in self.gv_backends:
-            cols.append((_label(b, "gps-vwo"), ate_col(b, "gps-vwo")))
+            cols.append((method_label(b, "gps-vwo"), ate_col(b, "gps-vwo")))
         for b in backends:
             if b == primary:
                 continue
             for v in ("vwo", "gps-vwo-fixed"):
                 if self.ix.requested(b, v):
-                    cols.append((_label(b, v), ate_col(b, v)))
+                    cols.append((method_label(b, v), ate_col(b, v)))
         ate_cols = len(cols)
         for b in backends:
             cols.append((f"ms/frame ({b})", runtime_col(b, "ms_per_frame_median")))

@@ -2,9 +2,10 @@
 
 matplotlib is imported only when a plot is drawn, and only its object-oriented API with the
 Agg canvas is used: no ``pyplot``, no global backend switch, no window, safe in worker
-processes. Every function writes one PNG and returns its path. Every colour and line style
-comes from :mod:`gpsvwo.evaluation.palette` (one colour per method in every figure; the GPS
-grey, the ground truth black).
+processes. Every ``plot_*`` function writes one PNG and returns its path; the ``*_figure``
+function of the same name returns the figure instead (to add to it, or to check it). Every
+colour and line style comes from :mod:`gpsvwo.evaluation.palette` (one colour per method in
+every figure; the GPS grey, the ground truth black).
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ if TYPE_CHECKING:
 PathLike = str | os.PathLike[str]
 YawCurve: TypeAlias = tuple[ArrayLike, ArrayLike] | tuple[ArrayLike, ArrayLike, ArrayLike]
 
-__all__ = ["error_ylim", "plot_ate", "plot_distance_error", "plot_extrinsic_yaw",
-           "plot_trajectories"]
+__all__ = ["distance_error_figure", "error_ylim", "extrinsic_yaw_figure", "plot_ate",
+           "plot_distance_error", "plot_extrinsic_yaw", "plot_trajectories",
+           "trajectories_figure"]
 
 _DPI = 120
 
@@ -92,13 +94,14 @@ def plot_trajectories(path: PathLike, reference: Trajectory | None,
     Returns:
         the PNG path.
     """
-    return _save(_trajectories_figure(reference, estimates, gps_xy=gps_xy, title=title),
+    return _save(trajectories_figure(reference, estimates, gps_xy=gps_xy, title=title),
                  path, dpi)
 
 
-def _trajectories_figure(reference: Trajectory | None,
-                         estimates: Mapping[str, Trajectory | AteResult], *,
-                         gps_xy: ArrayLike | None = None, title: str | None = None) -> Figure:
+def trajectories_figure(reference: Trajectory | None,
+                        estimates: Mapping[str, Trajectory | AteResult], *,
+                        gps_xy: ArrayLike | None = None, title: str | None = None) -> Figure:
+    """The figure :func:`plot_trajectories` saves (a matplotlib ``Figure`` on an Agg canvas)."""
     fig = _figure(7.0, 6.0)
     ax = fig.add_subplot(1, 1, 1)
     _xy_axes(ax, reference, estimates, gps_xy)
@@ -185,13 +188,14 @@ def plot_distance_error(path: PathLike, series: Mapping[str, ErrorSeries | AteRe
     Returns:
         the PNG path.
     """
-    return _save(_distance_error_figure(series, outages=outages, t0_ns=t0_ns, title=title,
-                                        log_y=log_y), path, dpi)
+    return _save(distance_error_figure(series, outages=outages, t0_ns=t0_ns, title=title,
+                                       log_y=log_y), path, dpi)
 
 
-def _distance_error_figure(series: Mapping[str, ErrorSeries | AteResult], *,
-                           outages: Sequence[tuple[int, int]] = (), t0_ns: int | None = None,
-                           title: str | None = None, log_y: bool = False) -> Figure:
+def distance_error_figure(series: Mapping[str, ErrorSeries | AteResult], *,
+                          outages: Sequence[tuple[int, int]] = (), t0_ns: int | None = None,
+                          title: str | None = None, log_y: bool = False) -> Figure:
+    """The figure :func:`plot_distance_error` saves (a matplotlib ``Figure``)."""
     if t0_ns is None:
         starts = [int(s.t0_ns) if isinstance(s, ErrorSeries) else int(s.stamps_ns[0])
                   for s in series.values() if len(s.stamps_ns)]
@@ -244,14 +248,15 @@ def plot_extrinsic_yaw(path: PathLike, curves: Mapping[str, YawCurve], *,
     Returns:
         the PNG path.
     """
-    return _save(_extrinsic_yaw_figure(curves, t0_ns=t0_ns, truth_rad=truth_rad,
-                                       outages=outages, title=title), path, dpi)
+    return _save(extrinsic_yaw_figure(curves, t0_ns=t0_ns, truth_rad=truth_rad,
+                                      outages=outages, title=title), path, dpi)
 
 
-def _extrinsic_yaw_figure(curves: Mapping[str, YawCurve], *, t0_ns: int | None = None,
-                          truth_rad: float | None = None,
-                          outages: Sequence[tuple[int, int]] = (),
-                          title: str | None = None) -> Figure:
+def extrinsic_yaw_figure(curves: Mapping[str, YawCurve], *, t0_ns: int | None = None,
+                         truth_rad: float | None = None,
+                         outages: Sequence[tuple[int, int]] = (),
+                         title: str | None = None) -> Figure:
+    """The figure :func:`plot_extrinsic_yaw` saves (a matplotlib ``Figure``)."""
     data: list[tuple[str, np.ndarray, np.ndarray, np.ndarray | None]] = []
     for name, c in curves.items():
         t = np.asarray(c[0], dtype=np.int64).reshape(-1)

@@ -52,11 +52,13 @@ __all__ = [
     "GpsData",
     "VrsData",
     "simulate_encoders",
+    "gauss_markov",
     "plan_outages",
     "simulate_gps",
     "simulate_vrs",
     "FeatureProjector",
     "observe_frames",
+    "pool_worker_init",
     "sensor_stamps_ns",
 ]
 
@@ -280,8 +282,8 @@ def _in_windows(t: ArrayLike, windows: list[tuple[float, float]]) -> NDArray[np.
     return m
 
 
-def _gauss_markov(rng: np.random.Generator, t: ArrayLike, sigma: ArrayLike,
-                  tau: float) -> FloatArray:
+def gauss_markov(rng: np.random.Generator, t: ArrayLike, sigma: ArrayLike,
+                 tau: float) -> FloatArray:
     """First-order Gauss-Markov process sampled exactly at times ``t``.
 
     ``b_{k+1} = phi b_k + sqrt(1 - phi²) sigma w_k``, ``phi = exp(-dt / tau)``, stationary
@@ -390,7 +392,7 @@ def simulate_gps(traj: DriveTrajectory, cfg: GpsConfig, duration_s: float,
         cov = np.broadcast_to(np.diag(np.square(cfg.white_sigma_m)), (n, 3, 3)).copy()
     else:
         sig_b = np.array([cfg.bias_sigma_h_m, cfg.bias_sigma_h_m, cfg.bias_sigma_v_m])
-        bias = _gauss_markov(rng_noise, t, sig_b, cfg.bias_tau_s)
+        bias = gauss_markov(rng_noise, t, sig_b, cfg.bias_tau_s)
         jumps = np.zeros((n, 3))
         rate_s = cfg.multipath_per_min / 60.0
         ts = 0.0
@@ -412,7 +414,7 @@ def simulate_gps(traj: DriveTrajectory, cfg: GpsConfig, duration_s: float,
             ts += d
         err = bias + white + jumps
         # reported sigma: slow log-normal wander, optimistic windows, some multipath seen
-        wander = np.exp(0.4 * _gauss_markov(rng_cov, t, np.ones(1), 120.0)[:, 0])
+        wander = np.exp(0.4 * gauss_markov(rng_cov, t, np.ones(1), 120.0)[:, 0])
         opt_mask = _optimistic_windows(rng_cov, t, duration_s, cfg)
         scale = wander * np.where(opt_mask, cfg.optimistic_scale, 1.0)
         for ev in events:
@@ -808,7 +810,7 @@ def observe_frames(projector: FeatureProjector, R_W_O: FloatArray, p_W_O: FloatA
     _POOL_STATE.update(projector=projector, R=R_W_O, p=p_W_O)
     try:
         ctx = multiprocessing.get_context("fork")
-        with ctx.Pool(processes=min(jobs, len(bounds)), initializer=_pool_worker_init) as pool:
+        with ctx.Pool(processes=min(jobs, len(bounds)), initializer=pool_worker_init) as pool:
             done = 0
             for part in pool.imap(_observe_chunk, bounds):
                 yield from part
@@ -821,10 +823,11 @@ def observe_frames(projector: FeatureProjector, R_W_O: FloatArray, p_W_O: FloatA
         _POOL_STATE.clear()
 
 
-def _pool_worker_init() -> None:
-    """A forked worker's signals: the parent's handlers (``gpsvwo simulate`` turns SIGTERM
-    into KeyboardInterrupt) would print a traceback when the pool stops its workers, and
-    Ctrl-C is the parent's to handle."""
+def pool_worker_init() -> None:
+    """The initializer of :func:`observe_frames`' forked workers: it resets their signals.
+    The parent's handlers (``gpsvwo simulate`` turns SIGTERM into KeyboardInterrupt) would
+    print a traceback when the pool stops its workers, and Ctrl-C is the parent's to
+    handle."""
     import signal
 
     signal.signal(signal.SIGTERM, signal.SIG_DFL)

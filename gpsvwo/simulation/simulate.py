@@ -283,15 +283,6 @@ def _write_csv_rows(path: Path, fmt: str, cols: list[Any], chunk: int = 50_000) 
             fh.write((fmt * (b - a)) % tuple(flat))
 
 
-def _aligned_rmse(src: Any, dst: Any) -> float:
-    """SE(3)-aligned RMSE of ``src`` against ``dst`` by the rule of every ATE
-    (:func:`gpsvwo.alignment.align_for_ate`): 4-DoF when SE(3) is degenerate (a
-    straight drive: the rotation about the line is undetermined, E is gravity-aligned)."""
-    from gpsvwo.alignment import align_for_ate
-
-    return float(align_for_ate(src, dst, "se3")[0].rmse_m)
-
-
 def simulate(config: SimulationConfig, out: str | Path, *, images: bool,
              force: bool = False, progress: Progress | None = None) -> SimulationReport:
     """Simulate one drive and write it as a KAIST-format folder (see the module docstring).
@@ -567,14 +558,19 @@ def _write_side_files(side: Path, scene: Scene, traj: DriveTrajectory,
 
 def _sensor_ates(config: SimulationConfig, traj: DriveTrajectory, gps: GpsData,
                  vrs: VrsData | None) -> tuple[float, float]:
-    """The aligned position RMSE of the GPS and of the VRS fixes (NaN below three)."""
-    gps_ate = (_aligned_rmse(gps.p_E_G, gps.p_E_O_true) if gps.stamps_ns.size >= 3
-               else float("nan"))
+    """The aligned position RMSE of the GPS and of the VRS fixes (NaN below three), by the
+    rule of every ATE (:func:`gpsvwo.alignment.align_for_ate`, SE(3)): 4-DoF when SE(3) is
+    degenerate (a straight drive: the rotation about the line is undetermined, E is
+    gravity-aligned)."""
+    from gpsvwo.alignment import align_for_ate
+
+    gps_ate = (float(align_for_ate(gps.p_E_G, gps.p_E_O_true, "se3")[0].rmse_m)
+               if gps.stamps_ns.size >= 3 else float("nan"))
     vrs_ate = float("nan")
     if vrs is not None and vrs.stamps_ns.size >= 3:
         R_v, p_v = traj.pose(vrs.stamps_ns * 1e-9)
         p_v_G = p_v + R_v @ np.asarray(config.gps.lever_arm_m, dtype=np.float64)
-        vrs_ate = _aligned_rmse(vrs.p_E_G, p_v_G)
+        vrs_ate = float(align_for_ate(vrs.p_E_G, p_v_G, "se3")[0].rmse_m)
     return gps_ate, vrs_ate
 
 
