@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.errors import CalibrationError, ConfigError, GpsvwoError
-from gpsvwo.geometry import project_to_so3, se3_exp
+from gpsvwo.geometry import project_to_so3, se3_exp, skew
 from gpsvwo.types import EncoderCalibration, WheelAngles, WheelTicks, WheelTwist
 
 from .events import WheelDelta
@@ -394,23 +394,11 @@ def _exp_step(xi: F64, dt: float) -> tuple[F64, F64]:
     return T[:3, :3], T[:3, 3]
 
 
-def _skew_batch(v: F64) -> F64:
-    """(K, 3) -> (K, 3, 3) skew matrices."""
-    S = np.zeros((v.shape[0], 3, 3))
-    S[:, 0, 1] = -v[:, 2]
-    S[:, 0, 2] = v[:, 1]
-    S[:, 1, 0] = v[:, 2]
-    S[:, 1, 2] = -v[:, 0]
-    S[:, 2, 0] = -v[:, 1]
-    S[:, 2, 1] = v[:, 0]
-    return S
-
-
 _D_SERIES = tuple((-1) ** k * (k - 1) / math.factorial(2 * k + 1) for k in range(2, 9))
 
 
 def _coefs_batch(th: F64) -> tuple[F64, F64, F64, F64]:
-    """Vectorized ``a = (1−cos θ)/θ²``, ``b = (θ−sin θ)/θ³``, ``c``, ``d`` of geometry.py."""
+    """Vectorized ``a = (1−cos θ)/θ²``, ``b = (θ−sin θ)/θ³``, ``c``, ``d`` of gpsvwo.geometry."""
     t2 = th * th
     if th.size and float(th.max()) < 0.1:  # the usual case: series only (exact in float64)
         a = 0.5 + t2 * (-1.0 / 24.0 + t2 * (1.0 / 720.0 + t2 * (-1.0 / 40320.0
@@ -449,7 +437,7 @@ def _coefs_batch(th: F64) -> tuple[F64, F64, F64, F64]:
 
 
 def se3_right_jacobian_batch(xi: F64) -> tuple[F64, F64]:
-    """SE(3) right Jacobians of many twists at once (same formulas as geometry.py).
+    """SE(3) right Jacobians of many twists at once (same formulas as gpsvwo.geometry).
 
     ``J_r(ξ) = [[J_r(φ), 0], [Q_r(φ, ρ), J_r(φ)]]``, ``ξ = (φ, ρ)``.
 
@@ -463,8 +451,8 @@ def se3_right_jacobian_batch(xi: F64) -> tuple[F64, F64]:
     th = np.sqrt(np.einsum("ki,ki->k", phi, phi))
     a, b, c, d = _coefs_batch(th)
     a, b, c, d = (x[:, None, None] for x in (a, b, c, d))
-    W = _skew_batch(phi)
-    V = _skew_batch(rho)
+    W = skew(phi)
+    V = skew(rho)
     WW = W @ W
     Jr = _I3 - a * W + b * WW
     WV = W @ V
@@ -496,7 +484,7 @@ def step_jacobians(twist: F64, dt: float) -> tuple[F64, F64]:
     A = np.zeros((6, 6))
     A[:3, :3] = Rt
     A[3:, 3:] = Rt
-    A[3:, :3] = -Rt @ _skew_batch((p)[None])[0]  # Ad(T⁻¹) = [[Rᵀ,0],[-Rᵀ[p]×, Rᵀ]]
+    A[3:, :3] = -Rt @ skew(p)  # Ad(T⁻¹) = [[Rᵀ,0],[-Rᵀ[p]×, Rᵀ]]
     Jr, Q = se3_right_jacobian_batch(xi * dt)
     B = np.zeros((6, 6))
     B[:3, :3] = Jr[0]
@@ -781,7 +769,7 @@ class WheelPreintegrator:
         L = np.zeros((len(tau), 6, 6))
         L[:, :3, :3] = RJ
         L[:, 3:, 3:] = RJ
-        L[:, 3:, :3] = _skew_batch(pm) @ RJ + Rm @ Q
+        L[:, 3:, :3] = skew(pm) @ RJ + Rm @ Q
         Ls = L * np.sqrt(tau[:, None] * self._q[i0:i1 + 1])[:, None, :]
         cov = np.einsum("kij,klj->il", Ls, Ls)
         cov = 0.5 * (cov + cov.T)

@@ -38,6 +38,7 @@ from scipy.linalg import cho_factor, cho_solve
 from scipy.spatial.transform import Rotation
 
 from gpsvwo.errors import AlignmentError
+from gpsvwo.geometry import skew
 
 FloatArray: TypeAlias = NDArray[np.float64]
 
@@ -530,19 +531,6 @@ def align_for_ate(src: ArrayLike, dst: ArrayLike, mode: AlignMode | str = AlignM
     return al4, AlignmentChoice(requested, AlignMode.FOUR_DOF, kappa, warning)
 
 
-def _skew(v: FloatArray) -> FloatArray:
-    """Batched skew-symmetric matrices: (..., 3) -> (..., 3, 3), ``skew(a) b = a x b``."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack(
-        [
-            np.stack([z, -v[..., 2], v[..., 1]], -1),
-            np.stack([v[..., 2], z, -v[..., 0]], -1),
-            np.stack([-v[..., 1], v[..., 0], z], -1),
-        ],
-        -2,
-    )
-
-
 def alignment_residuals(
     src: ArrayLike,
     dst: ArrayLike,
@@ -593,7 +581,7 @@ def alignment_residuals(
         J_yaw = -scale * ez_x_s @ R_.T
         H = np.concatenate([J_yaw[:, :, None], minus_I], axis=2)
         return r, H
-    J_theta = scale * np.einsum("ij,njk->nik", R_, _skew(s))
+    J_theta = scale * np.einsum("ij,njk->nik", R_, skew(s))
     blocks = [J_theta, minus_I]
     if mode is AlignMode.SIM3:
         blocks.append(-scale * Rs[:, :, None])

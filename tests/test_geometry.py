@@ -80,11 +80,21 @@ def test_skew_is_cross_product_and_vee_inverts(rng: np.random.Generator) -> None
     assert_ulps(g.skew(g.vee(M)), 0.5 * (M - M.T), scale=M)
 
 
+def test_skew_of_many_vectors_is_the_skew_of_each(rng: np.random.Generator) -> None:
+    V = rng.normal(size=(2, 5, 3))
+    S = g.skew(V)
+    assert S.shape == (2, 5, 3, 3)
+    for i, j in np.ndindex(2, 5):
+        np.testing.assert_array_equal(S[i, j], g.skew(V[i, j]))   # the same matrix, bit for bit
+    assert g.skew(np.zeros((0, 3))).shape == (0, 3, 3)
+
+
 @pytest.mark.parametrize(
     ("fn", "arg"),
     [
         (g.skew, np.zeros(4)),
         (g.skew, np.zeros((3, 1))),
+        (g.skew, np.float64(1.0)),
         (g.vee, np.zeros((3, 4))),
         (g.so3_exp, np.zeros((1, 3))),
         (g.so3_log, np.eye(4)),

@@ -23,12 +23,7 @@ __all__ = ["GpsResidual", "camera_residuals", "extrinsic_second_order_cov", "fej
            "propagate_pose", "skew_batch"]
 
 
-def skew_batch(v: F64) -> F64:
-    """Batched skew matrices: (..., 3) -> (..., 3, 3), ``skew(a) b = a × b``."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+skew_batch = skew  # (..., 3) -> (..., 3, 3): gpsvwo.geometry.skew takes batches
 
 
 # --------------------------------------------------------------------------- propagation

@@ -22,6 +22,8 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from gpsvwo.geometry import skew as _skew
+
 F64 = NDArray[np.float64]
 
 __all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gm_bias_factor",
@@ -32,10 +34,6 @@ __all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gm_bias_fa
 
 _EZ = np.array([0.0, 0.0, 1.0])
 _J0 = np.hstack([np.eye(6), np.zeros((6, 1))])
-
-
-def _skew(v: F64) -> F64:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def wrap_angle(a: float) -> float:

@@ -64,13 +64,18 @@ def inside_image(camera: CameraModel, uv: F32, border_px: int) -> NDArray[np.boo
     b = border_px
     h, w = camera.height, camera.width
     with np.errstate(invalid="ignore"):
-        return np.asarray(np.isfinite(uv).all(axis=1)
-                          & (uv[:, 0] >= b) & (uv[:, 0] <= w - 1 - b)
-                          & (uv[:, 1] >= b) & (uv[:, 1] <= h - 1 - b))
+        return np.asarray(
+            np.isfinite(uv).all(axis=1)
+            & (uv[:, 0] >= b)
+            & (uv[:, 0] <= w - 1 - b)
+            & (uv[:, 1] >= b)
+            & (uv[:, 1] <= h - 1 - b)
+        )
 
 
-def repeat_motion(E: F64, xn0: F64, xn1: F64, camera: CameraModel
-                  ) -> tuple[F32 | None, CameraMotion | None]:
+def repeat_motion(
+    E: F64, xn0: F64, xn1: F64, camera: CameraModel
+) -> tuple[F32 | None, CameraMotion | None]:
     """Where the tracks ``xn0 -> xn1`` will be in the next frame if the camera repeats its
     motion.
 
@@ -98,8 +103,7 @@ def repeat_motion(E: F64, xn0: F64, xn1: F64, camera: CameraModel
         return None, None
     h0 = np.column_stack([xn0, np.ones(n)])
     h1 = np.column_stack([xn1, np.ones(n)])
-    n_good, R, t, _ = cv2.recoverPose(E, xn0.reshape(-1, 1, 2), xn1.reshape(-1, 1, 2),
-                                      np.eye(3))
+    n_good, R, t, _ = cv2.recoverPose(E, xn0.reshape(-1, 1, 2), xn1.reshape(-1, 1, 2), np.eye(3))
     if n_good < 0.5 * n:
         return None, None
     t = t.ravel()
@@ -117,8 +121,9 @@ def repeat_motion(E: F64, xn0: F64, xn1: F64, camera: CameraModel
     front = (X1[:, 2] > 1e-6) & (X2[:, 2] > 1e-6)
     out = pixels_in_front(camera, X2, front)
     # inverse depth in the current frame, for new corners near these tracks
-    motion = CameraMotion(np.asarray(R, np.float64), np.asarray(t, np.float64), xn1[front],
-                          rho[front] / X1[front, 2])
+    motion = CameraMotion(
+        np.asarray(R, np.float64), np.asarray(t, np.float64), xn1[front], rho[front] / X1[front, 2]
+    )
     return out.astype(np.float32), motion
 
 
@@ -134,8 +139,9 @@ def neighbour_rho(q: F64, motion: CameraMotion, neighbours: int) -> F64:
     return np.asarray(np.median(rho[cKDTree(xn).query(q, k=k)[1]], axis=1))
 
 
-def predict_new_corners(motion: CameraMotion | None, new_xn: F64, camera: CameraModel,
-                        neighbours: int) -> F32 | None:
+def predict_new_corners(
+    motion: CameraMotion | None, new_xn: F64, camera: CameraModel, neighbours: int
+) -> F32 | None:
     """(K, 2) raw pixels of new corners (undistorted normalized ``new_xn``) in the next frame
     under the repeated camera motion, with the median inverse depth of their nearest
     tracks; None without a motion (or with fewer than 8 tracks)."""
@@ -152,14 +158,26 @@ def block_centres_xn(camera: CameraModel, shape: tuple[int, int], block: int = 3
     h, w = shape
     nby, nbx = -(-h // block), -(-w // block)
     by, bx = np.mgrid[0:nby, 0:nbx]
-    uv = np.column_stack([np.minimum((bx.ravel() + 0.5) * block, w - 1),
-                          np.minimum((by.ravel() + 0.5) * block, h - 1)])
+    uv = np.column_stack(
+        [
+            np.minimum((bx.ravel() + 0.5) * block, w - 1),
+            np.minimum((by.ravel() + 0.5) * block, h - 1),
+        ]
+    )
     return camera.undistort(uv)
 
 
-def mask_short_life(mask: NDArray[np.uint8], motion: CameraMotion, camera: CameraModel,
-                    block_xn: F64, *, min_life: int, neighbours: int, border_px: int,
-                    block: int = 32) -> None:
+def mask_short_life(
+    mask: NDArray[np.uint8],
+    motion: CameraMotion,
+    camera: CameraModel,
+    block_xn: F64,
+    *,
+    min_life: int,
+    neighbours: int,
+    border_px: int,
+    block: int = 32,
+) -> None:
     """Clear the blocks of ``mask`` whose centre, at the median inverse depth of its nearest
     tracks, would leave the image within ``min_life`` frames of repeated motion.
 
@@ -180,11 +198,11 @@ def mask_short_life(mask: NDArray[np.uint8], motion: CameraMotion, camera: Camer
     h, w = mask.shape
     nby, nbx = -(-h // block), -(-w // block)
     # only the blocks where a corner may still be detected
-    padded = cv2.copyMakeBorder(mask, 0, nby * block - h, 0, nbx * block - w,
-                                cv2.BORDER_CONSTANT, value=0)
+    padded = cv2.copyMakeBorder(
+        mask, 0, nby * block - h, 0, nbx * block - w, cv2.BORDER_CONSTANT, value=0
+    )
     # exact block means (integer factor): > 0 where any pixel is open
-    open_ = np.asarray(cv2.resize(padded, (nbx, nby), interpolation=cv2.INTER_AREA)
-                       ).ravel() > 0
+    open_ = np.asarray(cv2.resize(padded, (nbx, nby), interpolation=cv2.INTER_AREA)).ravel() > 0
     if not open_.any():
         return
     bxn = block_xn[open_]
@@ -198,6 +216,7 @@ def mask_short_life(mask: NDArray[np.uint8], motion: CameraMotion, camera: Camer
     p = pixels_in_front(camera, X, front)
     alive = np.full(nby * nbx, 255, np.uint8)
     alive[np.flatnonzero(open_)] = 255 * inside_image(camera, p.astype(np.float32), border_px)
-    keep = cv2.resize(alive.reshape(nby, nbx), (nbx * block, nby * block),
-                      interpolation=cv2.INTER_NEAREST)
+    keep = cv2.resize(
+        alive.reshape(nby, nbx), (nbx * block, nby * block), interpolation=cv2.INTER_NEAREST
+    )
     cv2.bitwise_and(mask, np.ascontiguousarray(keep[:h, :w]), dst=mask)

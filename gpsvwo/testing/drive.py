@@ -313,7 +313,7 @@ class _Sensors:
     def __init__(self, cfg: SynthConfig, rng: np.random.Generator) -> None:
         self.cfg, self.rng = cfg, rng
         n = int(round(cfg.duration_s * NS / DT_NS)) + 1
-        self.t_grid = np.arange(n) * (DT_NS / NS)
+        self.t_grid: FloatArray = np.arange(n, dtype=np.float64) * (DT_NS / NS)
         self.grid_ns = np.arange(n, dtype=np.int64) * DT_NS
         speed, w = _profile(cfg, self.t_grid, rng)
         self.psi, self.p = _integrate(cfg, speed, w)
@@ -332,7 +332,7 @@ class _Sensors:
 
     def T_at(self, i: int) -> FloatArray:
         T = np.eye(4)
-        T[:3, :3] = rot_z(self.psi[i])
+        T[:3, :3] = rot_z(float(self.psi[i]))
         T[:3, 3] = self.p[i]
         return T
 
@@ -341,8 +341,10 @@ class _Sensors:
 
     def measured_delta(self, t0: int, t1: int) -> tuple[FloatArray, FloatArray]:
         """One piece of wheel motion: (T̂ (4, 4), Σ (6, 6))."""
-        T = np.linalg.solve(self.T_at(self.idx(t0)), self.T_at(self.idx(t1)))
-        S = self.q * ((t1 - t0) / NS)
+        T = np.asarray(
+            np.linalg.solve(self.T_at(self.idx(t0)), self.T_at(self.idx(t1))), dtype=np.float64
+        )
+        S: FloatArray = self.q * ((t1 - t0) / NS)
         if self.cfg.wheel_noise and t1 > t0:
             xi = self.rng.multivariate_normal(np.zeros(6), S)
             T = T @ se3_exp(-xi)
@@ -447,7 +449,7 @@ def make_drive(cfg: SynthConfig) -> SynthDrive:
             gps_t.append(ant)
         pending = sen.compose(acc, sen.measured_delta(t_prev, t_next))
     kidx = (kf_stamps // DT_NS).astype(int)
-    R_E_O = np.array([rot_z(sen.psi[i]) for i in kidx])
+    R_E_O = np.array([rot_z(float(sen.psi[i])) for i in kidx])
     calib = Calibration(
         camera=sen.cam if cfg.camera else None,
         R_O_C=R_O_C if cfg.camera else None,
