@@ -14,8 +14,9 @@ nor OpenCV. docs/api.md lists every name with its documentation.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any
+
+from gpsvwo.lazy import lazy_dir, resolve_lazy
 
 __version__ = "0.1.0"
 
@@ -100,13 +101,8 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; nothing is imported at run
 
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gpsvwo' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later accesses skip __getattr__
-    return value
+    return resolve_lazy("gpsvwo", _LAZY, name, globals())
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return lazy_dir(globals(), _LAZY)

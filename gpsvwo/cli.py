@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from gpsvwo import __version__
+from gpsvwo.commands import add_reading_options
 from gpsvwo.errors import GpsvwoError
 from gpsvwo.outputs import RUN_OUTPUTS
 
@@ -132,9 +133,7 @@ def _info_arguments(p: argparse.ArgumentParser) -> None:
                    help="use the small KAIST-format sample shipped with gpsvwo")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--config", metavar="FILE", help="YAML config (dataset section is used)")
-    p.add_argument("--strict", action="store_true",
-                   help="stop at the first malformed record instead of skipping it")
-    p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    add_reading_options(p)
 
 
 def _not_available(name: str, planned: str) -> Callable[[argparse.Namespace], int]:

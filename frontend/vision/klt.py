@@ -37,15 +37,8 @@ from numpy.typing import NDArray
 
 from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError
 from gpsvwo.frontend.events import FeatureObservations
+from gpsvwo.frontend.vision import motion
 from gpsvwo.frontend.vision.camera import CameraModel
-from gpsvwo.frontend.vision.motion import (
-    CameraMotion,
-    block_centres_xn,
-    inside_image,
-    mask_short_life,
-    predict_new_corners,
-    repeat_motion,
-)
 from gpsvwo.types import Image
 
 F64 = NDArray[np.float64]
@@ -369,7 +362,7 @@ class KltTracker:
         self._prev_flow: F32 = np.zeros((0, 2), np.float32)
         self._prev_age: I64 = np.zeros(0, np.int64)
         self._prev_geo: NDArray[np.bool_] = np.zeros(0, bool)
-        self._motion: CameraMotion | None = None
+        self._motion: motion.CameraMotion | None = None
         self._block_xn: F64 | None = None
         self._n_rescued = 0
         self._prev_xn: F64 = np.zeros((0, 2))
@@ -430,8 +423,8 @@ class KltTracker:
         self._next_id += len(new_uv)
         new_xn = self.camera.undistort(new_uv.astype(np.float64))
         new_flow = self._predict_new_flow(uv, flow, new_uv)
-        nxt = (predict_new_corners(self._motion, new_xn, self.camera,
-                                   self.config.motion_neighbours)
+        nxt = (motion.predict_new_corners(self._motion, new_xn, self.camera,
+                                          self.config.motion_neighbours)
                if self.config.motion_new else None)
         new_geo = np.zeros(len(new_ids), bool)
         if nxt is not None:
@@ -481,7 +474,7 @@ class KltTracker:
         return np.ascontiguousarray(arr)
 
     def _inside(self, uv: F32) -> NDArray[np.bool_]:
-        return inside_image(self.camera, uv, self.config.border_px)
+        return motion.inside_image(self.camera, uv, self.config.border_px)
 
     def _track(self, gray: NDArray[np.uint8]
                ) -> tuple[F32, I64, F64, F32, I64, NDArray[np.bool_], int, int, float]:
@@ -552,7 +545,7 @@ class KltTracker:
         geo1 = np.zeros(len(idx), bool)
         self._motion = None
         if self.config.predict_motion and E is not None:
-            nxt, self._motion = repeat_motion(E, xn0, xn1, self.camera)
+            nxt, self._motion = motion.repeat_motion(E, xn0, xn1, self.camera)
             if nxt is not None:
                 geo1 = np.asarray(np.isfinite(nxt).all(axis=1))
                 flow[geo1] = nxt[geo1] - uv[geo1]
@@ -618,10 +611,10 @@ class KltTracker:
             mask[ys[i]:ys[i + 1], xs[j]:xs[j + 1]] = 0
         if c.motion_min_life > 0 and self._motion is not None:
             if self._block_xn is None:
-                self._block_xn = block_centres_xn(self.camera, (h, w))
-            mask_short_life(mask, self._motion, self.camera, self._block_xn,
-                            min_life=c.motion_min_life, neighbours=c.motion_neighbours,
-                            border_px=c.border_px)
+                self._block_xn = motion.block_centres_xn(self.camera, (h, w))
+            motion.mask_short_life(mask, self._motion, self.camera, self._block_xn,
+                                   min_life=c.motion_min_life, neighbours=c.motion_neighbours,
+                                   border_px=c.border_px)
         xy, score = self._candidates(gray, mask, free, xs, ys)
         if len(xy) == 0:
             return np.zeros((0, 2), np.float32)

@@ -49,21 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _read_yaml(path: str) -> Mapping[str, Any]:
-    import yaml
+    """The overrides of a YAML file: its mapping, or the mapping under its only key
+    ``simulation``."""
+    from gpsvwo.config import read_yaml_mapping
 
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(f"cannot read config file {p}: {e.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{p}: invalid YAML: {e}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{p}: the top level must be a mapping, got {type(data).__name__}")
+    data: Mapping[str, Any] = read_yaml_mapping(p)
     if set(data) == {"simulation"}:
         data = data["simulation"]
         if not isinstance(data, Mapping):

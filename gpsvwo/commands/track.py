@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
+from gpsvwo.commands import add_reading_options
 from gpsvwo.errors import CalibrationError, ConfigError, DatasetError, GpsvwoError
 
 if TYPE_CHECKING:
@@ -45,9 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="YAML run config; its dataset and klt sections are used")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--force", action="store_true", help="overwrite an existing --out file")
-    parser.add_argument("--strict", action="store_true",
-                        help="stop at the first malformed record instead of skipping it")
-    parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    add_reading_options(parser)
 
 
 def load_track_config(path: str | Path | None) -> tuple[DatasetConfig, KltConfig]:

@@ -17,8 +17,9 @@ The public names are loaded lazily (PEP 562), so ``import gpsvwo.evaluation`` co
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any
+
+from gpsvwo.lazy import lazy_dir, resolve_lazy
 
 _EXPORTS: dict[str, str] = {
     # trajectory_io
@@ -141,13 +142,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def __getattr__(name: str) -> Any:
-    mod = _EXPORTS.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'gpsvwo.evaluation' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"gpsvwo.evaluation.{mod}"), name)
-    globals()[name] = value
-    return value
+    return resolve_lazy("gpsvwo.evaluation", _EXPORTS, name, globals(), "gpsvwo.evaluation.")
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+    return lazy_dir(globals(), _EXPORTS)

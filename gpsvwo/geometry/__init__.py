@@ -14,6 +14,10 @@ Conventions (docs/architecture.md), fixed for the whole project:
   quaternion (Shepperd's method), which stays accurate up to and at ``π``.
 
 Jacobians are named ``H_<output>_D_<input>``, e.g. ``H_Rp_D_dtheta`` is ``∂(R p)/∂δθ``.
+
+The code lives in one module per part (:mod:`~gpsvwo.geometry.so3`, ``se3``, ``quaternion``,
+``euler``, ``interpolation``, ``checks``); import the names from ``gpsvwo.geometry``, whose
+``__all__`` lists them.
 """
 
 from __future__ import annotations

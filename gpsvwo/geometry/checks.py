@@ -11,7 +11,6 @@ from gpsvwo.errors import GeometryError
 
 FloatArray: TypeAlias = NDArray[np.float64]
 
-__all__ = ["FloatArray", "check_rotation", "is_rotation", "project_to_so3"]
 
 #: Tolerance of :func:`check_rotation` on ``max |RᵀR - I|``.
 _ROTATION_TOL = 1e-6

@@ -10,8 +10,6 @@ from numpy.typing import ArrayLike
 from gpsvwo.geometry.checks import FloatArray, _vec, check_rotation
 from gpsvwo.geometry.so3 import d_rot_x, d_rot_y, d_rot_z, rot_x, rot_y, rot_z
 
-__all__ = ["rot_from_ypr", "ypr_from_rot", "d_rot_from_ypr", "rotate_point_ypr"]
-
 #: Below this value of ``cos(pitch)`` :func:`ypr_from_rot` treats the rotation as gimbal-locked.
 _GIMBAL_TOL = 1e-9
 

@@ -15,8 +15,6 @@ from gpsvwo.geometry.quaternion import (
 )
 from gpsvwo.geometry.so3 import so3_exp, so3_local
 
-__all__ = ["slerp", "interpolate_rotation", "interpolate_pose"]
-
 
 def slerp(q0: ArrayLike, q1: ArrayLike, alpha: float) -> FloatArray:
     """Spherical linear interpolation on the shortest path.

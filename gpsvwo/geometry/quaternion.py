@@ -11,16 +11,6 @@ from gpsvwo.errors import GeometryError
 from gpsvwo.geometry._series import _coef_sinc
 from gpsvwo.geometry.checks import FloatArray, _vec, check_rotation
 
-__all__ = [
-    "quat_from_rot",
-    "rot_from_quat",
-    "quat_multiply",
-    "quat_conjugate",
-    "quat_normalize",
-    "quat_exp",
-    "quat_log",
-]
-
 
 def _canonical(q: FloatArray) -> FloatArray:
     """Sign so that w > 0, or (w == 0) the first non-zero of x, y, z is > 0."""

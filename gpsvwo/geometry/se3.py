@@ -21,23 +21,6 @@ from gpsvwo.geometry.so3 import (
     so3_right_jacobian_inv,
 )
 
-__all__ = [
-    "make_T",
-    "T_inverse",
-    "T_compose",
-    "transform_point",
-    "transform_points",
-    "se3_exp",
-    "se3_log",
-    "se3_adjoint",
-    "se3_right_jacobian",
-    "se3_right_jacobian_inv",
-    "se3_left_jacobian",
-    "se3_left_jacobian_inv",
-    "se3_retract",
-    "se3_local",
-]
-
 
 def make_T(R: ArrayLike, p: ArrayLike) -> FloatArray:
     """Homogeneous transform ``T = [R p; 0 1]``.

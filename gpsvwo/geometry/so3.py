@@ -13,27 +13,6 @@ from gpsvwo.geometry._series import _coef_a, _coef_b, _coef_e, _coef_sinc
 from gpsvwo.geometry.checks import _I3, FloatArray, _mat, _vec, check_rotation
 from gpsvwo.geometry.quaternion import _quat_from_rot_unchecked, quat_log
 
-__all__ = [
-    "skew",
-    "vee",
-    "so3_exp",
-    "so3_log",
-    "so3_right_jacobian",
-    "so3_right_jacobian_inv",
-    "so3_left_jacobian",
-    "so3_left_jacobian_inv",
-    "so3_retract",
-    "so3_local",
-    "rot_x",
-    "rot_y",
-    "rot_z",
-    "d_rot_x",
-    "d_rot_y",
-    "d_rot_z",
-    "rotate_point",
-    "rotate_point_inverse",
-]
-
 
 def skew(v: ArrayLike) -> FloatArray:
     """Skew-symmetric (cross-product) matrix: ``skew(v) @ u = v × u``; also of many vectors.
