@@ -20,11 +20,11 @@ import logging
 import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Annotated, ClassVar, Protocol
 
 import numpy as np
 
-from gpsvwo.errors import ConfigError
+from gpsvwo.config import Range, Rule, Section
 from gpsvwo.geometry import so3_exp, so3_log
 from gpsvwo.types import (
     Calibration,
@@ -47,7 +47,8 @@ from .events import (
 from .slip import camera_jumped, check_rotation, window_chi2_run
 from .wheel import WheelModel, WheelNoise, WheelPreintegrator
 
-__all__ = ["FrontendConfig", "Frontend", "Tracker", "slip_corrected"]
+__all__ = ["FrontendConfig", "Frontend", "Tracker", "slip_corrected", "MAX_BUFFER_SEGMENTS",
+           "MAX_PENDING", "MAX_WHEEL_SPEED_MPS", "SLIP_MAX_POINTS", "SLIP_MAX_YAW_ACCEL_RADPS2"]
 
 _IMAGE, _GPS = 0, 1  # priorities at equal stamps: keyframes first
 log = logging.getLogger(__name__)
@@ -84,9 +85,49 @@ class Tracker(Protocol):
         ...
 
 
+_Pos = Annotated[float, Range(gt=0)]
+_NonNeg = Annotated[float, Range(ge=0)]
+_Prob = Annotated[float, Range(gt=0, lt=1)]
+
+#: Fastest plausible wheel speed, m/s (was ``frontend.max_wheel_speed_mps``): 60 m/s is
+#: 216 km/h, beyond any car of the data sets; a faster reading is a counter jump (skipped).
+MAX_WHEEL_SPEED_MPS = 60.0
+#: Hard cap on the buffered wheel segments (was ``frontend.max_buffer_segments``): 1000 s of
+#: 100 Hz wheel data, far beyond the longest keyframe interval; a memory bound only.
+MAX_BUFFER_SEGMENTS = 100_000
+#: Hard cap on the images and GPS fixes waiting for wheel data to cover their stamps (was
+#: ``frontend.max_pending``): 300 is 20 s of 10 Hz images and 5 Hz fixes; beyond it the
+#: oldest is dropped and counted (``images_pending_overflow``, ``gps_pending_overflow``).
+MAX_PENDING = 300
+#: Correspondences used by the fast slip check (was ``frontend.slip_max_points``); a
+#: suspected slip is confirmed with all of them, so this bounds the cost, not the result.
+SLIP_MAX_POINTS = 100
+#: A disagreement that starts at a keyframe is the camera's (a one-frame error, not slip)
+#: when the camera's yaw rate changed by more than this yaw acceleration allows over the
+#: keyframe interval, rad/s² (was ``frontend.slip_max_yaw_accel_radps2``): a car turns into a
+#: bend at well under 1 rad/s².
+SLIP_MAX_YAW_ACCEL_RADPS2 = 2.0
+
+#: Removed ``frontend`` keys and why (the loader's errors).
+LEGACY_FRONTEND_REMOVED: dict[str, str] = {
+    "frontend.slip_bracket": "the bracket is the behaviour (measured: the deltas over a 5 % "
+    "slip burst turn as the car did within 0.10°, 1.42° off without; docs/frontend.md)",
+    "frontend.slip_camera_jump_check": "the camera-jump rule is the behaviour (measured: "
+    "without it a 3.3° one-frame camera error on the Fig. 3 drive was taken as slip)",
+    **{f"frontend.{k}": f"it is now the constant {k.upper()} of gpsvwo.frontend.frontend"
+       for k in ("max_wheel_speed_mps", "max_buffer_segments", "max_pending",
+                 "slip_max_points", "slip_max_yaw_accel_radps2")},
+}
+
+
 @dataclass(frozen=True)
-class FrontendConfig:
+class FrontendConfig(Section):
     """Tuning of the front-end driver and of the wheel model.
+
+    The slip check always brackets a slip (the keyframes just before and after a slip run
+    take the camera's yaw too) and always takes a disagreement that starts where the
+    camera's yaw rate jumped for a camera error (the former ``slip_bracket`` and
+    ``slip_camera_jump_check``, both measured better; docs/frontend.md "Wheel slip").
 
     Attributes:
         use_camera: make keyframes at the images (needs a tracker and a camera calibration;
@@ -99,12 +140,6 @@ class FrontendConfig:
         gap_noise_scale: σ factor of the wheel noise over bridged gaps and resets (>= 1).
         standstill_noise_scale: σ factor of the wheel noise while neither wheel turns (a
             stopped car neither rolls nor tilts; in (0, 1], 1 = as when moving).
-        max_wheel_speed_mps: a faster wheel speed is an implausible jump (skipped), m/s.
-        max_buffer_segments: hard cap on the buffered wheel segments.
-        max_pending: hard cap on the images and GPS fixes waiting for wheel data to cover
-            their stamps (they wait while the wheel stream lags or stops); beyond it the
-            oldest is dropped and counted (``images_pending_overflow``,
-            ``gps_pending_overflow``). 300 is 20 s of 10 Hz images and 5 Hz fixes.
         wheel_noise: the wheel-model noise densities (paper Sec. V).
         slip_check: camera mode only: check each image keyframe's wheel rotation against
             the rotation the camera saw since the previous image keyframe (the tracks both
@@ -125,101 +160,34 @@ class FrontendConfig:
             outside this (lower) gate (chi², 3 dof): a clean keyframe after a slip, whose
             window still holds the slip's discrepancy, stays clean.
         slip_min_tracks: tracks both keyframes must share for the check (fewer: unchecked).
-        slip_max_points: correspondences used by the fast check (a suspected slip is
-            confirmed with all of them).
         slip_translation_sigma_frac: a corrected delta's translation gets an added isotropic
             1-sigma of this fraction of the rolled distance (the slipping wheel also
             overstates the distance).
-        slip_camera_jump_check: a disagreement that starts at a keyframe (the previous one
-            agreed) where the camera's yaw rate jumped more than the wheels' is the camera's
-            (a one-frame error), not slip (:func:`gpsvwo.frontend.slip.camera_jumped`; counted in
-            ``slip_camera_outliers``).
-        slip_max_yaw_accel_radps2: ... provided the camera's rate changed by more than this
-            yaw acceleration allows over the keyframe interval, rad/s² (a car turns into a
-            bend at well under 1 rad/s²).
         slip_degraded_hold_s: keyframes within this long after the last slip carry
             ``wheel_degraded`` (status DEGRADED), s.
-        slip_bracket: a slip's first and last keyframes are rarely whole: a burst starts and
-            ends inside a keyframe interval, whose discrepancy then stays under the
-            keyframe's own gate. With this on, the checked keyframe just before a slip run
-            (when the summed test fires) and the one just after the last slip keyframe also
-            take the camera's yaw (docs/frontend.md "Wheel slip").
     """
 
+    SECTION: ClassVar[str] = "frontend"
+    RULES: ClassVar[tuple[Rule, ...]] = (
+        Rule("slip_keyframe_chi2_prob", lambda c: c.slip_keyframe_chi2_prob <= c.slip_chi2_prob,
+             "({slip_keyframe_chi2_prob}) must not exceed frontend.slip_chi2_prob "
+             "({slip_chi2_prob})"),)
+
     use_camera: bool = True
-    keyframe_rate_hz_without_camera: float = 10.0
-    max_keyframe_interval_s: float = 1.0
-    max_wheel_gap_s: float = 0.5
-    gap_noise_scale: float = 10.0
-    standstill_noise_scale: float = 0.01
-    max_wheel_speed_mps: float = 60.0
-    max_buffer_segments: int = 100_000
-    max_pending: int = 300
+    keyframe_rate_hz_without_camera: _Pos = 10.0
+    max_keyframe_interval_s: _Pos = 1.0
+    max_wheel_gap_s: _Pos = 0.5
+    gap_noise_scale: Annotated[float, Range(ge=1)] = 10.0
+    standstill_noise_scale: Annotated[float, Range(gt=0, le=1)] = 0.01
     wheel_noise: WheelNoise = field(default_factory=WheelNoise)
     slip_check: bool = True
-    slip_rotation_sigma_rad: float = 0.0075
-    slip_chi2_prob: float = 0.99999
-    slip_window: int = 5
-    slip_keyframe_chi2_prob: float = 0.9
-    slip_min_tracks: int = 30
-    slip_max_points: int = 100
-    slip_translation_sigma_frac: float = 0.2
-    slip_camera_jump_check: bool = True
-    slip_max_yaw_accel_radps2: float = 2.0
-    slip_degraded_hold_s: float = 1.0
-    slip_bracket: bool = True
-
-    def __post_init__(self) -> None:
-        def pos(name: str) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not (
-                    math.isfinite(v) and v > 0):
-                raise ConfigError(f"frontend.{name}: must be finite and > 0, got {v!r}")
-
-        for name in ("keyframe_rate_hz_without_camera", "max_keyframe_interval_s",
-                     "max_wheel_gap_s", "max_wheel_speed_mps"):
-            pos(name)
-        if not (math.isfinite(self.gap_noise_scale) and self.gap_noise_scale >= 1.0):
-            raise ConfigError(f"frontend.gap_noise_scale: must be >= 1, got "
-                              f"{self.gap_noise_scale}")
-        if not (math.isfinite(self.standstill_noise_scale)
-                and 0.0 < self.standstill_noise_scale <= 1.0):
-            raise ConfigError(f"frontend.standstill_noise_scale: must be in (0, 1], got "
-                              f"{self.standstill_noise_scale}")
-        if not (isinstance(self.max_pending, int) and self.max_pending >= 1):
-            raise ConfigError(f"frontend.max_pending: must be an integer >= 1, got "
-                              f"{self.max_pending!r}")
-        if not (isinstance(self.max_buffer_segments, int) and self.max_buffer_segments >= 100):
-            raise ConfigError(f"frontend.max_buffer_segments: must be an integer >= 100, got "
-                              f"{self.max_buffer_segments!r}")
-        if not isinstance(self.wheel_noise, WheelNoise):
-            raise ConfigError("frontend.wheel_noise: expected a WheelNoise")
-        for name in ("slip_check", "slip_camera_jump_check", "slip_bracket"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"frontend.{name}: must be true or false, got "
-                                  f"{getattr(self, name)!r}")
-        pos("slip_rotation_sigma_rad")
-        for name in ("slip_chi2_prob", "slip_keyframe_chi2_prob"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 < v < 1.0:
-                raise ConfigError(f"frontend.{name}: must be in (0, 1), got {v!r}")
-        if self.slip_keyframe_chi2_prob > self.slip_chi2_prob:
-            raise ConfigError(f"frontend.slip_keyframe_chi2_prob ({self.slip_keyframe_chi2_prob})"
-                              f" must not exceed frontend.slip_chi2_prob ({self.slip_chi2_prob})")
-        if (isinstance(self.slip_window, bool) or not isinstance(self.slip_window, int)
-                or not 1 <= self.slip_window <= 100):
-            raise ConfigError(f"frontend.slip_window: must be an integer in [1, 100], got "
-                              f"{self.slip_window!r}")
-        for name in ("slip_min_tracks", "slip_max_points"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 8:
-                raise ConfigError(f"frontend.{name}: must be an integer >= 8, got {v!r}")
-        for name in ("slip_translation_sigma_frac", "slip_degraded_hold_s",
-                     "slip_max_yaw_accel_radps2"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not (
-                    math.isfinite(v) and v >= 0):
-                raise ConfigError(f"frontend.{name}: must be finite and >= 0, got {v!r}")
+    slip_rotation_sigma_rad: _Pos = 0.0075
+    slip_chi2_prob: _Prob = 0.99999
+    slip_window: Annotated[int, Range(ge=1, le=100)] = 5
+    slip_keyframe_chi2_prob: _Prob = 0.9
+    slip_min_tracks: Annotated[int, Range(ge=8)] = 30
+    slip_translation_sigma_frac: _NonNeg = 0.2
+    slip_degraded_hold_s: _NonNeg = 1.0
 
 
 class Frontend:
@@ -264,8 +232,8 @@ class Frontend:
                                 max_gap_s=cfg.max_wheel_gap_s,
                                 gap_noise_scale=cfg.gap_noise_scale,
                                 standstill_noise_scale=cfg.standstill_noise_scale,
-                                max_wheel_speed_mps=cfg.max_wheel_speed_mps)
-        self.preintegrator = WheelPreintegrator(cfg.max_buffer_segments)
+                                max_wheel_speed_mps=MAX_WHEEL_SPEED_MPS)
+        self.preintegrator = WheelPreintegrator(MAX_BUFFER_SEGMENTS)
         self._period_ns = max(1, int(round(1e9 / cfg.keyframe_rate_hz_without_camera)))
         self._max_kf_ns = max(1, int(round(cfg.max_keyframe_interval_s * 1e9)))
         self._counts: Counter[str] = Counter()
@@ -401,7 +369,7 @@ class Frontend:
             return
         heapq.heappush(self._pending, (s, prio, self._seq, m))
         self._seq += 1
-        if len(self._pending) > self.config.max_pending:
+        if len(self._pending) > MAX_PENDING:
             _, p_old, _, _ = heapq.heappop(self._pending)   # the oldest stamp
             self._counts[f"{'images' if p_old == _IMAGE else 'gps'}_pending_overflow"] += 1
 
@@ -517,7 +485,7 @@ class Frontend:
         res = check_rotation(wheel.R_O0_O1, cov_rot_O, self._R_O_C,
                              prev[2][i0], xn[i1], camera_sigma_rad=cfg.slip_rotation_sigma_rad,
                              gate_chi2=self._slip_kf_gate, min_inliers=min(15, cfg.slip_min_tracks),
-                             max_points=cfg.slip_max_points)
+                             max_points=SLIP_MAX_POINTS)
         if res is None:
             self._counts["slip_unchecked"] += 1
             self._break_slip_history()
@@ -531,15 +499,14 @@ class Frontend:
         w_rate = float(so3_log(np.asarray(wheel.R_O0_O1, dtype=np.float64))[2]) / dt
         rates = (w_rate, w_rate + float(res.phi_O[2]) / dt)
         prev_rates, self._slip_rates = self._slip_rates, (rates[0], rates[1], bool(res.slip))
-        tail, self._after_slip = self._after_slip and cfg.slip_bracket, False
+        tail, self._after_slip = self._after_slip, False
         if not res.slip:   # inside the keyframe's own (lower) gate
             return self._slip_tail(wheel, float(res.phi_O[2])) if tail else (wheel, False)
         chi2_max, run = window_chi2_run(self._slip_window)
         if chi2_max <= self._slip_gate:
             return self._slip_tail(wheel, float(res.phi_O[2])) if tail else (wheel, False)
-        if (cfg.slip_camera_jump_check and prev_rates is not None and not prev_rates[2]
-                and camera_jumped(prev_rates[:2], rates,
-                                  cfg.slip_max_yaw_accel_radps2 * dt)):
+        if (prev_rates is not None and not prev_rates[2]
+                and camera_jumped(prev_rates[:2], rates, SLIP_MAX_YAW_ACCEL_RADPS2 * dt)):
             # the disagreement starts here (the previous keyframe agreed) and it is the
             # camera's rate that jumped: a one-frame camera error, not slip -- the wheel
             # delta stands
@@ -551,11 +518,10 @@ class Frontend:
         # earlier keyframes of the run that made the summed test fire were emitted before it
         # fired, with their yaw error: this delta also takes that back, so that the heading
         # from here on is the camera's, and their corrected deltas go out as revisions for a
-        # back-end that can still replace them. With ``slip_bracket`` the run is taken one
-        # keyframe further back: the burst most likely began inside that interval.
+        # back-end that can still replace them. The run is taken one keyframe further back
+        # (the bracket): the burst most likely began inside that interval.
         dz = float(res.phi_O[2])
-        head = 1 if cfg.slip_bracket else 0
-        n = min(run + head, len(self._slip_passed))   # run >= 1: the window fired
+        n = min(run + 1, len(self._slip_passed))   # run >= 1: the window fired
         earlier = list(self._slip_passed)[-n:-1]
         self._revisions = tuple(
             WheelRevision(slip_corrected(d, x, 1, cfg.slip_rotation_sigma_rad,
@@ -584,7 +550,7 @@ class Frontend:
         return out, True
 
     def _slip_tail(self, wheel: WheelDelta, dz: float) -> tuple[WheelDelta, bool]:
-        """The checked keyframe after a slip's last one (``slip_bracket``): the burst ended
+        """The checked keyframe after a slip's last one (the bracket): the burst ended
         inside its interval, so it takes the camera's yaw too, though its own discrepancy
         passed. It is not a slip keyframe (its flag stays False and the hold is not
         extended)."""
@@ -597,7 +563,7 @@ class Frontend:
     def _delta(self, t0: int, t1: int) -> WheelDelta:
         begin = self.preintegrator.t_begin_ns
         if begin is not None and t0 < begin:
-            # only after a buffer overflow (max_buffer_segments too small for the keyframe
+            # only after a buffer overflow (MAX_BUFFER_SEGMENTS too small for the keyframe
             # period): the motion before the buffer is lost
             self._counts["wheel_delta_truncated"] += 1
             t0 = begin

@@ -24,11 +24,12 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass
-from typing import TypeAlias
+from typing import Annotated, ClassVar, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
 
+from gpsvwo.config import Range, Section
 from gpsvwo.errors import CalibrationError, ConfigError, GpsvwoError
 from gpsvwo.geometry import project_to_so3, se3_exp
 from gpsvwo.types import EncoderCalibration, WheelAngles, WheelTicks, WheelTwist
@@ -59,7 +60,7 @@ class OutOfBufferError(GpsvwoError):
 
 # --------------------------------------------------------------------------- noise
 @dataclass(frozen=True)
-class WheelNoise:
+class WheelNoise(Section):
     """White-noise densities of the wheel model, paper eqs. (2)–(3); defaults from Sec. V.
 
     The paper gives ``σ_nl = σ_nr = 0.01``, ``σ_ωx = σ_ωy = 0.01``, ``σ_vy = 0.1``,
@@ -87,18 +88,12 @@ class WheelNoise:
         sigma_vz: σ of the vertical velocity ``v_z`` (eq. 3), m/s/√Hz.
     """
 
-    sigma_wheel_speed: float = 0.01
-    sigma_omega_xy: float = 0.01
-    sigma_vy: float = 0.1
-    sigma_vz: float = 0.01
+    SECTION: ClassVar[str] = "frontend.wheel_noise"
 
-    def __post_init__(self) -> None:
-        for name in ("sigma_wheel_speed", "sigma_omega_xy", "sigma_vy", "sigma_vz"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ConfigError(f"wheel_noise.{name}: expected a number, got {v!r}")
-            if not (math.isfinite(v) and v > 0.0):
-                raise ConfigError(f"wheel_noise.{name}: must be finite and > 0, got {v}")
+    sigma_wheel_speed: Annotated[float, Range(gt=0)] = 0.01
+    sigma_omega_xy: Annotated[float, Range(gt=0)] = 0.01
+    sigma_vy: Annotated[float, Range(gt=0)] = 0.1
+    sigma_vz: Annotated[float, Range(gt=0)] = 0.01
 
     def densities(self, wheelbase_m: float | None) -> F64:
         """Variance densities of the body twist ``(ω_x, ω_y, ω_z, v_x, v_y, v_z)``, eq. (3).

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 import numpy as np
 
 from gpsvwo.errors import ConfigError, DatasetError, GpsvwoError
-from gpsvwo.run_config import Config, TrackerKind, load_config
+from gpsvwo.run_config import REORDER_MAX_ITEMS, Config, TrackerKind, load_config
 from gpsvwo.run_report import ExtrinsicHistory, Result, RunRecorder, read_result, report_run
 from gpsvwo.types import (
     Calibration,
@@ -345,7 +345,7 @@ class Estimator:
         self._acc_ms = 0.0
         self._latest = None
         self._reorder = ReorderBuffer(self.config.run.reorder_window_s,
-                                      self.config.run.reorder_max_items)
+                                      REORDER_MAX_ITEMS)
         self._vrs_ignored = 0
         self._blind = self._new_blind_watch()
 
@@ -389,7 +389,7 @@ class Estimator:
         """Process one measurement as it arrives; return the newest estimate it produced.
 
         Measurements of every sensor go through one reorder buffer
-        (``run.reorder_window_s``, at most ``run.reorder_max_items``): they are processed in
+        (``run.reorder_window_s``, at most ``REORDER_MAX_ITEMS``): they are processed in
         stamp order once the stream is that far past them, so an estimate comes out about
         one window after its data. A measurement older than one already processed is
         dropped and counted (``diagnostics()["reorder"]["late_dropped"]``). Fixes of the

@@ -276,15 +276,15 @@ def assumptions(config: Config, dataset: Any, origin: Any, gt_E: Trajectory | No
                 else ""))
     sec = config.backend_options
     n_cfg = int(diag.get("backend", {}).get("gps_covariance_from_config", 0))
-    if sec.gps_covariance == "config" or n_cfg:
-        sigma = [float(x) for x in sec.gps_sigma_m]
-        default = tuple(sigma) == tuple(type(sec)().gps_sigma_m)
-        why = (f"for every fix ({config.backend}.gps_covariance: config)"
-               if sec.gps_covariance == "config" else
+    if sec.gps.covariance == "config" or n_cfg:
+        sigma = [float(x) for x in sec.gps.sigma_m]
+        default = tuple(sigma) == tuple(type(sec.gps)().sigma_m)
+        why = ("for every fix (gps.covariance: config)"
+               if sec.gps.covariance == "config" else
                f"for the {n_cfg} fixes whose receiver reported no usable covariance")
         out.append(Assumption("GPS noise sigma (east, north, up)", sigma, "m",
                               FROM_DEFAULT if default else FROM_CONFIG,
-                              f"{config.backend}.gps_sigma_m", why))
+                              "gps.sigma_m", why))
     out.append(Assumption("time offsets between the sensors", 0.0, "s", FROM_DEFAULT, None,
                           "every stamp is taken as one clock"))
     return out
@@ -296,7 +296,7 @@ def run_metrics(config: Config, dataset: Any, traj: Trajectory, ext: ExtrinsicHi
                 true_extrinsic: tuple[F64, F64] | None) -> dict[str, Any]:
     b = diag.get("backend", {})
     cfg = config
-    variant = getattr(getattr(cfg, cfg.backend, None), "variant", None)
+    variant = cfg.variant
     m: dict[str, Any] = {
         "dataset": str(dataset.name),
         "backend": cfg.backend,

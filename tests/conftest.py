@@ -23,3 +23,19 @@ def shared_data(*parts: str) -> Path:
 def seeded_rng() -> np.random.Generator:
     """A generator with a fixed seed, so every test is reproducible."""
     return np.random.default_rng(20261214)
+
+
+@pytest.fixture
+def set_constant(monkeypatch):
+    """``set_constant(cls, NAME, value)``: a constant that replaced a config key (its
+    docstring gives the measured reason), set for one test in the module that reads it, the
+    module of ``cls``: the tests that show why the constant has its value run the other one.
+    """
+    import sys
+
+    def setter(cls: type, name: str, value: object) -> None:
+        module = sys.modules[cls.__module__]
+        assert hasattr(module, name), f"{module.__name__} reads no {name}"
+        monkeypatch.setattr(module, name, value)
+
+    return setter

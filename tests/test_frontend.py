@@ -288,7 +288,7 @@ def test_frontend_config_validation_and_loading():
     assert cfg.keyframe_rate_hz_without_camera == 5.0 and cfg.wheel_noise.sigma_vy == 0.2
     assert isinstance(cfg.wheel_noise, WheelNoise)
     for bad in ({"keyframe_rate_hz_without_camera": 0}, {"max_wheel_gap_s": -1.0},
-                {"gap_noise_scale": 0.5}, {"max_buffer_segments": 5},
+                {"gap_noise_scale": 0.5}, {"standstill_noise_scale": 2.0},
                 {"wheel_noise": {"sigma_wheel_speed": 0}}, {"unknown": 1}):
         with pytest.raises(ConfigError):
             from_dict(FrontendConfig, bad)
@@ -316,8 +316,9 @@ def test_memory_stays_bounded_over_a_long_stream():
     assert fe.stats["wheel_samples"] == n
 
 
-def test_pending_queue_is_bounded_when_the_wheel_data_stop():
-    fe = Frontend(CALIB, FrontendConfig(max_pending=20), tracker=FakeTracker())
+def test_pending_queue_is_bounded_when_the_wheel_data_stop(set_constant):
+    set_constant(Frontend, "MAX_PENDING", 20)
+    fe = Frontend(CALIB, FrontendConfig(), tracker=FakeTracker())
     fe.process(ticks(T0))
     for k in range(1, 200):  # the wheels stop; images and fixes keep coming
         fe.process(image(T0 + k * 100 * MS))
@@ -331,5 +332,3 @@ def test_pending_queue_is_bounded_when_the_wheel_data_stop():
     img = [e.stamp_ns for e in kfs if e.has_image]
     assert len(img) + len(gps) == 20
     assert min(img + [g.fix.stamp_ns for g in gps]) >= T0 + 189 * 100 * MS
-    with pytest.raises(ConfigError, match="max_pending"):
-        FrontendConfig(max_pending=0)

@@ -24,6 +24,7 @@ from scipy.stats import chi2
 from gpsvwo.alignment import AlignMode, align_se3
 from gpsvwo.backends.base import Backend, ExtrinsicParam, Variant, get_backend
 from gpsvwo.backends.common.gps_init import GpsAligner, nonlinear_regime
+from gpsvwo.backends.config import GpsBiasConfig, GpsConfig, InitConfig, VisualConfig
 from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig, helper
 from gpsvwo.backends.msckf.models import (
     camera_residuals,
@@ -50,6 +51,9 @@ from gpsvwo.geometry import (
 )
 from gpsvwo.testing import LazyMap, numerical_jacobian, ulp_tolerance
 from gpsvwo.types import Calibration, EstimateStatus
+
+#: white fixes: the GPS bias model off (the fixes of these drives are white)
+WHITE = GpsConfig(bias=GpsBiasConfig(tau_s=0.0))
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -133,7 +137,7 @@ def test_config_validates_and_loads_from_dict():
     cfg = from_dict(MsckfConfig, {"variant": "gps-vwo-fixed", "extrinsic": "pitch",
                                   "gps_sigma_m": [1, 1, 3], "init_yaw_error_deg": 120})
     assert cfg.variant is Variant.GPS_VWO_FIXED and cfg.extrinsic is ExtrinsicParam.PITCH
-    assert cfg.perturbed_start and cfg.fuses_gps and not cfg.estimates_extrinsic
+    assert cfg.init.perturbed_start and cfg.fuses_gps and not cfg.estimates_extrinsic
     for bad in ({"max_clones": 1}, {"gps_chi2_prob": 1.5}, {"pixel_sigma_px": 0},
                 {"init_yaw_error_deg": 400}, {"tri_max_depth_m": 0.1},
                 {"gps_covariance": "file"}, {"init_min_fixes": 2}):
@@ -145,9 +149,9 @@ def test_config_validates_and_loads_from_dict():
 
 def test_perturbed_start_without_truth_fails_clearly():
     with pytest.raises(ConfigError, match="initial_extrinsic"):
-        MsckfBackend(Calibration(), MsckfConfig(init_yaw_error_deg=120.0))
+        MsckfBackend(Calibration(), MsckfConfig(init=InitConfig(yaw_error_deg=120.0)))
     with pytest.raises(ConfigError, match="initial_extrinsic"):
-        MsckfBackend(Calibration(), MsckfConfig(init_roll_error_deg=1.0),
+        MsckfBackend(Calibration(), MsckfConfig(init=InitConfig(roll_error_deg=1.0)),
                      initial_extrinsic=(np.ones((3, 3)), np.zeros(3)))
 
 
@@ -595,7 +599,7 @@ def test_fej_is_used_until_gps_is_fused(monkeypatch, variant, fej_with_gps, afte
     drive = make_drive(SynthConfig(duration_s=14.0, seed=5))
     calls: list[tuple[bool, bool, str]] = []
     be = MsckfBackend(drive.calibration, MsckfConfig(variant=variant, fej_with_gps=fej_with_gps,
-                                                     gps_bias=False), origin=drive.origin)
+                                                     gps=WHITE), origin=drive.origin)
     real_vis, real_fej = flt.visual_update, flt.fej_transition
 
     def spy_vis(*a, **k):
@@ -676,10 +680,10 @@ def city_runs(city: SynthDrive) -> LazyMap:
     """The variants on the same drive: extrinsic from the alignment, or truth + error.
 
     The synthetic fixes are white (the paper's Sec. V-A model), so the filter uses the
-    matching white GPS model (``gps_bias=False``); the bias state is tested on fixes with a
+    matching white GPS model (``gps=WHITE``); the bias state is tested on fixes with a
     Gauss-Markov error in ``tests/test_msckf_gps_bias.py``.
     """
-    base = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px, gps_bias=False)
+    base = MsckfConfig(gps=WHITE, visual=VisualConfig(pixel_sigma_px=CITY.pixel_sigma_px))
     cases = (("vwo", replace(base, variant=Variant.VWO), False),
              ("fixed", replace(base, variant=Variant.GPS_VWO_FIXED), False),
              ("gps-vwo", base, False),
@@ -736,11 +740,12 @@ def test_gps_vwo_beats_gps_and_the_fixed_extrinsic(city, city_runs):
 @pytest.mark.parametrize("e0", [-120.0, 120.0])
 def test_yaw_converges_from_120_deg_only_when_estimated(e0):
     drive = make_drive(SynthConfig(duration_s=30.0, seed=11, camera=False))
-    be = run(drive, MsckfConfig(init_yaw_error_deg=e0))
+    be = run(drive, MsckfConfig(init=InitConfig(yaw_error_deg=e0)))
     h = be.extrinsic_history()
     assert abs(yaw_error_deg(be, drive)) < 3 * math.degrees(h[-1].yaw_sigma_rad) + 0.2
     assert math.degrees(h[-1].yaw_sigma_rad) < 1.0 < math.degrees(h[0].yaw_sigma_rad)
-    fixed = run(drive, MsckfConfig(variant=Variant.GPS_VWO_FIXED, init_yaw_error_deg=e0))
+    fixed = run(drive, MsckfConfig(variant=Variant.GPS_VWO_FIXED,
+                                   init=InitConfig(yaw_error_deg=e0)))
     assert abs(yaw_error_deg(fixed, drive) - e0) < 1e-9        # never estimated
 
 
@@ -752,7 +757,7 @@ def test_gps_jump_is_rejected_and_counted():
     assert np.linalg.norm(jumpy.gps_E[i_jump] - jumpy.gps_true_E[i_jump]) > 90.0
     dropped = replace(jumpy, events=[e for e in jumpy.events if not (
         isinstance(e, GpsEvent) and e.fix.stamp_ns == t_jump)])
-    cfg = MsckfConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0)
+    cfg = MsckfConfig(init=InitConfig(yaw_error_deg=2.0, perturbed_sigma_deg=5.0))
     be_j, est_j = run_estimates(jumpy, cfg)
     be_d, est_d = run_estimates(dropped, cfg)
     assert be_j.diagnostics()["gps_rejected"] == be_d.diagnostics()["gps_rejected"] + 1
@@ -767,9 +772,8 @@ def test_survives_a_60_s_gps_outage():
                                    landmarks_per_m=0.5))
     # white fixes: the white GPS model (a bias state trusts the first fixes after a long
     # outage less, which is right for a consumer receiver, not for these fixes)
-    be, ests = run_estimates(drive, MsckfConfig(init_yaw_error_deg=5.0,
-                                                init_perturbed_sigma_deg=10.0,
-                                                gps_bias=False))
+    init = InitConfig(yaw_error_deg=5.0, perturbed_sigma_deg=10.0)
+    be, ests = run_estimates(drive, MsckfConfig(gps=WHITE, init=init))
     st = {e.stamp_ns // 10**9: e.status for e in ests}
     assert st[25] is EstimateStatus.GPS_ALIGNED
     assert st[60] is EstimateStatus.DEGRADED and st[89] is EstimateStatus.DEGRADED
@@ -787,8 +791,8 @@ def test_survives_a_60_s_gps_outage():
 
 def test_full_3dof_extrinsic_runs():
     drive = make_drive(SynthConfig(duration_s=30.0, seed=4, camera=False))
-    be = run(drive, MsckfConfig(extrinsic=ExtrinsicParam.FULL, init_yaw_error_deg=20.0,
-                                init_perturbed_sigma_deg=20.0))
+    be = run(drive, MsckfConfig(extrinsic=ExtrinsicParam.FULL,
+                                init=InitConfig(yaw_error_deg=20.0, perturbed_sigma_deg=20.0)))
     h = be.extrinsic_history()
     s0 = np.array([h[0].yaw_sigma_rad, h[0].pitch_sigma_rad, h[0].roll_sigma_rad])
     s1 = np.array([h[-1].yaw_sigma_rad, h[-1].pitch_sigma_rad, h[-1].roll_sigma_rad])
@@ -810,8 +814,8 @@ def test_nees_of_pose_and_yaw_within_chi2_bounds():
     for run_i in range(M):
         rng = np.random.default_rng(1000 + run_i)
         drive = make_drive(SynthConfig(duration_s=25.0, seed=1000 + run_i))
-        cfg = MsckfConfig(init_yaw_error_deg=float(rng.normal(0.0, s0)),
-                          init_perturbed_sigma_deg=s0, gps_bias=False)   # white fixes
+        init = InitConfig(yaw_error_deg=float(rng.normal(0.0, s0)), perturbed_sigma_deg=s0)
+        cfg = MsckfConfig(gps=WHITE, init=init)   # white fixes
         be = MsckfBackend(drive.calibration, cfg, origin=drive.origin,
                           initial_extrinsic=(drive.R_E_V, drive.p_E_V))
         k, ep, ey = -1, [], []
@@ -880,7 +884,7 @@ def test_a_numerical_failure_in_an_update_is_skipped_and_counted(city, monkeypat
 
     monkeypatch.setattr(flt, "visual_update", flaky_visual)
     monkeypatch.setattr(flt.helper, "iterated_update", flaky_iter)
-    cfg = MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px, gps_bias=False)
+    cfg = MsckfConfig(gps=WHITE, visual=VisualConfig(pixel_sigma_px=CITY.pixel_sigma_px))
     be, ests = run_estimates(city, cfg, truth=False)
     d = be.diagnostics()
     assert d["visual_numerical_skipped"] > 0 and d["gps_numerical_skipped"] > 0

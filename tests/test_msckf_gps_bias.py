@@ -25,15 +25,20 @@ from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_bla
 
 from gpsvwo.alignment import align_4dof, align_se3, alignment_covariance, alignment_gain, retract
 from gpsvwo.backends.common.gps_init import AlignmentDeferred, GpsAligner
+from gpsvwo.backends.config import GpsBiasConfig, GpsConfig, InitConfig, RecoveryConfig
 from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig
 from gpsvwo.backends.msckf.models import gauss_markov_transition, gps_residual
 from gpsvwo.backends.msckf.state import EXTRINSIC, GPS_BIAS, POSE
+from gpsvwo.config import with_keys
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent
 from gpsvwo.geodesy import LocalFrame
 from gpsvwo.geometry import rot_from_ypr, so3_exp, ypr_from_rot
 from gpsvwo.testing import assert_close_ulps, numerical_jacobian, ulp_tolerance
 from gpsvwo.types import EstimateStatus
+
+#: white fixes: the GPS bias model off (the fixes of these drives are white)
+WHITE = GpsConfig(bias=GpsBiasConfig(tau_s=0.0))
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -128,12 +133,16 @@ def test_gauss_markov_discretization_is_exact():
 
 def test_config_of_the_bias_and_the_recovery():
     assert MsckfConfig().bias_enabled
-    assert not MsckfConfig(gps_bias=False).bias_enabled
-    assert not MsckfConfig(gps_bias_tau_s=0.0).bias_enabled
-    with pytest.raises(ConfigError, match="gps_bias_sigma_h_m"):
-        MsckfConfig(gps_bias_sigma_h_m=-1.0)
-    with pytest.raises(ConfigError, match="gps_recovery_after_s"):
-        MsckfConfig(gps_recovery_after_s=0.0)
+    assert not MsckfConfig(gps=WHITE).bias_enabled
+    with pytest.raises(ConfigError, match=r"gps\.bias\.sigma_h_m"):
+        MsckfConfig(gps=GpsConfig(bias=GpsBiasConfig(sigma_h_m=-1.0)))
+    with pytest.raises(ConfigError, match=r"gps\.bias\.sigma_h_m: the bias sigmas must be > 0"):
+        GpsBiasConfig(sigma_h_m=0.0)
+    assert not GpsBiasConfig(sigma_h_m=0.0, tau_s=0.0).enabled   # white: no sigma needed
+    assert MsckfConfig().recovery.enabled
+    assert not MsckfConfig(recovery=RecoveryConfig(streak_s=0.0)).recovery.enabled
+    with pytest.raises(ConfigError, match=r"recovery\.streak_s"):
+        RecoveryConfig(streak_s=-1.0)
 
 
 # --------------------------------------------------------------------------- alignment
@@ -242,8 +251,8 @@ def test_alignment_waits_for_a_small_yaw_sigma(seeded_rng):
     assert 60.0 <= capped.distance_m < 63.0
     with pytest.raises(ConfigError, match="max_yaw_sigma_deg"):
         GpsAligner(max_yaw_sigma_deg=0.0)
-    with pytest.raises(ConfigError, match="init_max_distance_m"):
-        MsckfConfig(init_min_distance_m=50.0, init_max_distance_m=40.0)
+    with pytest.raises(ConfigError, match=r"init\.max_distance_m"):
+        MsckfConfig(init=InitConfig(min_distance_m=50.0, max_distance_m=40.0))
 
 
 # --------------------------------------------------------------------------- filter
@@ -267,8 +276,8 @@ def test_bias_state_lowers_the_ate_on_biased_gps(biased):
     assert [b.name for b in st.blocks][0] == POSE and st.has(EXTRINSIC)
     d = be.diagnostics()
     assert d["gps_bias_state"] and len(d["gps_bias_sigma_m"]) == 3
-    _, ests_w = run(drive, MsckfConfig(gps_bias=False))
-    assert not run(drive, MsckfConfig(gps_bias_tau_s=0.0))[0].state.has(GPS_BIAS)
+    _, ests_w = run(drive, MsckfConfig(gps=WHITE))
+    assert not run(drive, MsckfConfig(gps=WHITE))[0].state.has(GPS_BIAS)
     a_b, a_w, a_g = aligned_ate(drive, ests), aligned_ate(drive, ests_w), gps_aligned_ate(drive)
     print(f"aligned ATE: bias state {a_b:.2f} m, white GPS model {a_w:.2f} m, GPS {a_g:.2f} m")
     assert a_b < 0.8 * a_w
@@ -280,7 +289,7 @@ def test_persistent_disagreement_is_recovered_and_short_jumps_are_not(biased, ca
     t = (base.gps_stamps - base.gps_stamps[0]) * 1e-9
     rng = np.random.default_rng(9)
     white = rng.normal(0.0, [1.0, 1.0, 2.0], (t.size, 3))
-    cfg = MsckfConfig(gps_bias=False)
+    cfg = MsckfConfig(gps=WHITE)
     # short jumps (8 s) of 50 and 500 m: rejected, no recovery
     err = white.copy()
     err[(t >= 40) & (t < 48), 0] += 500.0
@@ -306,7 +315,7 @@ def test_persistent_disagreement_is_recovered_and_short_jumps_are_not(biased, ca
     end = ests[-1].T_E_O[:3, 3] - base.p_E_O[len(ests) - 1]
     assert abs(end[0] - 80.0) < 5.0                           # follows the GPS again
     # without the recovery the filter never comes back
-    be_n, _ = run(drive, replace(cfg, gps_recovery=False))
+    be_n, _ = run(drive, with_keys(cfg, {"recovery.streak_s": 0.0}))
     assert be_n.diagnostics()["recoveries"] == 0
     assert be_n.diagnostics()["gps_rejected"] > 200
 
@@ -340,9 +349,12 @@ def test_bias_cap_follows_the_reported_level_not_a_brief_optimism(biased):
         assert be.state is not None and be.state.has(GPS_BIAS)
         return np.sqrt(np.diag(be.state.cov([GPS_BIAS])))
 
-    latest = bias_sigma(MsckfConfig(gps_bias_cap_window_s=0.0), optimistic)
-    windowed = bias_sigma(MsckfConfig(gps_bias_cap_window_s=120.0), optimistic)
-    honest = bias_sigma(MsckfConfig(gps_bias_cap_window_s=0.0), drive)   # no optimism
+    def capped(window_s: float) -> MsckfConfig:
+        return MsckfConfig(gps=GpsConfig(bias=GpsBiasConfig(cap_window_s=window_s)))
+
+    latest = bias_sigma(capped(0.0), optimistic)
+    windowed = bias_sigma(capped(120.0), optimistic)
+    honest = bias_sigma(capped(0.0), drive)   # no optimism
     print("bias sigma at the end of the optimistic window: latest fix", latest,
           "windowed", windowed, "honest report", honest)
     assert np.all(latest[:2] < 0.8 * honest[:2])    # relaxing towards 0.3 × 4.1 m
@@ -350,4 +362,4 @@ def test_bias_cap_follows_the_reported_level_not_a_brief_optimism(biased):
     # an honest small report (1 m throughout, white-like fixes) keeps a small bias
     small = replace(drive, events=[replace(ev, fix=replace(ev.fix, covariance_enu=np.diag(
         [1.0, 1.0, 4.0]))) if isinstance(ev, GpsEvent) else ev for ev in drive.events])
-    assert np.all(bias_sigma(MsckfConfig(gps_bias_cap_window_s=120.0), small)[:2] <= 1.0 + 1e-9)
+    assert np.all(bias_sigma(capped(120.0), small)[:2] <= 1.0 + 1e-9)

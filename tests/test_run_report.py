@@ -174,7 +174,7 @@ def test_lever_arm_is_a_default_on_kaist_folders_and_config_when_set(tmp_path, d
 
     cfg = tmp_path / "lever.yaml"
     cfg.write_text("dataset:\n  gps_lever_arm_m: [0.0, 0.0, 0.0]\n"
-                   "msckf:\n  gps_covariance: config\n  gps_sigma_m: [2.0, 2.0, 4.0]\n")
+                   "gps:\n  covariance: config\n  sigma_m: [2.0, 2.0, 4.0]\n")
     out2 = tmp_path / "config"
     rc, summary, _ = _run(capsys, caplog, str(drive), "--out", str(out2), "--no-camera",
                           "--max-seconds", "6", "--config", str(cfg))
@@ -186,7 +186,7 @@ def test_lever_arm_is_a_default_on_kaist_folders_and_config_when_set(tmp_path, d
         in summary
     (noise,) = [x for x in assumptions if x["name"].startswith("GPS noise")]
     assert noise["source"] == "config" and noise["value"] == [2.0, 2.0, 4.0]
-    assert noise["set_by"] == "msckf.gps_sigma_m" and "every fix" in noise["note"]
+    assert noise["set_by"] == "gps.sigma_m" and "every fix" in noise["note"]
     # without the setting the fixes' own covariances are used: no GPS-noise assumption
     assert not any(x["name"].startswith("GPS noise") for x in m["assumptions"])
 
@@ -207,13 +207,13 @@ def test_gps_noise_from_the_config_is_an_assumption() -> None:
 
     lines = format_assumptions([
         Assumption("GPS noise sigma (east, north, up)", [1.0, 1.0, 2.0], "m", "default",
-                   "msckf.gps_sigma_m", "for the 3 fixes whose receiver reported no usable "
+                   "gps.sigma_m", "for the 3 fixes whose receiver reported no usable "
                    "covariance").to_dict(),
         Assumption("camera intrinsics (fx, fy, cx, cy)", [1.0, 2.0, 3.0, 4.0], "px",
                    "calibration/left.yaml").to_dict()])
     assert lines == ["  assumed: GPS noise sigma (east, north, up) = (1, 1, 2) m (default: for "
                      "the 3 fixes whose receiver reported no usable covariance; set "
-                     "msckf.gps_sigma_m in a config)",
+                     "gps.sigma_m in a config)",
                      "  read from the data: calibration/left.yaml"]
 
 

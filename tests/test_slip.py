@@ -147,10 +147,6 @@ def test_frontend_slip_config_is_checked():
         FrontendConfig(slip_min_tracks=3)
     with pytest.raises(ConfigError, match="slip_check"):
         FrontendConfig(slip_check="yes")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="slip_camera_jump_check"):
-        FrontendConfig(slip_camera_jump_check=1)  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="slip_bracket"):
-        FrontendConfig(slip_bracket="on")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="slip_window"):
         FrontendConfig(slip_window=0)
     with pytest.raises(ConfigError, match="slip_keyframe_chi2_prob"):
@@ -310,27 +306,24 @@ def _yaw_error_deg(folder: Path, settings: dict, at_s: tuple[float, ...]) -> lis
 
 
 @pytest.mark.slow
-def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive):
+def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive, set_constant):
     """The 5 % slip is found late, so the smoother replaces the wheel factors of the
     keyframes it let pass (still in its window) instead of taking their yaw back in the slip
     keyframe's factor. With the camera's factors also turning those keyframes, taking it back
     counts part of the correction twice: the heading then comes out of the burst further off
     than it went in."""
+    from gpsvwo.backends.smoother import SmootherBackend
+
     turn = {}
-    for revise, bracket in ((True, False), (False, False), (True, True)):
-        s = {"backend": "smoother", "smoother": {"variant": "vwo",
-                                                 "revise_slip_deltas": revise},
-             "frontend": {"slip_bracket": bracket}}
+    for revise in (True, False):
+        set_constant(SmootherBackend, "REVISE_SLIP_DELTAS", revise)
+        s = {"backend": "smoother", "variant": "vwo"}
         before, after = _yaw_error_deg(slip5_drive, s, (39.5, 45.0))
-        turn[revise, bracket] = after - before
-    print(f"heading turn through the burst, without the bracket: revised "
-          f"{turn[True, False]:+.2f} deg, taken back {turn[False, False]:+.2f} deg; with it "
-          f"(the default) {turn[True, True]:+.2f} deg")
-    # the revisions alone (the front-end's bracket off: the run as the summed test found it)
-    assert abs(turn[True, False]) < 0.6
-    assert abs(turn[True, False]) < abs(turn[False, False]) - 0.2
-    # the defaults: the bracket also takes back the keyframe where the burst began
-    assert abs(turn[True, True]) < 0.2
+        turn[revise] = after - before
+    print(f"heading turn through the burst: revised {turn[True]:+.2f} deg (the behaviour), "
+          f"taken back {turn[False]:+.2f} deg")
+    assert abs(turn[True]) < 0.2
+    assert abs(turn[True]) < abs(turn[False])
 
 
 @pytest.fixture(scope="module")
@@ -353,9 +346,8 @@ def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends
     g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",")
     t0 = faults.t0_ns(folder)
     err = {}
-    for bracket in (True, False):
-        kfs, _ = _keyframes(folder, monkeypatch, frontend={"slip_bracket": bracket},
-                            run={"max_seconds": 45.0})
+    for bracket in (True,):     # the bracket is the behaviour (1.42° stayed off without)
+        kfs, _ = _keyframes(folder, monkeypatch, run={"max_seconds": 45.0})
         span = [e for e in kfs if t0 + int(39.5e9) < e.stamp_ns <= t0 + int(42.8e9)]
         yaw = sum(float(so3_log(np.asarray(e.wheel.R_O0_O1))[2]) for e in span)
         i0 = int(np.searchsorted(g[:, 0], span[0].wheel.t0_ns))
@@ -376,6 +368,6 @@ def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends
                 first.wheel_revisions)].stamp_ns
         else:
             assert tail_var < 0.5 * 0.0075**2
-    print(f"yaw error over the burst: bracket {err[True]:+.2f} deg, without {err[False]:+.2f}")
+    print(f"yaw error over the burst: {err[True]:+.2f} deg")
     assert abs(err[True]) < 0.4
     assert abs(err[False]) > abs(err[True]) + 0.8

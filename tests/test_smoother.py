@@ -19,6 +19,7 @@ from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_bla
 
 from gpsvwo.alignment import align_se3
 from gpsvwo.backends.base import Backend, ExtrinsicParam, Variant, get_backend
+from gpsvwo.backends.config import InitConfig, VisualConfig
 from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig
 from gpsvwo.backends.msckf.models import extrinsic_second_order_cov
 from gpsvwo.backends.smoother import SmootherBackend, SmootherConfig
@@ -126,7 +127,7 @@ def test_cli_overrides_reach_the_smoother_section():
                          "--init-yaw-error-deg", "30"])
     cfg = build_config(args)
     assert cfg.backend == "smoother" and cfg.smoother.variant is Variant.VWO
-    assert cfg.smoother.init_yaw_error_deg == 30.0
+    assert cfg.smoother.init.yaw_error_deg == 30.0
     with pytest.raises(ConfigError, match="yaw only"):
         build_config(p.parse_args(["DS", "--out", "X", "--backend", "smoother",
                                    "--extrinsic", "pitch"]))
@@ -135,7 +136,7 @@ def test_cli_overrides_reach_the_smoother_section():
 def test_perturbed_start_without_truth_fails_clearly():
     cal = make_drive(SynthConfig(duration_s=1.0)).calibration
     with pytest.raises(ConfigError, match="initial_extrinsic"):
-        SmootherBackend(cal, SmootherConfig(init_yaw_error_deg=10.0))
+        SmootherBackend(cal, SmootherConfig(init=InitConfig(yaw_error_deg=10.0)))
 
 
 # --------------------------------------------------------------------------- factors
@@ -281,14 +282,13 @@ def city() -> SynthDrive:
 def white_gps(cfg):
     """``cfg`` without the GPS bias model, where the config has one (the drives' GPS here is
     white: the matched model; tests/test_smoother_bias.py covers the biased case)."""
-    fields = getattr(type(cfg), "__dataclass_fields__", {})
-    return replace(cfg, gps_bias_tau_s=0.0) if "gps_bias_tau_s" in fields else cfg
+    return replace(cfg, gps=replace(cfg.gps, bias=replace(cfg.gps.bias, tau_s=0.0)))
 
 
 @pytest.fixture(scope="module")
 def city_runs(city: SynthDrive) -> LazyMap:
-    s = white_gps(SmootherConfig(pixel_sigma_px=CITY.pixel_sigma_px))
-    m = white_gps(MsckfConfig(pixel_sigma_px=CITY.pixel_sigma_px))
+    s = white_gps(SmootherConfig(visual=VisualConfig(pixel_sigma_px=CITY.pixel_sigma_px)))
+    m = white_gps(MsckfConfig(visual=VisualConfig(pixel_sigma_px=CITY.pixel_sigma_px)))
     # each run is made when a test first asks for it (the msckf's only by a slow test)
     return LazyMap({"smoother": lambda: run(city, s, truth=False),
                     "msckf": lambda: run(city, m, truth=False),
@@ -338,19 +338,21 @@ def test_variants_and_statuses(city, city_runs):
 @pytest.mark.parametrize("e0", [-120.0, 120.0])
 def test_yaw_converges_from_120_deg_only_when_estimated(e0):
     drive = make_drive(SynthConfig(duration_s=30.0, seed=11, camera=False))
-    be, _ = run(drive, SmootherConfig(init_yaw_error_deg=e0))
+    be, _ = run(drive, SmootherConfig(init=InitConfig(yaw_error_deg=e0)))
     h = be.extrinsic_history()
     assert abs(yaw_error_deg(be, drive)) < 3 * math.degrees(h[-1].yaw_sigma_rad) + 0.2
     assert math.degrees(h[-1].yaw_sigma_rad) < 1.0 < math.degrees(h[0].yaw_sigma_rad)
     assert be.diagnostics()["poses_held_max"] > 0            # held while converging
-    fixed, _ = run(drive, SmootherConfig(variant=Variant.GPS_VWO_FIXED, init_yaw_error_deg=e0))
+    fixed, _ = run(drive, SmootherConfig(variant=Variant.GPS_VWO_FIXED,
+                                         init=InitConfig(yaw_error_deg=e0)))
     assert abs(yaw_error_deg(fixed, drive) - e0) < 1e-9       # never estimated
 
 
-def test_without_holding_the_gps_poses_a_short_lag_locks_the_yaw():
-    """Why ``hold_gps_poses`` exists: GPS factors marginalized at a wrong yaw stick."""
+def test_without_holding_the_gps_poses_a_short_lag_locks_the_yaw(set_constant):
+    """Why ``HOLD_GPS_POSES`` is on: GPS factors marginalized at a wrong yaw stick."""
     drive = make_drive(SynthConfig(duration_s=20.0, seed=11, camera=False))
-    be, _ = run(drive, SmootherConfig(init_yaw_error_deg=120.0, hold_gps_poses=False))
+    set_constant(SmootherBackend, "HOLD_GPS_POSES", False)
+    be, _ = run(drive, SmootherConfig(init=InitConfig(yaw_error_deg=120.0)))
     assert abs(yaw_error_deg(be, drive)) > 5.0
 
 
@@ -360,12 +362,11 @@ def test_a_levelled_off_yaw_sigma_releases_the_held_gps_poses():
 
     The threshold is set below what this camera-less drive can reach, so only the stall
     test can call the yaw converged: with it the held keyframes are released and the
-    window stays small; without it (``converged_yaw_stall_s: 0``) up to ``hold_max_poses``
+    window stays small; without it (``converged_yaw_stall_s: 0``) up to ``HOLD_MAX_POSES``
     keyframes stay in the window to the end.
     """
     drive = make_drive(SynthConfig(duration_s=70.0, seed=12, camera=False))
-    cfg = SmootherConfig(converged_yaw_sigma_deg=0.01, converged_yaw_stall_s=20.0,
-                         hold_max_poses=120)
+    cfg = SmootherConfig(converged_yaw_sigma_deg=0.01, converged_yaw_stall_s=20.0)
     stall, _ = run(drive, cfg)
     hold, _ = run(drive, replace(cfg, converged_yaw_stall_s=0.0))
     ds, dh = stall.diagnostics(), hold.diagnostics()
@@ -383,7 +384,7 @@ def test_gps_jump_is_rejected_and_counted():
     t_jump = int(jumpy.gps_stamps[np.argmin(np.abs(jumpy.gps_stamps - 20 * 10**9))])
     dropped = replace(jumpy, events=[e for e in jumpy.events if not (
         isinstance(e, GpsEvent) and e.fix.stamp_ns == t_jump)])
-    cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0)
+    cfg = SmootherConfig(init=InitConfig(yaw_error_deg=2.0, perturbed_sigma_deg=5.0))
     be_j, est_j = run(jumpy, cfg)
     be_d, est_d = run(dropped, cfg)
     assert be_j.diagnostics()["gps_rejected"] == be_d.diagnostics()["gps_rejected"] + 1
@@ -397,8 +398,8 @@ def test_survives_a_60_s_gps_outage():
     # white GPS: the matched model has no bias. With the bias on, the drift of the outage is
     # taken for bias after it (sigma 2.8 m after 60 s) and is worked off over tau instead:
     # tests/test_smoother_bias.py::test_bias_model_after_an_outage
-    be, ests = run(drive, white_gps(SmootherConfig(init_yaw_error_deg=5.0,
-                                                   init_perturbed_sigma_deg=10.0)))
+    init = InitConfig(yaw_error_deg=5.0, perturbed_sigma_deg=10.0)
+    be, ests = run(drive, white_gps(SmootherConfig(init=init)))
     st = {e.stamp_ns // 10**9: e.status for e in ests}
     assert st[25] is EstimateStatus.GPS_ALIGNED
     assert st[60] is EstimateStatus.DEGRADED and st[89] is EstimateStatus.DEGRADED
@@ -436,10 +437,10 @@ def _fail_once_at(be: SmootherBackend, n: int) -> None:
 
 
 @pytest.mark.slow
-def test_recovers_from_failures_without_crashing():
+def test_recovers_from_failures_without_crashing(set_constant):
     drive = make_drive(SynthConfig(duration_s=40.0, seed=2, landmarks_per_m=0.5))
-    ref, ref_ests = run(drive, SmootherConfig(init_yaw_error_deg=3.0))
-    be = SmootherBackend(drive.calibration, SmootherConfig(init_yaw_error_deg=3.0),
+    ref, ref_ests = run(drive, SmootherConfig(init=InitConfig(yaw_error_deg=3.0)))
+    be = SmootherBackend(drive.calibration, SmootherConfig(init=InitConfig(yaw_error_deg=3.0)),
                          origin=drive.origin, initial_extrinsic=(drive.R_E_V, drive.p_E_V))
     ests, n_kf = [], 0
     for ev in drive.events:
@@ -466,8 +467,8 @@ def test_recovers_from_failures_without_crashing():
     assert ate(drive, ests)[0] < 1.5 * ate(drive, ref_ests)[0] + 0.3
     assert abs(yaw_error_deg(be, drive)) < 2.0
     # no recoveries allowed: the keyframe is dead-reckoned, the next starts a fresh graph
-    dr = SmootherBackend(drive.calibration, SmootherConfig(init_yaw_error_deg=3.0,
-                                                           max_recoveries=0),
+    set_constant(SmootherBackend, "MAX_RECOVERIES", 0)
+    dr = SmootherBackend(drive.calibration, SmootherConfig(init=InitConfig(yaw_error_deg=3.0)),
                          origin=drive.origin, initial_extrinsic=(drive.R_E_V, drive.p_E_V))
     ests_dr = []
     for i, ev in enumerate(drive.events):
@@ -486,9 +487,10 @@ def test_recovers_from_failures_without_crashing():
 @pytest.mark.slow
 def test_batch_smoother_and_planar_prior_run():
     drive = make_drive(SynthConfig(duration_s=20.0, seed=4, landmarks_per_m=0.4))
-    inc, ei = run(drive, SmootherConfig(init_yaw_error_deg=10.0))
-    bat, eb = run(drive, SmootherConfig(init_yaw_error_deg=10.0, smoother="batch"))
-    pla, ep = run(drive, SmootherConfig(init_yaw_error_deg=10.0, planar_sigma_rad=0.01))
+    inc, ei = run(drive, SmootherConfig(init=InitConfig(yaw_error_deg=10.0)))
+    bat, eb = run(drive, SmootherConfig(smoother="batch", init=InitConfig(yaw_error_deg=10.0)))
+    pla, ep = run(drive, SmootherConfig(planar_sigma_rad=0.01,
+                                        init=InitConfig(yaw_error_deg=10.0)))
     a_i, a_b, a_p = ate(drive, ei)[0], ate(drive, eb)[0], ate(drive, ep)[0]
     print(f"ATE incremental {a_i:.3f} batch {a_b:.3f} planar {a_p:.3f}")
     assert a_b < 1.5 * a_i + 0.2 and a_p < 1.5 * a_i + 0.2
@@ -540,14 +542,15 @@ def _revision_events(dz: float) -> list[KeyframeEvent]:
 
 
 @pytest.mark.parametrize("revise", [True, False])
-def test_a_late_slip_replaces_the_wheel_factors_still_in_the_window(revise):
-    """With ``revise_slip_deltas`` the third interval's factor is replaced by its corrected
-    delta and the slip keyframe's factor keeps only its own 0.01 rad; off, the slip keyframe's
-    factor takes the revision's yaw back. The last pose turns by the same total either way."""
+def test_a_late_slip_replaces_the_wheel_factors_still_in_the_window(revise, set_constant):
+    """With ``REVISE_SLIP_DELTAS`` (the behaviour) the third interval's factor is replaced by
+    its corrected delta and the slip keyframe's factor keeps only its own 0.01 rad; off, the
+    slip keyframe's factor takes the revision's yaw back. The last pose turns by the same total
+    either way."""
     dz = 0.03
     cal = make_drive(SynthConfig(duration_s=1.0)).calibration
-    be = SmootherBackend(cal, SmootherConfig(variant=Variant.VWO, revise_slip_deltas=revise,
-                                             lag_s=5.0))
+    set_constant(SmootherBackend, "REVISE_SLIP_DELTAS", revise)
+    be = SmootherBackend(cal, SmootherConfig(variant=Variant.VWO, lag_s=5.0))
     for ev in _revision_events(dz):
         be.process(ev)
     yaws: dict[tuple[int, int], list[float]] = {}

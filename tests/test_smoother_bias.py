@@ -20,6 +20,7 @@ import pytest
 from msckf_synth import SynthConfig, SynthDrive, make_drive, single_threaded_blas
 
 from gpsvwo.alignment import align_se3
+from gpsvwo.backends.config import InitConfig
 from gpsvwo.backends.smoother import SmootherBackend, SmootherConfig
 from gpsvwo.backends.smoother.backend import bias_key, is_bias_key, pose_key
 from gpsvwo.backends.smoother.factors import (
@@ -32,7 +33,7 @@ from gpsvwo.backends.smoother.factors import (
     gps_yaw_factor,
     rot_pr,
 )
-from gpsvwo.config import from_dict
+from gpsvwo.config import from_dict, with_keys
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import LocalFrame
@@ -60,21 +61,21 @@ def pose3(T: np.ndarray) -> gtsam.Pose3:
 # --------------------------------------------------------------------------- config
 def test_bias_config_fields_validate():
     c = SmootherConfig()
-    assert c.models_gps_bias and c.gps_bias_tau_s > 0
-    assert 1.0 <= c.gps_bias_sigma_h_m <= 10.0 and 20.0 <= c.gps_bias_tau_s <= 120.0
-    assert not replace(c, gps_bias=False).models_gps_bias
-    off = from_dict(SmootherConfig, {"gps_bias_tau_s": 0.0})
+    assert c.models_gps_bias and c.gps.bias.tau_s > 0
+    assert 1.0 <= c.gps.bias.sigma_h_m <= 10.0 and 20.0 <= c.gps.bias.tau_s <= 120.0
+    off = from_dict(SmootherConfig, {"gps": {"bias": {"tau_s": 0.0}}})
     assert not off.models_gps_bias
     assert not replace(c, variant=from_dict(SmootherConfig, {"variant": "vwo"}).variant
                        ).models_gps_bias
-    for bad in ({"gps_bias_tau_s": -1.0}, {"gps_bias_sigma_h_m": 0.0},
-                {"gps_bias_sigma_v_m": float("nan")}, {"gps_reject_streak_min": 0},
-                {"divergence_jump_m": 0.0}):
-        with pytest.raises(ConfigError, match=next(iter(bad))):
-            from_dict(SmootherConfig, bad)
+    for bad, key in (({"gps.bias.tau_s": -1.0}, "gps.bias.tau_s"),
+                     ({"gps.bias.sigma_h_m": 0.0}, "gps.bias.sigma_h_m"),
+                     ({"gps.bias.sigma_v_m": float("nan")}, "gps.bias.sigma_v_m"),
+                     ({"recovery.streak_min_rejects": 0}, "recovery.streak_min_rejects"),
+                     ({"divergence_jump_m": 0.0}, "smoother.divergence_jump_m")):
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            with_keys(c, bad)
     # sigma 0 is fine while the bias is off
-    assert not from_dict(SmootherConfig, {"gps_bias_tau_s": 0.0,
-                                          "gps_bias_sigma_h_m": 0.0}).models_gps_bias
+    assert not with_keys(c, {"gps.bias.tau_s": 0.0, "gps.bias.sigma_h_m": 0.0}).models_gps_bias
 
 
 # --------------------------------------------------------------------------- factors
@@ -222,14 +223,14 @@ BIASED = SynthConfig(duration_s=90.0, seed=21, landmarks_per_m=0.5)
 
 
 @pytest.mark.slow
-def test_bias_model_stops_the_smoother_following_a_biased_gps():
+def test_bias_model_stops_the_smoother_following_a_biased_gps(set_constant):
     drive, st, b_true = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3)
     # the receiver here under-reports its error (white-noise sigma, 4.5 m bias): the cap by the
     # reported sigma would hide the bias, so it is off (the cap's own test is below)
-    cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0,
-                         gps_bias_cap_by_fix=False)
+    set_constant(SmootherBackend, "GPS_BIAS_CAP_BY_FIX", False)
+    cfg = SmootherConfig(init=InitConfig(yaw_error_deg=2.0, perturbed_sigma_deg=5.0))
     on, e_on, b_on = run_logged(drive, cfg)
-    off, e_off, _ = run_logged(drive, replace(cfg, gps_bias_tau_s=0.0))
+    off, e_off, _ = run_logged(drive, with_keys(cfg, {"gps.bias.tau_s": 0.0}))
     raw_on, al_on = ate_E(drive, e_on)
     raw_off, al_off = ate_E(drive, e_off)
     # the GPS's own error, for scale
@@ -259,10 +260,10 @@ def test_bias_model_stops_the_smoother_following_a_biased_gps():
 def test_reject_streak_reanchors_a_locked_yaw(caplog):
     """A yaw 30° off with a 0.3° sigma: the gate rejects every fix; the guard re-anchors."""
     drive = make_drive(SynthConfig(duration_s=80.0, seed=8, camera=False))
-    cfg = SmootherConfig(init_yaw_error_deg=30.0, init_perturbed_sigma_deg=0.3)
+    cfg = SmootherConfig(init=InitConfig(yaw_error_deg=30.0, perturbed_sigma_deg=0.3))
     with caplog.at_level(logging.WARNING, logger="gpsvwo.smoother"):
         be, ests, _ = run_logged(drive, cfg)
-    stuck, _, _ = run_logged(drive, replace(cfg, gps_reject_streak_s=0.0))
+    stuck, _, _ = run_logged(drive, with_keys(cfg, {"recovery.streak_s": 0.0}))
     d, ds = be.diagnostics(), stuck.diagnostics()
     y_err = (math.degrees(be.extrinsic_history()[-1].yaw_rad) - drive.config.yaw0_deg
              + 180) % 360 - 180
@@ -287,7 +288,7 @@ def test_blow_up_is_undone(start):
     re-anchors also carry the ``p_E_V`` offset (``e0 = (yaw, δt)``)."""
     drive = make_drive(SynthConfig(duration_s=40.0, seed=2, camera=False))
     if start == "truth":
-        cfg = SmootherConfig(init_yaw_error_deg=2.0, init_perturbed_sigma_deg=5.0)
+        cfg = SmootherConfig(init=InitConfig(yaw_error_deg=2.0, perturbed_sigma_deg=5.0))
     else:
         cfg = SmootherConfig()          # no perturbation: the truth is ignored, GPS aligns
     ref, e_ref, _ = run_logged(drive, cfg)
@@ -335,7 +336,7 @@ def test_blow_up_is_undone(start):
 
 
 @pytest.mark.slow
-def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
+def test_bias_capped_by_the_reported_sigma_of_honest_fixes(set_constant):
     """White fixes reported honestly: the bias (and the alignment's yaw sigma) stay at their level.
 
     Without the cap a 10 m bias prior on 2 m fixes makes the alignment's yaw sigma several
@@ -347,8 +348,8 @@ def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
                   if isinstance(ev, GpsEvent))
     runs = {}
     for cap in (True, False):
-        cfg = SmootherConfig(gps_bias_cap_by_fix=cap)
-        be = SmootherBackend(drive.calibration, cfg, origin=drive.origin)
+        set_constant(SmootherBackend, "GPS_BIAS_CAP_BY_FIX", cap)
+        be = SmootherBackend(drive.calibration, SmootherConfig(), origin=drive.origin)
         for ev in drive.events:
             be.process(ev)
         d = be.diagnostics()
@@ -376,7 +377,7 @@ def test_vwo_variant_aligns_like_the_fused_ones():
     inits = {}
     for variant in ("vwo", "gps-vwo"):
         cfg = from_dict(SmootherConfig, {"variant": variant})
-        assert cfg.aligns_with_gps_bias and cfg.models_gps_bias == (variant == "gps-vwo")
+        assert cfg.bias_enabled and cfg.models_gps_bias == (variant == "gps-vwo")
         be = SmootherBackend(drive.calibration, cfg, origin=drive.origin)
         for ev in drive.events:
             be.process(ev)
@@ -384,13 +385,13 @@ def test_vwo_variant_aligns_like_the_fused_ones():
     vwo, fused = inits["vwo"], inits["gps-vwo"]
     assert vwo["distance_m"] == pytest.approx(fused["distance_m"], rel=1e-9)
     np.testing.assert_allclose(vwo["sigma_deg"], fused["sigma_deg"], rtol=1e-6)
-    off = from_dict(SmootherConfig, {"variant": "vwo", "gps_bias": False})
-    assert not off.aligns_with_gps_bias
+    off = from_dict(SmootherConfig, {"variant": "vwo", "gps": {"bias": {"tau_s": 0.0}}})
+    assert not off.bias_enabled
 
 
 # --------------------------------------------------------------------------- p_E_V offset
 def test_gps_factors_with_the_p_E_V_offset(seeded_rng):
-    """``carry_p_E_V``: e0 = (yaw, δt) and the fixes see p_E_V + δt (∂e/∂δt = I)."""
+    """``CARRY_P_E_V``: e0 = (yaw, δt) and the fixes see p_E_V + δt (∂e/∂δt = I)."""
     rng = seeded_rng
     T = T_of(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 20.0)
     v, z, p_E_V, b, dt = (rng.normal(size=3), rng.normal(size=3) * 10, rng.normal(size=3),
@@ -421,21 +422,23 @@ def test_gps_factors_with_the_p_E_V_offset(seeded_rng):
 
 
 @pytest.mark.slow
-def test_p_E_V_offset_takes_the_alignment_error_out_of_the_bias():
+def test_p_E_V_offset_takes_the_alignment_error_out_of_the_bias(set_constant):
     """Aligned from the fixes (no truth), the alignment's p_E_V error is either held by the
     GPS bias (a trajectory offset in E) or carried as δt, which the zero-mean bias lets the
     fixes correct."""
     drive, _, _ = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3)
-    cfg = SmootherConfig(gps_bias_cap_by_fix=False)
-    be_on = SmootherBackend(drive.calibration, cfg, origin=drive.origin)
-    be_off = SmootherBackend(drive.calibration, replace(cfg, carry_p_E_V=False),
-                             origin=drive.origin)
+    set_constant(SmootherBackend, "GPS_BIAS_CAP_BY_FIX", False)
     ests: dict[str, list] = {"on": [], "off": []}
-    for ev in drive.events:
-        for name, be in (("on", be_on), ("off", be_off)):
+    backends = {}
+    for name, carry in (("on", True), ("off", False)):
+        set_constant(SmootherBackend, "CARRY_P_E_V", carry)
+        be = backends[name] = SmootherBackend(drive.calibration, SmootherConfig(),
+                                              origin=drive.origin)
+        for ev in drive.events:
             est = be.process(ev)
             if est is not None:
                 ests[name].append(est)
+    be_on, be_off = backends["on"], backends["off"]
     raw_on, _ = ate_E(drive, ests["on"])
     raw_off, _ = ate_E(drive, ests["off"])
     d_on, d_off = be_on.diagnostics(), be_off.diagnostics()

@@ -138,44 +138,12 @@ def test_new_corners_are_refined_to_the_vertex(seeded_rng):
     # away) must bring it to the vertex; the former 5x5 window accepted only within 1 px, so it
     # kept the FAST pixel almost everywhere
     img, V = corner_image(seeded_rng)
-    errs = {}
-    for name, cfg in (("default", KltConfig()), ("off", KltConfig(subpixel_refine=False))):
-        o = KltTracker(CameraModel(PINHOLE), cfg).process(0, img)
-        d = np.linalg.norm(o.uv_px[:, None] - V[None], axis=2).min(axis=1)
-        assert (d < 2.0).sum() >= 0.6 * len(V)
-        errs[name] = d[d < 2.0]
-    assert np.median(errs["default"]) < 0.25
-    assert np.percentile(errs["default"], 90) < 0.4
-    assert np.median(errs["off"]) > 1.0
-
-
-def test_lk_retry_rescues_established_tracks_only():
-    # a jump far beyond the prediction defeats a 5x5 window without pyramid; the second
-    # attempt (21x21, 3 levels) recovers the tracks matched before, not the corners born in the
-    # previous frame (behind the new texture of frame 1)
-    img0 = texture(np.random.default_rng(5))
-    img1 = warp(img0, np.array([[1, 0, 0.5], [0, 1, 0.3], [0, 0, 1.0]]))
-    img1[60:300, 100:380] = texture(np.random.default_rng(9), 240, 280)
-    jump = np.array([5.5, 3.7])
-    img2 = warp(img1, np.array([[1, 0, jump[0]], [0, 1, jump[1]], [0, 0, 1.0]]))
-    surv = {}
-    for retry in (True, False):
-        tr = KltTracker(CameraModel(PINHOLE), KltConfig(
-            ransac=RansacModel.NONE, window_px=5, pyramid_levels=0, lk_retry=retry,
-            lk_retry_window_px=21, lk_retry_pyramid_levels=3))
-        o0, o1 = tr.process(0, img0), tr.process(1, img1)
-        o2 = tr.process(2, img2)
-        old = np.isin(o1.track_ids, o0.track_ids)
-        assert old.sum() >= 80 and (~old).sum() >= 40
-        surv[retry] = (np.isin(o1.track_ids[old], o2.track_ids).mean(),
-                       np.isin(o1.track_ids[~old], o2.track_ids).mean())
-        assert tr.last_stats is not None
-        assert (tr.last_stats.n_rescued > 50) == retry
-        _, i1, i2 = np.intersect1d(o1.track_ids, o2.track_ids, return_indices=True)
-        err = np.linalg.norm(o2.uv_px[i2] - o1.uv_px[i1] - jump, axis=1)
-        assert np.median(err) < 0.15
-    assert surv[True][0] > 0.9 and surv[False][0] < 0.5
-    assert surv[True][1] == pytest.approx(surv[False][1])
+    o = KltTracker(CameraModel(PINHOLE), KltConfig()).process(0, img)
+    d = np.linalg.norm(o.uv_px[:, None] - V[None], axis=2).min(axis=1)
+    assert (d < 2.0).sum() >= 0.6 * len(V)
+    err = d[d < 2.0]
+    assert np.median(err) < 0.25
+    assert np.percentile(err, 90) < 0.4
 
 
 def test_last_lost_gives_the_reason_of_every_dropped_track(seeded_rng):
@@ -438,12 +406,10 @@ def test_klt_config_validation():
         KltConfig(window_px=10)
     with pytest.raises(ConfigError, match="max_features"):
         KltConfig(max_features=0)
-    with pytest.raises(ConfigError, match="lk_retry_window_px"):
-        KltConfig(lk_retry_window_px=20)
-    with pytest.raises(ConfigError, match="subpixel_max_move_px"):
-        KltConfig(subpixel_max_move_px=0.0)
-    with pytest.raises(ConfigError, match="lk_retry_min_age"):
-        KltConfig(lk_retry_min_age=-1)
+    with pytest.raises(ConfigError, match="fb_threshold_px"):
+        KltConfig(fb_threshold_px=0.0)
+    with pytest.raises(ConfigError, match="motion_min_life"):
+        KltConfig(motion_min_life=-1)
     with pytest.raises(ConfigError, match="valid keys"):
         from_dict(KltConfig, {"max_feature": 3})
     with pytest.raises(ConfigError, match="detector"):

@@ -23,8 +23,9 @@ from gpsvwo.backends.common.gps_init import (
     realign_extrinsic,
 )
 from gpsvwo.backends.common.truth import checked_initial_extrinsic
+from gpsvwo.backends.config import GPS_BIAS_CAP_BY_FIX, INIT_OUTLIER_REJECTION, RECOVERY_REALIGN
 from gpsvwo.backends.msckf import helper
-from gpsvwo.backends.msckf.config import MsckfConfig
+from gpsvwo.backends.msckf.config import FEJ, JOSEPH_FORM, PSD_TOLERANCE, MsckfConfig
 from gpsvwo.backends.msckf.models import (
     extrinsic_second_order_cov,
     fej_transition,
@@ -142,7 +143,7 @@ class MsckfBackend:
         if not isinstance(cfg, MsckfConfig):
             raise ConfigError(f"msckf: config must be a MsckfConfig, got {type(cfg).__name__}")
         self.calibration = calibration
-        self._truth = checked_initial_extrinsic("msckf", cfg.perturbed_start,
+        self._truth = checked_initial_extrinsic("msckf", cfg.init.perturbed_start,
                                                 initial_extrinsic)
         cam = calibration.camera
         self._camera_on = (cam is not None and calibration.R_O_C is not None
@@ -154,19 +155,19 @@ class MsckfBackend:
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._window = cfg.max_clones if self._camera_on else 2
         self._frame = LocalFrame(origin) if origin is not None else None
-        self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
-                                   cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
-                                   cfg.init_tilt_sigma_deg,
-                                   bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
-                                   bias_tau_s=cfg.gps_bias_tau_s if cfg.bias_enabled else None,
-                                   bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
-                                   bias_cap_window_s=cfg.gps_bias_cap_window_s,
-                                   outlier_rejection=cfg.init_outlier_rejection,
-                                   max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
-                                   max_distance_m=cfg.init_max_distance_m)
-        self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
+        self._aligner = GpsAligner(cfg.init.min_fixes, cfg.init.min_distance_m,
+                                   cfg.init.alignment, cfg.init.max_tilt_sigma_deg,
+                                   cfg.init.tilt_sigma_deg,
+                                   bias_sigma_m=cfg.gps.bias.sigma if cfg.bias_enabled else None,
+                                   bias_tau_s=cfg.gps.bias.tau_s if cfg.bias_enabled else None,
+                                   bias_cap_by_fix=GPS_BIAS_CAP_BY_FIX,
+                                   bias_cap_window_s=cfg.gps.bias.cap_window_s,
+                                   outlier_rejection=INIT_OUTLIER_REJECTION,
+                                   max_yaw_sigma_deg=cfg.init.max_yaw_sigma_deg,
+                                   max_distance_m=cfg.init.max_distance_m)
+        self._bias_sigma_cfg = np.asarray(cfg.gps.bias.sigma, dtype=np.float64)
         self._bias_sigma = self._bias_sigma_cfg.copy()     # at the latest fix (capped)
-        self._fix_sigmas = SigmaWindow(cfg.gps_bias_cap_window_s)   # reports in the cap window
+        self._fix_sigmas = SigmaWindow(cfg.gps.bias.cap_window_s)   # reports in the cap window
         # reject streak (divergence detection) and recoveries
         self._streak_start: int | None = None
         self._streak_n = 0
@@ -293,7 +294,7 @@ class MsckfBackend:
         cfg = self.config
         st = self._state
         if st is None:
-            P0 = np.diag([cfg.init_pose_sigma_rad**2] * 3 + [cfg.init_pose_sigma_m**2] * 3)
+            P0 = np.diag([cfg.init.pose_sigma_rad**2] * 3 + [cfg.init.pose_sigma_m**2] * 3)
             st = self._state = MsckfState(ev.stamp_ns, np.eye(3), np.zeros(3), P0)
         else:
             if ev.stamp_ns <= st.stamp_ns:
@@ -356,7 +357,7 @@ class MsckfBackend:
         variant that fuses no GPS); once GPS is fused only with ``fej_with_gps``."""
         cfg = self.config
         fused = self._state is not None and self._state.extrinsic is not None and cfg.fuses_gps
-        return cfg.fej and (cfg.fej_with_gps or not fused)
+        return FEJ and (cfg.fej_with_gps or not fused)
 
     def _base_pose(self, stamp_ns: int) -> tuple[str, F64, F64] | None:
         st = self._state
@@ -369,7 +370,7 @@ class MsckfBackend:
         return None
 
     def _gps_covariance(self, fix: GpsFix) -> F64:
-        if self.config.gps_covariance == "fix":
+        if self.config.gps.covariance == "fix":
             C = fix.covariance_enu
             if np.all(np.isfinite(C)):
                 C = 0.5 * (C + C.T)
@@ -379,7 +380,7 @@ class MsckfBackend:
                 except np.linalg.LinAlgError:
                     pass
         self._c["gps_cov_config"] += 1
-        return np.diag(np.square(np.asarray(self.config.gps_sigma_m, dtype=np.float64)))
+        return np.diag(np.square(np.asarray(self.config.gps.sigma_m, dtype=np.float64)))
 
     def _on_gps(self, ev: GpsEvent) -> None:
         cfg = self.config
@@ -399,7 +400,7 @@ class MsckfBackend:
         z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
                          dtype=np.float64).reshape(3)
         R_gps = self._gps_covariance(fix)
-        if cfg.gps_bias_cap_window_s > 0 and cfg.gps_bias_cap_by_fix and cfg.bias_enabled:
+        if cfg.gps.bias.cap_window_s > 0 and GPS_BIAS_CAP_BY_FIX and cfg.bias_enabled:
             self._fix_sigmas.max(fix.stamp_ns, np.sqrt(np.diag(R_gps)), add=True)
         d = ev.wheel_from_keyframe
         if st.extrinsic is None:
@@ -434,7 +435,7 @@ class MsckfBackend:
                          ext.p_E_V, A, b0)
         names = [name] + ([EXTRINSIC] if ext.estimated else []) + ([GPS_BIAS] if has_b else [])
         n_e = A.shape[1]
-        gate: float | None = cfg.gps_chi2_prob
+        gate: float | None = cfg.gps.chi2_prob
         nonlinear = False
         P_e = st.cov([EXTRINSIC]) if ext.estimated else np.zeros((0, 0))
         if ext.estimated:
@@ -446,11 +447,11 @@ class MsckfBackend:
             S_o = H_o @ st.cov(o_names) @ H_o.T + R_gps
             s_ref = float(np.sqrt(max(float(np.min(np.linalg.eigvalsh(S_o))), 0.0)))
             if nonlinear_regime(s_e, float(np.linalg.norm(g.p_V_G)), s_ref,
-                                cfg.gps_gate_nonlinearity):
+                                cfg.gps.gate_nonlinearity):
                 # nonlinear regime: the gate is loosened (S includes the second-order
                 # term), or suspended when gps_nonlinear_chi2_prob is 1
                 nonlinear = True
-                gate = cfg.gps_nonlinear_chi2_prob if cfg.gps_nonlinear_chi2_prob < 1 else None
+                gate = cfg.gps.nonlinear_chi2_prob if cfg.gps.nonlinear_chi2_prob < 1 else None
                 self._c["gps_ungated"] += 1
         p_O_G = self._p_O_G
 
@@ -471,7 +472,7 @@ class MsckfBackend:
             H = gi.H_r_D_pose
             if ext.estimated:
                 H = np.hstack([H, gi.H_r_D_ext])
-                if cfg.gps_second_order:
+                if cfg.gps.second_order:
                     Rx = Rx + extrinsic_second_order_cov(Ri, gi.p_V_G, Ai, P_e)
             if bi is not None:
                 H = np.hstack([H, gi.H_r_D_bias])
@@ -481,7 +482,7 @@ class MsckfBackend:
         iters = cfg.gps_iterations if nonlinear else 1
         try:
             out = helper.iterated_update(st, names, model, R_gps, gate, iters, 1e-9,
-                                         cfg.joseph_form, cfg.psd_tolerance)
+                                         JOSEPH_FORM, PSD_TOLERANCE)
         except NumericalError as e:
             # nothing was written to the state: count the fix as skipped and go on
             self._c["gps_numerical_skipped"] += 1
@@ -495,7 +496,7 @@ class MsckfBackend:
             self._streak_pairs.clear()
         else:
             self._c["gps_rejected"] += 1
-            if cfg.gps_recovery and cfg.gps_recovery_realign:
+            if cfg.recovery.enabled and RECOVERY_REALIGN:
                 if len(self._streak_pairs) >= _MAX_STREAK_PAIRS:   # bounded (newest kept)
                     del self._streak_pairs[:len(self._streak_pairs) // 2]
                 self._streak_pairs.append((int(fix.stamp_ns),
@@ -514,13 +515,13 @@ class MsckfBackend:
         """
         st = self._state
         assert st is not None and st.gps_bias_stamp_ns is not None
-        if self.config.gps_bias_cap_by_fix:
+        if GPS_BIAS_CAP_BY_FIX:
             self._bias_sigma = np.minimum(self._bias_sigma_cfg,
                                           self._fix_sigmas.max(stamp_ns, sigma_fix))
         dt = (int(stamp_ns) - st.gps_bias_stamp_ns) * 1e-9
         if dt <= 0.0:
             return
-        Phi, Q = gauss_markov_transition(dt, self._bias_sigma, self.config.gps_bias_tau_s)
+        Phi, Q = gauss_markov_transition(dt, self._bias_sigma, self.config.gps.bias.tau_s)
         helper.propagate_block(st, GPS_BIAS, Phi, Q)
         st.gps_bias = Phi @ st.gps_bias
         st.gps_bias_stamp_ns = int(stamp_ns)
@@ -536,8 +537,8 @@ class MsckfBackend:
         self._c["gps_reject_streak_max"] = max(self._c["gps_reject_streak_max"],
                                                self._streak_n)
         span_s = (int(stamp_ns) - self._streak_start) * 1e-9
-        if (cfg.gps_recovery and self._streak_n >= cfg.gps_recovery_min_rejects
-                and span_s >= cfg.gps_recovery_after_s):
+        if (cfg.recovery.enabled and self._streak_n >= cfg.recovery.streak_min_rejects
+                and span_s >= cfg.recovery.streak_s):
             self._recover(int(stamp_ns), self._streak_r / self._streak_n, span_s)
 
     def _realign(self, span_s: float) -> Realignment | None:
@@ -554,9 +555,9 @@ class MsckfBackend:
         return realign_extrinsic(st.extrinsic.R_E_V, st.extrinsic.p_E_V,
                                  np.array([q[1] for q in use]), np.array([q[2] for q in use]),
                                  np.array([q[3] for q in use]),
-                                 min_fixes=cfg.init_min_fixes,
-                                 min_distance_m=cfg.init_min_distance_m,
-                                 max_rmse_m=cfg.gps_recovery_realign_max_rmse_m)
+                                 min_fixes=cfg.init.min_fixes,
+                                 min_distance_m=cfg.init.min_distance_m,
+                                 max_rmse_m=cfg.recovery.realign_max_rmse_m)
 
     def _recover(self, stamp_ns: int, mean_r: F64, span_s: float) -> None:
         """Re-initialize from GPS after a divergence (a long streak of rejected fixes).
@@ -581,7 +582,7 @@ class MsckfBackend:
         st = self._state
         assert st is not None and st.extrinsic is not None
         # gps-vwo-fixed keeps its extrinsic (the variant's definition): position only
-        re = (self._realign(span_s) if cfg.gps_recovery_realign and st.extrinsic.estimated
+        re = (self._realign(span_s) if RECOVERY_REALIGN and st.extrinsic.estimated
               else None)
         if st.has(GPS_BIAS):
             helper.reset_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
@@ -591,10 +592,10 @@ class MsckfBackend:
             st.extrinsic = ExtrinsicState(re.R_E_V, re.p_E_V, cfg.extrinsic,
                                           cfg.estimates_extrinsic)
             if st.has(EXTRINSIC):
-                s_e = max(re.yaw_sigma_rad, math.radians(cfg.gps_recovery_realign_min_sigma_deg))
+                s_e = max(re.yaw_sigma_rad, math.radians(cfg.recovery.realign_min_sigma_deg))
                 helper.reset_block(st, EXTRINSIC, s_e**2 * np.eye(st.block(EXTRINSIC).dim))
             resid = re.rmse_m
-        sig = max(cfg.gps_recovery_sigma_m, resid)
+        sig = max(cfg.recovery_pose_sigma_m, resid)
         cols = 3 + (st.block(EXTRINSIC).dim if st.has(EXTRINSIC) and re is None else 0)
         J = np.zeros((st.dim, cols))
         RT = st.extrinsic.R_E_V.T
@@ -606,8 +607,8 @@ class MsckfBackend:
         if cols > 3:
             e = st.block(EXTRINSIC)
             J[e.slice, 3:] = np.eye(e.dim)
-            S[3:, 3:] = math.radians(cfg.gps_recovery_yaw_sigma_deg) ** 2 * np.eye(e.dim)
-        helper.add_covariance(st, J, S, cfg.psd_tolerance)
+            S[3:, 3:] = math.radians(cfg.recovery.yaw_sigma_deg) ** 2 * np.eye(e.dim)
+        helper.add_covariance(st, J, S, PSD_TOLERANCE)
         ev: dict[str, Any] = {"stamp_ns": int(stamp_ns), "rejected_fixes": int(self._streak_n),
                               "span_s": float(span_s),
                               "mean_residual_m": float(np.linalg.norm(mean_r)),
@@ -640,13 +641,13 @@ class MsckfBackend:
         st = self._state
         assert st is not None and self._truth is not None
         R_true, p_true = self._truth
-        err = np.radians([cfg.init_yaw_error_deg or 0.0, cfg.init_pitch_error_deg or 0.0,
-                          cfg.init_roll_error_deg or 0.0])
+        err = np.radians([cfg.init.yaw_error_deg or 0.0, cfg.init.pitch_error_deg or 0.0,
+                          cfg.init.roll_error_deg or 0.0])
         ypr = np.array(ypr_from_rot(R_true)) + err
         ext = ExtrinsicState.from_ypr(ypr, p_true, cfg.extrinsic, cfg.estimates_extrinsic)
         st.extrinsic = ext
         if ext.estimated:
-            s = math.radians(cfg.init_perturbed_sigma_deg)
+            s = math.radians(cfg.init.perturbed_sigma_deg)
             helper.insert_block(st, EXTRINSIC, s**2 * np.eye(ext.dim))
         if cfg.fuses_gps and cfg.bias_enabled:
             helper.insert_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
@@ -760,10 +761,10 @@ class MsckfBackend:
         status = EstimateStatus.GPS_ALIGNED
         if self.config.fuses_gps:
             ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp
-            if ref is not None and (st.stamp_ns - ref) * 1e-9 > self.config.gps_degraded_after_s:
+            if ref is not None and (st.stamp_ns - ref) * 1e-9 > self.config.gps.degraded_after_s:
                 status = EstimateStatus.DEGRADED
             rec = self._recovered_at
-            if rec is not None and (st.stamp_ns - rec) * 1e-9 < self.config.gps_recovery_settle_s:
+            if rec is not None and (st.stamp_ns - rec) * 1e-9 < self.config.recovery.settle_s:
                 status = EstimateStatus.DEGRADED
         if self._wheel_degraded:
             status = EstimateStatus.DEGRADED      # the front-end saw wheel slip

@@ -22,7 +22,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.backends.msckf import helper
-from gpsvwo.backends.msckf.config import MsckfConfig
+from gpsvwo.backends.msckf.config import (
+    FEJ,
+    JOSEPH_FORM,
+    PSD_TOLERANCE,
+    TRI_GN_ITERATIONS,
+    TRI_MAX_CONDITION,
+    MsckfConfig,
+)
 from gpsvwo.backends.msckf.models import camera_residuals, inverse_depth_residuals
 from gpsvwo.backends.msckf.state import MsckfState, clone_name
 
@@ -164,12 +171,12 @@ def triangulate(xn: F64, R_V_C: F64, p_V_C: F64, cfg: MsckfConfig, focal_px: flo
     ev = np.linalg.eigvalsh(A)
     with np.errstate(divide="ignore", invalid="ignore"):
         cond = ev[:, 2] / ev[:, 0]
-    bad_cond = ~((ev[:, 0] > 0) & (cond < cfg.tri_max_condition))  # round-off can make ev0 < 0
+    bad_cond = ~((ev[:, 0] > 0) & (cond < TRI_MAX_CONDITION))  # round-off can make ev0 < 0
     reason[(reason == "") & bad_cond] = "condition"
     A_safe = np.where(bad_cond[:, None, None], np.eye(3), A)
     p_A_f = np.linalg.solve(A_safe, rhs[..., None])[..., 0]
     z = p_A_f[:, 2]
-    bad_depth = ~((z > cfg.tri_min_depth_m) & (z < cfg.tri_max_depth_m))
+    bad_depth = ~((z > cfg.tri_min_depth_m) & (z < cfg.visual.max_depth_m))
     reason[(reason == "") & bad_depth] = "depth"
     ok = reason == ""
     # Levenberg-Marquardt in inverse depth
@@ -180,7 +187,7 @@ def triangulate(xn: F64, R_V_C: F64, p_V_C: F64, cfg: MsckfConfig, focal_px: flo
     lam = np.full(F, 1e-3)
     r, H, _ = inverse_depth_residuals(xn, R_C_A, p_C_A, abr[:, None, :])
     cost = np.einsum("fmi,fmi->f", r, r)
-    for _ in range(cfg.tri_gn_iterations):
+    for _ in range(TRI_GN_ITERATIONS):
         Hf = H.reshape(F, 2 * m, 3)
         rf = r.reshape(F, 2 * m)
         JtJ = np.einsum("fki,fkj->fij", Hf, Hf)
@@ -204,7 +211,7 @@ def triangulate(xn: F64, R_V_C: F64, p_V_C: F64, cfg: MsckfConfig, focal_px: flo
     _, _, depth = inverse_depth_residuals(xn, R_C_A, p_C_A, abr[:, None, :])
     with np.errstate(invalid="ignore"):
         bad = ~((abr[:, 2] > 0) & np.all(depth > cfg.tri_min_depth_m, axis=1)
-                & (1.0 / abr[:, 2] < cfg.tri_max_depth_m))
+                & (1.0 / abr[:, 2] < cfg.visual.max_depth_m))
     reason[(reason == "") & bad] = "depth"
     reproj = np.sqrt(np.max(np.einsum("fmi,fmi->fm", r, r), axis=1)) * focal_px
     reason[(reason == "") & ~(reproj <= cfg.tri_max_reprojection_px)] = "reprojection"
@@ -236,7 +243,7 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
         the :class:`VisualResult`.
     """
     if fej is None:
-        fej = cfg.fej
+        fej = FEJ
     res = VisualResult(candidates=len(track_ids))
     clone_stamps = list(state.clones)
     col_of = {s: i for i, s in enumerate(clone_stamps)}
@@ -245,14 +252,14 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
         st, xn = store.observations(tid)
         keep = [i for i, s in enumerate(st) if s in col_of]
         store.remove(tid)
-        if len(keep) < cfg.tri_min_observations:
+        if len(keep) < cfg.visual.min_observations:
             res.rejected["too_few_observations"] += 1
             continue
         tracks.append((tid, [st[i] for i in keep], xn[keep]))
     tracks.sort(key=lambda t: -len(t[1]))
-    if len(tracks) > cfg.max_features_per_update:
-        res.rejected["over_budget"] += len(tracks) - cfg.max_features_per_update
-        tracks = tracks[: cfg.max_features_per_update]
+    if len(tracks) > cfg.visual.max_features:
+        res.rejected["over_budget"] += len(tracks) - cfg.visual.max_features
+        tracks = tracks[: cfg.visual.max_features]
     if not tracks:
         return res
     Rc = np.array([state.clones[s][0] for s in clone_stamps])      # (N, 3, 3)
@@ -263,7 +270,7 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
     else:
         Rj, pj = Rc, pc
     P_cl = state.cov([clone_name(s) for s in clone_stamps])        # (6N, 6N)
-    sigma_n = cfg.pixel_sigma_px / focal_px
+    sigma_n = cfg.visual.pixel_sigma_px / focal_px
     var_n = sigma_n**2
     n_cols = 6 * len(clone_stamps)
     groups: dict[int, list[tuple[int, list[int], F64]]] = {}
@@ -333,7 +340,7 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
         H, r_all = compress(H, r_all)
     names = [clone_name(s) for s in clone_stamps]
     out = helper.update(state, names, H, r_all, var_n * np.eye(H.shape[0]), None,
-                        cfg.joseph_form, cfg.psd_tolerance)
+                        JOSEPH_FORM, PSD_TOLERANCE)
     res.accepted = out.accepted
     return res
 

@@ -22,7 +22,25 @@ from gpsvwo.backends.common.gps_init import (
     realign_extrinsic,
 )
 from gpsvwo.backends.common.truth import checked_initial_extrinsic
-from gpsvwo.backends.smoother.config import SmootherConfig
+from gpsvwo.backends.config import GPS_BIAS_CAP_BY_FIX, RECOVERY_REALIGN
+from gpsvwo.backends.smoother.config import (
+    BATCH_MAX_ITERATIONS,
+    CARRY_P_E_V,
+    DIVERGENCE_SIGMA_M,
+    EXTRA_ITERATIONS,
+    FACTORIZATION,
+    HOLD_GPS_POSES,
+    HOLD_MAX_POSES,
+    MAX_RECOVERIES,
+    RELINEARIZE_SKIP,
+    RELINEARIZE_THRESHOLD,
+    REVISE_SLIP_DELTAS,
+    SMART_RANK_TOLERANCE,
+    SMART_REFINE,
+    WHEEL_COV_FLOOR,
+    WHEEL_COV_SCALE,
+    SmootherConfig,
+)
 from gpsvwo.backends.smoother.factors import (
     antenna_in_keyframe,
     floor_covariance,
@@ -205,7 +223,7 @@ class SmootherBackend:
             raise ConfigError(
                 f"smoother: config must be a SmootherConfig, got {type(cfg).__name__}")
         self.calibration = calibration
-        self._truth = checked_initial_extrinsic("smoother", cfg.perturbed_start,
+        self._truth = checked_initial_extrinsic("smoother", cfg.init.perturbed_start,
                                                 initial_extrinsic)
         cam = calibration.camera
         self._camera_on = (cam is not None and calibration.R_O_C is not None
@@ -226,35 +244,35 @@ class SmootherBackend:
                                       np.asarray(calibration.p_O_C, dtype=np.float64))
             sp = gtsam.SmartProjectionParams(gtsam.LinearizationMode.JACOBIAN_SVD,
                                              gtsam.DegeneracyMode.ZERO_ON_DEGENERACY)
-            sp.setRankTolerance(cfg.smart_rank_tolerance)
-            sp.setLandmarkDistanceThreshold(cfg.smart_max_distance_m)
+            sp.setRankTolerance(SMART_RANK_TOLERANCE)
+            sp.setLandmarkDistanceThreshold(cfg.visual.max_depth_m)
             sp.setDynamicOutlierRejectionThreshold(cfg.smart_outlier_px)
-            sp.setEnableEPI(cfg.smart_refine)
+            sp.setEnableEPI(SMART_REFINE)
             self._smart_params = sp
-            self._pixel_noise = gtsam.noiseModel.Isotropic.Sigma(2, cfg.pixel_sigma_px)
+            self._pixel_noise = gtsam.noiseModel.Isotropic.Sigma(2, cfg.visual.pixel_sigma_px)
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._frame = LocalFrame(origin) if origin is not None else None
         # the shared initializer's covariance with the same GM bias as the MSCKF's
-        bias_on = cfg.aligns_with_gps_bias
-        self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
-                                   cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
-                                   cfg.init_tilt_sigma_deg,
-                                   bias_sigma_m=cfg.gps_bias_sigma if bias_on else None,
-                                   bias_tau_s=cfg.gps_bias_tau_s if bias_on else None,
-                                   bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
-                                   bias_cap_window_s=cfg.gps_bias_cap_window_s,
-                                   max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
-                                   max_distance_m=cfg.init_max_distance_m)
-        if cfg.gps_chi2_prob < 1.0:
+        bias_on = cfg.bias_enabled
+        self._aligner = GpsAligner(cfg.init.min_fixes, cfg.init.min_distance_m,
+                                   cfg.init.alignment, cfg.init.max_tilt_sigma_deg,
+                                   cfg.init.tilt_sigma_deg,
+                                   bias_sigma_m=cfg.gps.bias.sigma if bias_on else None,
+                                   bias_tau_s=cfg.gps.bias.tau_s if bias_on else None,
+                                   bias_cap_by_fix=GPS_BIAS_CAP_BY_FIX,
+                                   bias_cap_window_s=cfg.gps.bias.cap_window_s,
+                                   max_yaw_sigma_deg=cfg.init.max_yaw_sigma_deg,
+                                   max_distance_m=cfg.init.max_distance_m)
+        if cfg.gps.chi2_prob < 1.0:
             from scipy.stats import chi2
 
-            self._gate = float(chi2.ppf(cfg.gps_chi2_prob, 3))
+            self._gate = float(chi2.ppf(cfg.gps.chi2_prob, 3))
         else:
             self._gate = math.inf
-        if cfg.gps_nonlinear_chi2_prob < 1.0:
+        if cfg.gps.nonlinear_chi2_prob < 1.0:
             from scipy.stats import chi2
 
-            self._gate_nonlinear = float(chi2.ppf(cfg.gps_nonlinear_chi2_prob, 3))
+            self._gate_nonlinear = float(chi2.ppf(cfg.gps.nonlinear_chi2_prob, 3))
         else:
             self._gate_nonlinear = math.inf
         self._smoother: Any = self._new_smoother()
@@ -292,9 +310,9 @@ class SmootherBackend:
         self._t_gps: list[float] = []
         # GPS bias (gps_bias_tau_s > 0): a Point3 per fused fix, chained by GM factors
         self._bias_on = cfg.models_gps_bias
-        self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
+        self._bias_sigma_cfg = np.asarray(cfg.gps.bias.sigma, dtype=np.float64)
         self._bias_sigma = self._bias_sigma_cfg.copy()   # at the newest fix (capped)
-        self._fix_sigmas = SigmaWindow(cfg.gps_bias_cap_window_s)   # reports in the cap window
+        self._fix_sigmas = SigmaWindow(cfg.gps.bias.cap_window_s)   # reports in the cap window
         self._bias_next = 0
         self._bias_key: int | None = None          # newest bias (pending or in the smoother)
         self._bias_stamp: int | None = None        # its fix's stamp, ns
@@ -400,9 +418,9 @@ class SmootherBackend:
     def _bias_diagnostics(self) -> dict[str, Any]:
         cfg = self.config
         out: dict[str, Any] = {"enabled": self._bias_on,
-                               "sigma_h_m": cfg.gps_bias_sigma_h_m,
-                               "sigma_v_m": cfg.gps_bias_sigma_v_m,
-                               "tau_s": cfg.gps_bias_tau_s}
+                               "sigma_h_m": cfg.gps.bias.sigma_h_m,
+                               "sigma_v_m": cfg.gps.bias.sigma_v_m,
+                               "tau_s": cfg.gps.bias.tau_s}
         if self._bias_on:
             n = np.asarray(self._bias_norms)
             out.update({"variables": self._bias_next,
@@ -450,14 +468,14 @@ class SmootherBackend:
         cfg = self.config
         if cfg.smoother == "batch":
             lm = gtsam.LevenbergMarquardtParams()
-            lm.setMaxIterations(cfg.batch_max_iterations)
-            lm.setLinearSolverType("MULTIFRONTAL_QR" if cfg.factorization == "QR"
+            lm.setMaxIterations(BATCH_MAX_ITERATIONS)
+            lm.setLinearSolverType("MULTIFRONTAL_QR" if FACTORIZATION == "QR"
                                    else "MULTIFRONTAL_CHOLESKY")
             return gtsam.BatchFixedLagSmoother(cfg.lag_s, lm)
         p = gtsam.ISAM2Params()
-        p.setFactorization(cfg.factorization)
-        p.setRelinearizeThreshold(cfg.relinearize_threshold)
-        p.relinearizeSkip = cfg.relinearize_skip
+        p.setFactorization(FACTORIZATION)
+        p.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
+        p.relinearizeSkip = RELINEARIZE_SKIP
         p.findUnusedFactorSlots = True            # the marginalized factors' slots are reused
         return gtsam.IncrementalFixedLagSmoother(cfg.lag_s, p)
 
@@ -493,7 +511,7 @@ class SmootherBackend:
     def _iterate(self, yaw0: float) -> None:
         """Extra iSAM2 iterations (relinearize, one Gauss-Newton step) while the yaw moves."""
         prev = yaw0
-        for _ in range(self.config.extra_iterations):
+        for _ in range(EXTRA_ITERATIONS):
             try:
                 self._smoother.update()
                 self._c["extra_iterations"] += 1
@@ -593,7 +611,7 @@ class SmootherBackend:
                 they are the likely cause).
         """
         cfg = self.config
-        if not loosen and self._c["recoveries"] >= cfg.max_recoveries:
+        if not loosen and self._c["recoveries"] >= MAX_RECOVERIES:
             return self._give_up()
         self._c["recoveries"] += 1
         self._degraded_now = True
@@ -648,7 +666,7 @@ class SmootherBackend:
                     if loosen and self._realign_sigma is not None:
                         s = self._realign_sigma
                     elif loosen:
-                        s = max(s, math.radians(cfg.recovery_yaw_sigma_deg))
+                        s = max(s, math.radians(cfg.recovery.yaw_sigma_deg))
                     if loosen:
                         ext.yaw_sigma = s
                         g.add(self._ext_prior(s, cfg.recovery_pose_sigma_m))
@@ -726,7 +744,7 @@ class SmootherBackend:
         C = np.array(C, dtype=np.float64)
         s2 = self.config.recovery_pose_sigma_m ** 2
         if not np.all(np.isfinite(C)) or np.max(np.linalg.eigvalsh(0.5 * (C + C.T))) > (
-                self.config.divergence_sigma_m ** 2):
+                DIVERGENCE_SIGMA_M ** 2):
             # a blown-up covariance is no prior: restart from (0.1 rad, the recovery sigma)
             return np.diag([0.01] * 3 + [s2] * 3)
         w, V = np.linalg.eigh(0.5 * (C[3:, 3:] + C[3:, 3:].T))
@@ -852,7 +870,7 @@ class SmootherBackend:
         if self._latest is None or self._pose is None:
             self._t0_ns = stamp
             pose = gtsam.Pose3()
-            sig = np.array([cfg.init_pose_sigma_rad] * 3 + [cfg.init_pose_sigma_m] * 3)
+            sig = np.array([cfg.init.pose_sigma_rad] * 3 + [cfg.init.pose_sigma_m] * 3)
             graph.add(gtsam.PriorFactorPose3(key, pose, gtsam.noiseModel.Diagonal.Sigmas(sig)))
         else:
             w = ev.wheel
@@ -913,7 +931,7 @@ class SmootherBackend:
             for t0w, t1w, k0, k1, pos, meas in added:
                 self._wheel_factors[t1w] = (t0w, self._new_slots[pos], k0, k1, meas)
             self._c["wheel_factors_revised"] += len(remove)
-        if ok and cfg.extra_iterations and self._converging():
+        if ok and EXTRA_ITERATIONS and self._converging():
             self._iterate(yaw0)
         if ok and self._blown_up(key, pose):
             ok = self._divergence_recovery("blow_up", graph, values, stamps)
@@ -950,7 +968,7 @@ class SmootherBackend:
             self._pose = pose
             self._cov = self._cov.copy()
             self._cov[:6, :6] = self._cov[:6, :6] + floor_covariance(
-                np.asarray(ev.wheel.covariance), cfg.wheel_cov_floor)
+                np.asarray(ev.wheel.covariance), WHEEL_COV_FLOOR)
             self._cov_full = self._cov
         self._record_extrinsic(stamp)
         self._estimate = self._make_estimate(stamp)
@@ -959,9 +977,8 @@ class SmootherBackend:
 
     def _wheel_cov(self, d: WheelDelta) -> F64:
         """The wheel factor's covariance of ``d`` (scaled, eigenvalues floored)."""
-        cfg = self.config
-        return floor_covariance(cfg.wheel_cov_scale * np.asarray(d.covariance),
-                                cfg.wheel_cov_floor)
+        return floor_covariance(WHEEL_COV_SCALE * np.asarray(d.covariance),
+                                WHEEL_COV_FLOOR)
 
     def _add_wheel_factor(self, graph: Any, k0: int, k1: int, d: WheelDelta,
                           added: list[tuple[int, int, int, int, int, Any]]) -> None:
@@ -984,7 +1001,7 @@ class SmootherBackend:
         """
         cfg = self.config
         w = ev.wheel
-        if not cfg.revise_slip_deltas or cfg.smoother != "incremental":
+        if not REVISE_SLIP_DELTAS or cfg.smoother != "incremental":
             return w
         factors = self._smoother.getFactors()
         dz = 0.0
@@ -1037,7 +1054,7 @@ class SmootherBackend:
         if not np.all(np.isfinite(self._cov)):
             return True
         return bool(np.max(np.linalg.eigvalsh(0.5 * (P + P.T)))
-                    > self.config.divergence_sigma_m ** 2)
+                    > DIVERGENCE_SIGMA_M ** 2)
 
     def _realign(self) -> Realignment | None:
         """Re-solve the extrinsic's yaw and translation from the newest half of the streak's
@@ -1051,9 +1068,9 @@ class SmootherBackend:
         use = [q for q in pairs if q[0] >= t_half]
         return realign_extrinsic(ext.R_E_V, ext.p_E_V, np.array([q[1] for q in use]),
                                  np.array([q[2] for q in use]), np.array([q[3] for q in use]),
-                                 min_fixes=cfg.init_min_fixes,
-                                 min_distance_m=cfg.init_min_distance_m,
-                                 max_rmse_m=cfg.recovery_realign_max_rmse_m)
+                                 min_fixes=cfg.init.min_fixes,
+                                 min_distance_m=cfg.init.min_distance_m,
+                                 max_rmse_m=cfg.recovery.realign_max_rmse_m)
 
     def _divergence_recovery(self, reason: str, graph: Any, values: Any,
                              stamps: dict[int, float]) -> bool:
@@ -1070,7 +1087,7 @@ class SmootherBackend:
         ys = math.degrees(ext.yaw_sigma) if ext is not None and ext.estimated else float("nan")
         t_now = max(stamps.values()) if stamps else float("nan")
         # gps-vwo-fixed keeps its extrinsic (the variant's definition): re-anchoring only
-        re = (self._realign() if reason == "gps_reject_streak" and cfg.recovery_realign
+        re = (self._realign() if reason == "gps_reject_streak" and RECOVERY_REALIGN
               and ext is not None and ext.estimated else None)
         self._streak_n, self._streak_t0 = 0, None
         self._streak_pairs = []
@@ -1079,7 +1096,7 @@ class SmootherBackend:
             ext.yaw = ext.yaw + dyaw
             ext.rebase(re.p_E_V)
             self._realign_sigma = max(re.yaw_sigma_rad,
-                                      math.radians(cfg.recovery_realign_min_sigma_deg))
+                                      math.radians(cfg.recovery.realign_min_sigma_deg))
             self._realigns.append({"t_s": t_now, "yaw_turn_deg": math.degrees(dyaw),
                                    "yaw_sigma_deg": math.degrees(self._realign_sigma),
                                    "fixes": re.n, "distance_m": re.distance_m,
@@ -1094,7 +1111,7 @@ class SmootherBackend:
             log.warning("smoother: divergence (%s) at t=%.1f s; re-anchoring at the last pose "
                         "with position sigma >= %.1f m, yaw sigma >= %.1f deg (was %.2f), bias "
                         "back to its stationary sigma [%d so far]", reason, t_now,
-                        cfg.recovery_pose_sigma_m, cfg.recovery_yaw_sigma_deg, ys,
+                        cfg.recovery_pose_sigma_m, cfg.recovery.yaw_sigma_deg, ys,
                         sum(self._div.values()))
         if self._latest is not None:
             self._recovered_at = self._latest[0]
@@ -1176,16 +1193,16 @@ class SmootherBackend:
             done.append(tid)
             obs = [(s, u) for s, u in zip(tr.stamps, tr.uv, strict=True)
                    if s in alive and self._t(s) >= horizon_now]
-            if len(obs) < cfg.smart_min_observations:
+            if len(obs) < cfg.visual.min_observations:
                 self._c["tracks_too_short"] += 1
                 continue
             ready.append((tid, [alive[s] for s, _ in obs], [u for _, u in obs]))
         for tid in done:
             del self._tracks[tid]
         ready.sort(key=lambda r: -len(r[1]))
-        if len(ready) > cfg.max_features_per_keyframe:
-            self._c["tracks_dropped_cap"] += len(ready) - cfg.max_features_per_keyframe
-            ready = ready[:cfg.max_features_per_keyframe]
+        if len(ready) > cfg.visual.max_features:
+            self._c["tracks_dropped_cap"] += len(ready) - cfg.visual.max_features
+            ready = ready[:cfg.visual.max_features]
         for _, keys, uvs in ready:
             f = gtsam.SmartProjectionPoseFactorCal3_S2(self._pixel_noise, self._K,
                                                         self._T_O_C, self._smart_params)
@@ -1197,7 +1214,7 @@ class SmootherBackend:
 
     # ------------------------------------------------------------------ GPS
     def _gps_covariance(self, fix: GpsFix) -> F64:
-        if self.config.gps_covariance == "fix":
+        if self.config.gps.covariance == "fix":
             C = fix.covariance_enu
             if np.all(np.isfinite(C)):
                 C = 0.5 * (C + C.T)
@@ -1207,7 +1224,7 @@ class SmootherBackend:
                 except np.linalg.LinAlgError:
                     pass
         self._c["gps_cov_config"] += 1
-        return np.diag(np.square(np.asarray(self.config.gps_sigma_m, dtype=np.float64)))
+        return np.diag(np.square(np.asarray(self.config.gps.sigma_m, dtype=np.float64)))
 
     def _on_gps(self, ev: GpsEvent) -> None:
         cfg = self.config
@@ -1226,7 +1243,7 @@ class SmootherBackend:
         z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
                          dtype=np.float64).reshape(3)
         R_gps = self._gps_covariance(fix)
-        if self._bias_on and cfg.gps_bias_cap_by_fix:
+        if self._bias_on and GPS_BIAS_CAP_BY_FIX:
             self._fix_sigmas.max(fix.stamp_ns, np.sqrt(np.diag(R_gps)), add=True)
         d = ev.wheel_from_keyframe
         v, H_v_D = antenna_in_keyframe(np.asarray(d.R_O0_O1), np.asarray(d.p_O0_O1),
@@ -1276,7 +1293,7 @@ class SmootherBackend:
         S_extra = np.zeros((3, 3))
         S_bias = np.zeros((3, 3))       # the bias's share of the innovation
         if self._bias_on:
-            if cfg.gps_bias_cap_by_fix:
+            if GPS_BIAS_CAP_BY_FIX:
                 # a fix reported at 1 m cannot carry a 5 m bias (as the MSCKF's)
                 self._bias_sigma = np.minimum(self._bias_sigma_cfg, self._fix_sigmas.max(
                     fix.stamp_ns, np.sqrt(np.diag(R_gps))))
@@ -1292,7 +1309,7 @@ class SmootherBackend:
             else:
                 assert self._bias_stamp is not None
                 phi, q = gm_discretization((fix.stamp_ns - self._bias_stamp) * 1e-9,
-                                           self._bias_sigma, cfg.gps_bias_tau_s)
+                                           self._bias_sigma, cfg.gps.bias.tau_s)
                 b_pred = phi * self._bias_value
                 phi_t = phi * self._bias_phi_acc
                 q_t = phi * phi * self._bias_Q_acc + q
@@ -1315,10 +1332,10 @@ class SmootherBackend:
             s_ref = float(np.sqrt(max(float(np.min(np.linalg.eigvalsh(0.5 * (S_o + S_o.T)))),
                                       0.0)))
             if nonlinear_regime(s_y, float(np.linalg.norm(g.p_V_G[:2])), s_ref,
-                                cfg.gps_gate_nonlinearity):
+                                cfg.gps.gate_nonlinearity):
                 gate = self._gate_nonlinear
                 self._c["gps_ungated"] += 1
-            if cfg.gps_second_order:
+            if cfg.gps.second_order:
                 noise = noise + yaw_second_order_cov(ext.R_E_V, g.p_V_G, s_y)
         S = H @ Cx @ H.T + noise + S_extra
         try:
@@ -1371,11 +1388,11 @@ class SmootherBackend:
                               cfg.gps_robust_k)
             f = gps_fixed_bias_factor(key, bk, z_E, v, ext.R_E_V, ext.p_E_V, nm)
         self._pending_graph.add(f)
-        if ext.estimated and cfg.hold_gps_poses and self._converging():
+        if ext.estimated and HOLD_GPS_POSES and self._converging():
             self._held[key] = kstamp
             if bk is not None:
                 self._bias_held[bk] = key
-            while len(self._held) > cfg.hold_max_poses:
+            while len(self._held) > HOLD_MAX_POSES:
                 del self._held[next(iter(self._held))]
             if len(self._bias_held) > len(self._held):
                 self._bias_held = {b: k for b, k in self._bias_held.items() if k in self._held}
@@ -1395,19 +1412,19 @@ class SmootherBackend:
             self._streak_n, self._streak_t0 = 0, None
             self._streak_pairs = []
             return
-        if cfg.gps_reject_streak_s <= 0:
+        if cfg.recovery.streak_s <= 0:
             return
         if self._streak_t0 is None:
             self._streak_t0 = stamp_ns
             if self._reanchor is None:          # else: kept for the pending re-anchor
                 self._streak_pairs = []
-        if pair is not None and cfg.recovery_realign:
+        if pair is not None and RECOVERY_REALIGN:
             if len(self._streak_pairs) >= 2000:         # bounded (the newest are kept)
                 del self._streak_pairs[:1000]
             self._streak_pairs.append(pair)
         self._streak_n += 1
-        if (self._streak_n >= cfg.gps_reject_streak_min
-                and (stamp_ns - self._streak_t0) * 1e-9 >= cfg.gps_reject_streak_s):
+        if (self._streak_n >= cfg.recovery.streak_min_rejects
+                and (stamp_ns - self._streak_t0) * 1e-9 >= cfg.recovery.streak_s):
             self._reanchor = "gps_reject_streak"
             self._streak_n, self._streak_t0 = 0, None
 
@@ -1419,7 +1436,7 @@ class SmootherBackend:
         cfg = self.config
         y, p, r = ypr_from_rot(R_E_V)
         est = cfg.estimates_yaw
-        offset = bool(est and cfg.carry_p_E_V and cov_yaw_t is not None)
+        offset = bool(est and CARRY_P_E_V and cov_yaw_t is not None)
         self._ext = ext = _Extrinsic(float(y), float(p), float(r),
                                      np.asarray(p_E_V, dtype=np.float64), est,
                                      float(yaw_sigma) if est else float("nan"), offset)
@@ -1446,11 +1463,11 @@ class SmootherBackend:
         cfg = self.config
         assert self._truth is not None
         R_true, p_true = self._truth
-        err = np.radians([cfg.init_yaw_error_deg or 0.0, cfg.init_pitch_error_deg or 0.0,
-                          cfg.init_roll_error_deg or 0.0])
+        err = np.radians([cfg.init.yaw_error_deg or 0.0, cfg.init.pitch_error_deg or 0.0,
+                          cfg.init.roll_error_deg or 0.0])
         ypr = np.array(ypr_from_rot(R_true)) + err
         self._set_extrinsic(rot_from_ypr(*ypr), p_true,
-                            math.radians(cfg.init_perturbed_sigma_deg))
+                            math.radians(cfg.init.perturbed_sigma_deg))
         self._init_stamp = stamp_ns
         self._init_info = {"method": "truth+perturbation", "stamp_ns": int(stamp_ns),
                            "yaw_deg": math.degrees(ypr[0]), "pitch_deg": math.degrees(ypr[1]),
@@ -1498,11 +1515,11 @@ class SmootherBackend:
         status = EstimateStatus.GPS_ALIGNED
         rec = self._recovered_at
         if self._degraded_now or self._wheel_degraded or (
-                rec is not None and (stamp - rec) * 1e-9 < self.config.recovery_settle_s):
+                rec is not None and (stamp - rec) * 1e-9 < self.config.recovery.settle_s):
             status = EstimateStatus.DEGRADED
         elif self.config.fuses_gps:
             ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp
-            if ref is not None and (stamp - ref) * 1e-9 > self.config.gps_degraded_after_s:
+            if ref is not None and (stamp - ref) * 1e-9 > self.config.gps.degraded_after_s:
                 status = EstimateStatus.DEGRADED
         return Estimate(stamp, T, 0.5 * (cov + cov.T), yaw_E_V_rad=wrap_angle(ext.yaw),
                         yaw_sigma_rad=ext.yaw_sigma if ext.estimated else float("nan"),

@@ -141,7 +141,7 @@ def run(dataset: Path | str, *, out_dir: Path | None = None, use_camera: bool = 
     logging.getLogger("gpsvwo.datasets").setLevel(logging.ERROR)
     cfg = make_config(use_camera=use_camera, tracker=tracker, max_seconds=max_seconds,
                       **msckf)
-    perturbed = cfg.msckf.perturbed_start
+    perturbed = cfg.msckf.init.perturbed_start
     return Estimator(cfg).run(dataset, out_dir=out_dir, ground_truth_extrinsic=perturbed)
 
 

@@ -31,6 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from _common import RESULTS, machine, write_json  # noqa: E402
 
+from gpsvwo.backends.config import GPS_BIAS_CAP_BY_FIX, INIT_OUTLIER_REJECTION
+
 
 def drive_gps(seed: int):
     from gpsvwo.simulation import sensors as sn
@@ -77,20 +79,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-distance-m", type=float, default=None)
     args = ap.parse_args(argv)
     cfg = MsckfConfig()
-    dist = cfg.init_min_distance_m if args.min_distance_m is None else args.min_distance_m
+    dist = cfg.init.min_distance_m if args.min_distance_m is None else args.min_distance_m
     t0 = time.perf_counter()
 
     def new(kind: str) -> GpsAligner:
         if kind == "white (previous)":
-            return GpsAligner(cfg.init_min_fixes, dist, cfg.init_alignment,
-                              cfg.init_max_tilt_sigma_deg, cfg.init_tilt_sigma_deg,
+            return GpsAligner(cfg.init.min_fixes, dist, cfg.init.alignment,
+                              cfg.init.max_tilt_sigma_deg, cfg.init.tilt_sigma_deg,
                               outlier_rejection=False, variance_factor=False)
-        return GpsAligner(cfg.init_min_fixes, dist, cfg.init_alignment,
-                          cfg.init_max_tilt_sigma_deg, cfg.init_tilt_sigma_deg,
-                          bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
-                          bias_tau_s=cfg.gps_bias_tau_s,
-                          bias_cap_by_fix=cfg.gps_bias_cap_by_fix and "no cap" not in kind,
-                          outlier_rejection=cfg.init_outlier_rejection)
+        return GpsAligner(cfg.init.min_fixes, dist, cfg.init.alignment,
+                          cfg.init.max_tilt_sigma_deg, cfg.init.tilt_sigma_deg,
+                          bias_sigma_m=cfg.gps.bias.sigma if cfg.bias_enabled else None,
+                          bias_tau_s=cfg.gps.bias.tau_s,
+                          bias_cap_by_fix=GPS_BIAS_CAP_BY_FIX and "no cap" not in kind,
+                          outlier_rejection=INIT_OUTLIER_REJECTION)
 
     kinds = ("white (previous)", "bias model + robust (now)",
              "bias model + robust, no cap by the fix's sigma")
@@ -108,9 +110,9 @@ def main(argv: list[str] | None = None) -> int:
                          "drives with the kaist GPS model (VWO track = truth)",
                  "command": "python benchmarks/msckf/alignment_consistency.py "
                             + " ".join(argv if argv is not None else sys.argv[1:]),
-                 "machine": machine(), "min_fixes": cfg.init_min_fixes,
+                 "machine": machine(), "min_fixes": cfg.init.min_fixes,
                  "min_distance_m": dist, "bias_model": {
-                     "sigma_m": cfg.gps_bias_sigma, "tau_s": cfg.gps_bias_tau_s},
+                     "sigma_m": cfg.gps.bias.sigma, "tau_s": cfg.gps.bias.tau_s},
                  "results": {}}
     for k in kinds:
         a = np.asarray(rows[k])

@@ -107,7 +107,7 @@ def one_run(folder: Path, camera: bool, extrinsic: str, errors: dict[str, float]
     ypr0 = np.radians([init["yaw_deg"], init["pitch_deg"], init["roll_deg"]])
     active = [i for i in range(3) if np.any(np.isfinite(ext.sigma_rad[:, i]))]
     sig0 = np.full(3, np.nan)
-    sig0[active] = MsckfConfig().init_perturbed_sigma_deg
+    sig0[active] = MsckfConfig().init.perturbed_sigma_deg
     t = np.concatenate([[0.0], (ext.stamps_ns - t_init) * 1e-9])
     err = wrap_deg(np.degrees(np.vstack([ypr0, ext.ypr_rad])) - true[None, :])
     sig = np.vstack([sig0, np.degrees(ext.sigma_rad)])

@@ -16,12 +16,9 @@ by side:
   tracking error against the true projection (``rendered_accuracy.py``).
 
 Profiles: ``default`` (the current ``KltConfig``: motion prediction and predicted-life
-detection, ``motion_min_life`` 5); ``velocity`` (the image-velocity tracker: constant image
-velocity, detection everywhere); ``retry`` (velocity, plus a second LK attempt with a 21 px
-window for established tracks); ``loose`` (retry, forward-backward 1 px, RANSAC 2 px);
-``motion`` (the next position predicted from the repeated camera motion, LK on 1 pyramid
-level, detection everywhere); ``motion_life3`` / ``motion_life4`` (no new corners where the
-point would leave the image within 3 / 4 frames).
+detection, ``motion_min_life`` 5); ``motion`` (the next position predicted from the repeated
+camera motion, LK on 1 pyramid level, detection everywhere); ``motion_life3`` /
+``motion_life4`` (no new corners where the point would leave the image within 3 / 4 frames).
 
     python benchmarks/tracking/length_vs_precision.py [--rendered DIR] [--work DIR]
         [--out benchmarks/results/tracking_length_vs_precision.json]
@@ -46,13 +43,11 @@ sys.path.insert(0, str(HERE.parent / "real"))
 
 from _kitti import KITTI, RESULTS  # noqa: E402
 
-_VELOCITY = {"predict_motion": False, "motion_min_life": 0}
-"""The tracker before 2026-12-15: constant image velocity, no predicted-life detection."""
-
+#: The ``velocity``, ``retry`` and ``loose`` profiles of the committed record (constant image
+#: velocity, the second LK attempt) measured the keys ``predict_motion`` and ``lk_retry``; their
+#: better values are now the tracker's behaviour and the keys are gone, so the profiles cannot
+#: run any more: a regenerated record has the ones below.
 PROFILES: dict[str, dict[str, object]] = {
-    "velocity": dict(_VELOCITY),
-    "retry": dict(_VELOCITY, lk_retry=True),
-    "loose": dict(_VELOCITY, lk_retry=True, fb_threshold_px=1.0, ransac_threshold_px=2.0),
     "motion": {"motion_min_life": 0},
     "motion_life3": {"motion_min_life": 3},
     "motion_life4": {"motion_min_life": 4},

@@ -7,8 +7,7 @@ returns the :class:`FeatureObservations` of that frame. Per frame:
 2. pyramidal Lucas-Kanade from the previous frame, then back again: a track survives when both
    passes converge, ``|p_back - p_prev| < fb_threshold_px``, its window still looks alike
    (mean absolute difference <= ``max_patch_error``) and it stays ``border_px`` inside the
-   image; optionally (``lk_retry``) a failed established track gets a second attempt with a
-   larger window and more pyramid levels;
+   image (the start of LK is predicted from the repeated camera motion);
 3. RANSAC on the survivors: the fundamental matrix of undistorted pixels ``K·x_n``
    (``ransac = fundamental``) or the essential matrix of undistorted normalized coordinates
    ``x_n`` (``ransac = essential``, threshold ``ransac_threshold_px / f``);
@@ -30,12 +29,13 @@ import enum
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gpsvwo.errors import CalibrationError, ConfigError, DataFormatError
+from gpsvwo.config import Odd, Range, Section
+from gpsvwo.errors import CalibrationError, DataFormatError
 from gpsvwo.frontend.events import FeatureObservations
 from gpsvwo.frontend.vision.camera import CameraModel
 from gpsvwo.types import Image
@@ -60,14 +60,74 @@ class RansacModel(enum.Enum):
     NONE = "none"
 
 
-def _check(cond: bool, key: str, msg: str) -> None:
-    if not cond:
-        raise ConfigError(f"klt.{key}: {msg}")
+_Pos = Annotated[float, Range(gt=0)]
+_Int0 = Annotated[int, Range(ge=0)]
+_Int1 = Annotated[int, Range(ge=1)]
+
+#: Tracks whose inverse depth a new corner borrows (the median of its nearest ones; was
+#: ``klt.motion_neighbours``): enough for a median to ignore one track on another surface.
+MOTION_NEIGHBOURS = 5
+#: LK pyramid levels for the tracks whose start is predicted from the camera motion (was
+#: ``klt.motion_pyramid_levels``): such a track starts within ~1-2 px, so the coarse levels,
+#: whose windows straddle depth edges and scale change, are not needed.
+MOTION_PYRAMID_LEVELS = 1
+#: Below this median flow the two views carry no epipolar geometry (a stopped car) and RANSAC
+#: is skipped, px (was ``klt.ransac_min_flow_px``): half the 1 px inlier threshold, where
+#: every track is an inlier of any model.
+RANSAC_MIN_FLOW_PX = 0.5
+#: GFTT block size, px (was ``klt.gftt_block_size``): OpenCV's default 3×3 structure tensor.
+GFTT_BLOCK_SIZE = 3
+#: Half side of the ``cornerSubPix`` window of new corners, px (was
+#: ``klt.subpixel_half_window_px``): the 9×9 window brings a new corner to about a third of a
+#: pixel of the true vertex on the rendered drives; 5×5 rejected most refinements
+#: (docs/frontend.md, "Why these defaults").
+SUBPIXEL_HALF_WINDOW_PX = 4
+#: A refined corner farther than this from the detected pixel is not a corner (an edge lets
+#: the refinement slide) and keeps the detected pixel, px (was ``klt.subpixel_max_move_px``):
+#: FAST fires 1-1.5 px inside a corner, so this must exceed ~1.5 px.
+SUBPIXEL_MAX_MOVE_PX = 2.0
+#: LK iterations per pyramid level (was ``klt.lk_max_iterations``).
+LK_MAX_ITERATIONS = 20
+#: LK convergence threshold, px (was ``klt.lk_epsilon_px``): a tenth of the 0.3 px
+#: forward-backward threshold.
+LK_EPSILON_PX = 0.03
+#: LK minimum eigenvalue threshold (``minEigThreshold``; was ``klt.lk_min_eigen``): OpenCV's
+#: default; a flat window fails.
+LK_MIN_EIGEN = 1e-4
+#: RANSAC confidence (was ``klt.ransac_confidence``).
+RANSAC_CONFIDENCE = 0.999
+#: RANSAC iterations (was ``klt.ransac_max_iterations``): with 96 % inliers (KITTI) the
+#: 0.999 confidence needs a handful; 1000 bounds the worst frame.
+RANSAC_MAX_ITERATIONS = 1000
+
+#: Removed ``klt`` keys and why (the loader's errors).
+LEGACY_KLT_REMOVED: dict[str, str] = {
+    "klt.subpixel_refine": "new corners are always refined (measured: FAST corners start "
+    "1.1 px from the true vertex, refined about 0.3 px; docs/frontend.md)",
+    "klt.predict_motion": "the motion prediction is the behaviour (measured: KITTI tracks "
+    "reaching 5 frames 43 % against 38 % with constant image velocity, "
+    "tracking_length_vs_precision)",
+    **{f"klt.{k}": "the second LK attempt is gone: off was measured better (its rescued tracks "
+       "drift more on the rendered drives and it costs tracking time; "
+       "tracking_length_vs_precision)"
+       for k in ("lk_retry", "lk_retry_window_px", "lk_retry_pyramid_levels",
+                 "lk_retry_min_age")},
+    **{f"klt.{k}": f"it is now the constant {k.upper()} of gpsvwo.frontend.vision.klt"
+       for k in ("gftt_block_size", "subpixel_half_window_px", "subpixel_max_move_px",
+                 "lk_max_iterations", "lk_epsilon_px", "motion_neighbours", "lk_min_eigen",
+                 "ransac_confidence", "motion_pyramid_levels", "ransac_min_flow_px",
+                 "ransac_max_iterations")},
+}
 
 
 @dataclass(frozen=True)
-class KltConfig:
+class KltConfig(Section):
     """Tuning of the KLT tracker (the ``klt`` section of the run configuration).
+
+    New corners are always refined to sub-pixel precision, the prediction of a track uses
+    the camera motion, and a failed track gets no second LK attempt: the former
+    ``subpixel_refine``, ``predict_motion`` and ``lk_retry`` keys, whose better values were
+    measured (docs/frontend.md, "Why these defaults"; ``tracking_length_vs_precision``).
 
     Attributes:
         max_features: number of live tracks to keep, N.
@@ -80,52 +140,25 @@ class KltConfig:
         detector: ``fast`` (FAST-9 + non-max suppression) or ``gftt`` (Shi-Tomasi).
         fast_threshold: FAST intensity threshold, grey levels.
         gftt_quality: GFTT quality level, relative to the best corner of the cell.
-        gftt_block_size: GFTT block size, px.
-        subpixel_refine: refine new corners with ``cv2.cornerSubPix``.
-        subpixel_half_window_px: half side of its window, px (4: a 9x9 window).
-        subpixel_max_move_px: a refined corner farther than this from the detected pixel is
-            not a corner (an edge lets the refinement slide) and keeps the detected pixel, px.
-            FAST fires about one pixel inside a corner, so this must exceed ~1.5 px.
         pyramid_levels: LK pyramid levels above the full image (``maxLevel``).
         window_px: LK window side, px (odd).
-        lk_max_iterations: LK iterations per level.
-        lk_epsilon_px: LK convergence threshold, px.
-        lk_min_eigen: LK minimum eigenvalue threshold (``minEigThreshold``).
         fb_threshold_px: maximum forward-backward error, px.
-        lk_retry: a track that fails LK, the forward-backward or the patch check gets a second
-            attempt with a larger window and more pyramid levels (``lk_retry_window_px``,
-            ``lk_retry_pyramid_levels``) from the same prediction and must pass the same checks;
-            the small window stays the first choice because it is the more precise one.
-        lk_retry_window_px: LK window side of the second attempt, px (odd).
-        lk_retry_pyramid_levels: pyramid levels of the second attempt.
-        lk_retry_min_age: only tracks already matched this many times get the second attempt
-            (1: not a corner detected in the previous frame, most of which are untrackable;
-            a rescued corner would add a short track, an established track gets longer).
         max_patch_error: maximum mean absolute grey difference between a track's LK window in
             the two frames (OpenCV's ``err``), grey levels; catches the occlusions the
             forward-backward check misses on small motions.
         border_px: tracks and new corners stay this far inside the image, px.
         ransac: ``fundamental`` (undistorted pixels), ``essential`` (normalized) or ``none``.
         ransac_threshold_px: RANSAC inlier threshold (epipolar distance), px.
-        ransac_confidence: RANSAC confidence.
-        ransac_max_iterations: RANSAC iterations.
-        ransac_min_flow_px: below this median flow the two views carry no epipolar geometry
-            (a stopped car) and RANSAC is skipped, px.
-        predict_flow: start LK at the position predicted from the track's last image motion
-            (constant image velocity; new tracks: the affine motion of the last frame's tracks).
-        predict_motion: predict a track's next position from the camera motion instead of its
-            image velocity: ``R, t`` recovered from the RANSAC essential matrix, the track's
-            inverse depth triangulated from its last two positions, the motion repeated
-            (constant velocity in 3-D: a near point's image motion grows as it approaches,
-            by 10-25 % per frame on KITTI, which constant image velocity misses).
-        motion_pyramid_levels: LK pyramid levels for the tracks with such a prediction (it
-            starts within ~1-2 px, so the coarse levels, whose windows straddle depth edges and
-            scale change, are not needed).
+        predict_flow: start LK at a predicted position: from the camera motion recovered from
+            the RANSAC essential matrix (each track's inverse depth triangulated from its last
+            two positions, the motion repeated: constant velocity in 3-D, since a near point's
+            image motion grows as it approaches, by 10-25 % per frame on KITTI), or where that
+            is not available from the track's last image motion (new tracks: the affine
+            motion of the last frame's tracks).
         motion_new: new corners get the same prediction with the median inverse depth of
-            their ``motion_neighbours`` nearest tracks (pyramid: ``motion_new_full_pyramid``).
-        motion_neighbours: tracks whose inverse depth a new corner borrows.
+            their ``MOTION_NEIGHBOURS`` nearest tracks (pyramid: ``motion_new_full_pyramid``).
         motion_new_full_pyramid: new corners keep ``pyramid_levels`` (their borrowed depth
-            may belong to another surface); otherwise they use ``motion_pyramid_levels``.
+            may belong to another surface); otherwise they use ``MOTION_PYRAMID_LEVELS``.
         motion_min_life: with a camera motion, new corners are not detected where a point (at
             the median inverse depth of the nearest tracks, in 32 px blocks) would leave the
             image, ``border_px`` inside, or pass behind the camera within this many frames of
@@ -136,86 +169,31 @@ class KltConfig:
         clahe_tiles: CLAHE tiles per image side.
     """
 
-    max_features: int = 200
-    redetect_below: float = 1.0
-    min_distance_px: float = 15.0
-    grid_rows: int = 4
-    grid_cols: int = 8
-    max_per_cell: int = 12
+    SECTION: ClassVar[str] = "klt"
+
+    max_features: _Int1 = 200
+    redetect_below: Annotated[float, Range(gt=0, le=1)] = 1.0
+    min_distance_px: _Pos = 15.0
+    grid_rows: _Int1 = 4
+    grid_cols: _Int1 = 8
+    max_per_cell: _Int1 = 12
     detector: Detector = Detector.FAST
-    fast_threshold: int = 15
-    gftt_quality: float = 0.01
-    gftt_block_size: int = 3
-    subpixel_refine: bool = True
-    subpixel_half_window_px: int = 4
-    subpixel_max_move_px: float = 2.0
-    pyramid_levels: int = 3
-    window_px: int = 11
-    lk_max_iterations: int = 20
-    lk_epsilon_px: float = 0.03
-    lk_min_eigen: float = 1e-4
-    fb_threshold_px: float = 0.3
-    lk_retry: bool = False
-    lk_retry_window_px: int = 21
-    lk_retry_pyramid_levels: int = 5
-    lk_retry_min_age: int = 1
-    max_patch_error: float = 40.0
-    border_px: int = 8
+    fast_threshold: _Int1 = 15
+    gftt_quality: Annotated[float, Range(gt=0, lt=1)] = 0.01
+    pyramid_levels: _Int0 = 3
+    window_px: Annotated[int, Range(ge=3), Odd()] = 11
+    fb_threshold_px: _Pos = 0.3
+    max_patch_error: _Pos = 40.0
+    border_px: _Int0 = 8
     ransac: RansacModel = RansacModel.FUNDAMENTAL
-    ransac_threshold_px: float = 1.0
-    ransac_confidence: float = 0.999
-    ransac_max_iterations: int = 1000
-    ransac_min_flow_px: float = 0.5
+    ransac_threshold_px: _Pos = 1.0
     predict_flow: bool = True
-    predict_motion: bool = True
-    motion_pyramid_levels: int = 1
     motion_new: bool = True
-    motion_neighbours: int = 5
-    motion_min_life: int = 5
+    motion_min_life: _Int0 = 5
     motion_new_full_pyramid: bool = False
     clahe: bool = False
-    clahe_clip_limit: float = 2.0
-    clahe_tiles: int = 8
-
-    def __post_init__(self) -> None:
-        for k in ("max_features", "grid_rows", "grid_cols", "max_per_cell", "lk_max_iterations",
-                  "ransac_max_iterations", "clahe_tiles", "fast_threshold"):
-            v = getattr(self, k)
-            _check(isinstance(v, int) and v >= 1, k, f"must be an integer >= 1, got {v!r}")
-        for k in ("min_distance_px", "fb_threshold_px", "max_patch_error",
-                  "ransac_threshold_px", "lk_epsilon_px", "clahe_clip_limit", "lk_min_eigen",
-                  "subpixel_max_move_px"):
-            v = getattr(self, k)
-            _check(math.isfinite(v) and v > 0, k, f"must be > 0, got {v!r}")
-        _check(0 < self.redetect_below <= 1, "redetect_below",
-               f"must be in (0, 1], got {self.redetect_below}")
-        for k in ("pyramid_levels", "motion_pyramid_levels", "motion_min_life",
-                  "lk_retry_pyramid_levels"):
-            v = getattr(self, k)
-            _check(v >= 0, k, f"must be >= 0, got {v}")
-        _check(self.motion_neighbours >= 1, "motion_neighbours",
-               f"must be >= 1, got {self.motion_neighbours}")
-        _check(self.window_px >= 3 and self.window_px % 2 == 1, "window_px",
-               f"must be odd and >= 3, got {self.window_px}")
-        _check(self.lk_retry_window_px >= 3 and self.lk_retry_window_px % 2 == 1,
-               "lk_retry_window_px", f"must be odd and >= 3, got {self.lk_retry_window_px}")
-        _check(self.lk_retry_min_age >= 0, "lk_retry_min_age",
-               f"must be >= 0, got {self.lk_retry_min_age}")
-        _check(1 <= self.subpixel_half_window_px <= 10, "subpixel_half_window_px",
-               f"must be in 1..10, got {self.subpixel_half_window_px}")
-        _check(self.border_px >= 0, "border_px", f"must be >= 0, got {self.border_px}")
-        _check(0 < self.gftt_quality < 1, "gftt_quality",
-               f"must be in (0, 1), got {self.gftt_quality}")
-        _check(self.gftt_block_size >= 2, "gftt_block_size",
-               f"must be >= 2, got {self.gftt_block_size}")
-        _check(0 < self.ransac_confidence < 1, "ransac_confidence",
-               f"must be in (0, 1), got {self.ransac_confidence}")
-        _check(self.ransac_min_flow_px >= 0, "ransac_min_flow_px",
-               f"must be >= 0, got {self.ransac_min_flow_px}")
-        _check(isinstance(self.detector, Detector), "detector",
-               f"must be one of {[d.value for d in Detector]}, got {self.detector!r}")
-        _check(isinstance(self.ransac, RansacModel), "ransac",
-               f"must be one of {[m.value for m in RansacModel]}, got {self.ransac!r}")
+    clahe_clip_limit: _Pos = 2.0
+    clahe_tiles: _Int1 = 8
 
 
 @dataclass(frozen=True)
@@ -232,8 +210,6 @@ class KltStats:
         inlier_ratio: RANSAC inliers / candidates (NaN when RANSAC did not run).
         ms: tracking time of the call, ms (CLAHE, LK, RANSAC, detection, undistortion).
         decode_ms: time spent obtaining the grey image (``Image.gray()``), ms.
-        n_rescued: tracks kept by the second LK attempt (``lk_retry``), included in
-            ``n_tracked``.
     """
 
     stamp_ns: int
@@ -245,7 +221,6 @@ class KltStats:
     inlier_ratio: float
     ms: float
     decode_ms: float = 0.0
-    n_rescued: int = 0
 
     @property
     def n_features(self) -> int:
@@ -274,14 +249,13 @@ def _epipolar_fit(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camera: 
         uv0: (N, 2) raw pixels in the first image.
         uv1: (N, 2) raw pixels of the same points in the second image.
         camera: the camera model (undistortion).
-        config: ``ransac``, ``ransac_threshold_px``, ``ransac_confidence``,
-            ``ransac_max_iterations``, ``ransac_min_flow_px``.
+        config: ``ransac``, ``ransac_threshold_px``.
         xn0: (N, 2) undistorted normalized coordinates of ``uv0`` when already known.
         xn1: (N, 2) the same for ``uv1``.
 
     Returns:
         (N,) bool inliers, or None when RANSAC cannot run: disabled, too few points (8 for F,
-        5 for E), a median flow below ``ransac_min_flow_px`` (no epipolar geometry), or a
+        5 for E), a median flow below ``RANSAC_MIN_FLOW_PX`` (no epipolar geometry), or a
         degenerate sample set; and the essential matrix of the normalized points
         (``x1^T E x0 = 0``), or None with the mask.
     """
@@ -297,7 +271,7 @@ def _epipolar_fit(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camera: 
         raise ValueError(f"uv0 {p0.shape} and uv1 {p1.shape} differ")
     if len(p0) < n_min:
         return None, None
-    if float(np.median(np.linalg.norm(p1 - p0, axis=1))) < c.ransac_min_flow_px:
+    if float(np.median(np.linalg.norm(p1 - p0, axis=1))) < RANSAC_MIN_FLOW_PX:
         return None, None
     x0 = camera.undistort(p0) if xn0 is None else np.asarray(xn0, dtype=np.float64)
     x1 = camera.undistort(p1) if xn1 is None else np.asarray(xn1, dtype=np.float64)
@@ -306,11 +280,11 @@ def _epipolar_fit(uv0: NDArray[np.floating], uv1: NDArray[np.floating], camera: 
         a0 = x0 @ K[:2, :2].T + K[:2, 2]
         a1 = x1 @ K[:2, :2].T + K[:2, 2]
         M, mask = cv2.findFundamentalMat(a0, a1, cv2.FM_RANSAC, c.ransac_threshold_px,
-                                         c.ransac_confidence, c.ransac_max_iterations)
+                                         RANSAC_CONFIDENCE, RANSAC_MAX_ITERATIONS)
     else:
-        M, mask = cv2.findEssentialMat(x0, x1, np.eye(3), cv2.RANSAC, c.ransac_confidence,
+        M, mask = cv2.findEssentialMat(x0, x1, np.eye(3), cv2.RANSAC, RANSAC_CONFIDENCE,
                                        c.ransac_threshold_px / camera.focal_px,
-                                       c.ransac_max_iterations)
+                                       RANSAC_MAX_ITERATIONS)
     if M is None or mask is None or M.shape[0] != 3:
         return None, None  # degenerate sample set: keep the tracks, the next frame retries
     E = K.T @ M[:3] @ K if c.ransac is RansacModel.FUNDAMENTAL else M[:3]
@@ -343,12 +317,10 @@ class KltTracker:
         c = self.config
         self._lk_kwargs = dict(
             winSize=(c.window_px, c.window_px), maxLevel=c.pyramid_levels,
-            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, c.lk_max_iterations,
-                      c.lk_epsilon_px),
-            minEigThreshold=c.lk_min_eigen)
-        self._lk_motion_kwargs = dict(self._lk_kwargs, maxLevel=c.motion_pyramid_levels)
-        self._lk_retry_kwargs = dict(self._lk_kwargs, winSize=(c.lk_retry_window_px,) * 2,
-                                     maxLevel=c.lk_retry_pyramid_levels)
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, LK_MAX_ITERATIONS,
+                      LK_EPSILON_PX),
+            minEigThreshold=LK_MIN_EIGEN)
+        self._lk_motion_kwargs = dict(self._lk_kwargs, maxLevel=MOTION_PYRAMID_LEVELS)
         self._fast = cv2.FastFeatureDetector.create(threshold=c.fast_threshold,
                                                     nonmaxSuppression=True)
         self._clahe = (cv2.createCLAHE(clipLimit=c.clahe_clip_limit,
@@ -363,7 +335,6 @@ class KltTracker:
         self._prev_geo: NDArray[np.bool_] = np.zeros(0, bool)
         self._motion: tuple[F64, F64, F64, F64] | None = None
         self._block_xn: F64 | None = None
-        self._n_rescued = 0
         self._prev_xn: F64 = np.zeros((0, 2))
         self.last_stats: KltStats | None = None
         self.last_lost: dict[str, I64] = {k: np.zeros(0, np.int64)
@@ -442,16 +413,14 @@ class KltTracker:
         self._prev_xn = xn
         obs = FeatureObservations(int(stamp_ns), ids.copy(), uv.astype(np.float64), xn.copy())
         self._set_stats(stamp_ns, n_tracked, len(new_ids), n_prev - n_tracked, n_fb, n_rs,
-                        ratio, t_decode, t0, self._n_rescued)
+                        ratio, t_decode, t0)
         return obs
 
     # ------------------------------------------------------------------ steps
     def _set_stats(self, stamp_ns: int, n_tracked: int, n_new: int, n_lost: int, n_fb: int,
-                   n_rs: int, ratio: float, t_decode: float, t0: float, n_rescued: int = 0
-                   ) -> None:
+                   n_rs: int, ratio: float, t_decode: float, t0: float) -> None:
         self.last_stats = KltStats(int(stamp_ns), n_tracked, n_new, n_lost, n_fb, n_rs, ratio,
-                                   (time.perf_counter() - t0) * 1e3, (t0 - t_decode) * 1e3,
-                                   n_rescued)
+                                   (time.perf_counter() - t0) * 1e3, (t0 - t_decode) * 1e3)
 
     def _gray(self, image: Image | NDArray[np.uint8]) -> NDArray[np.uint8]:
         source = "array"
@@ -490,7 +459,6 @@ class KltTracker:
             drop counts; the RANSAC inlier ratio.
         """
         p0 = self._prev_uv
-        self._n_rescued = 0
         self.last_lost = {k: np.zeros(0, np.int64) for k in ("left_image", "lk", "ransac")}
         if self._prev_img is None or len(p0) == 0:
             z = np.zeros((0, 2), np.float32)
@@ -499,7 +467,7 @@ class KltTracker:
         p0c = np.ascontiguousarray(p0.reshape(-1, 1, 2))
         pred = (self._prev_flow if self.config.predict_flow
                 else np.zeros_like(p0)).reshape(-1, 1, 2)
-        geo = self._prev_geo if self.config.predict_motion else np.zeros(len(p0), bool)
+        geo = self._prev_geo
         if geo.any():
             # a track predicted from the camera motion starts close: the coarse pyramid levels
             # (whose windows straddle depth edges and scale change) are not needed
@@ -512,14 +480,6 @@ class KltTracker:
                         gray, np.ascontiguousarray(p0c[sel]), np.ascontiguousarray(pred[sel]), kw)
         else:
             p1, ok, lk_ok = self._lk_fb(gray, p0c, pred, self._lk_kwargs)
-        bad = (np.flatnonzero(~ok & (self._prev_age >= self.config.lk_retry_min_age))
-               if self.config.lk_retry else np.zeros(0, np.intp))
-        if len(bad):
-            p1b, okb, _ = self._lk_fb(gray, np.ascontiguousarray(p0c[bad]),
-                                   np.ascontiguousarray(pred[bad]), self._lk_retry_kwargs)
-            p1[bad[okb]] = p1b[okb]
-            ok[bad[okb]] = True
-            self._n_rescued = int(okb.sum())
         n_fb = int((~ok).sum())
         failed = np.flatnonzero(~ok)
         # a failed track left the image when LK converged outside it or its prediction lies
@@ -546,7 +506,7 @@ class KltTracker:
         flow = np.ascontiguousarray(p1[idx] - p0[idx], dtype=np.float32)
         geo1 = np.zeros(len(idx), bool)
         self._motion = None
-        if self.config.predict_motion and E is not None:
+        if E is not None:
             nxt = self._predict_motion(E, xn0, xn1)
             if nxt is not None:
                 geo1 = np.asarray(np.isfinite(nxt).all(axis=1))
@@ -593,11 +553,11 @@ class KltTracker:
         return out.astype(np.float32)
 
     def _neighbour_rho(self, q: F64, xn: F64, rho: F64) -> F64:
-        """(K,) median inverse depth of the ``motion_neighbours`` tracks ``xn`` nearest to each
+        """(K,) median inverse depth of the ``MOTION_NEIGHBOURS`` tracks ``xn`` nearest to each
         of the points ``q`` (K, 2)."""
         from scipy.spatial import cKDTree
 
-        k = min(self.config.motion_neighbours, len(xn))
+        k = min(MOTION_NEIGHBOURS, len(xn))
         if k == 1:
             return np.asarray(rho[cKDTree(xn).query(q, k=1)[1]])
         return np.asarray(np.median(rho[cKDTree(xn).query(q, k=k)[1]], axis=1))
@@ -742,13 +702,13 @@ class KltTracker:
             if len(taken) >= need:
                 break
         new = np.ascontiguousarray(xy[taken], dtype=np.float32)
-        if c.subpixel_refine and len(new):
-            hw = c.subpixel_half_window_px
+        if len(new):
+            hw = SUBPIXEL_HALF_WINDOW_PX
             ref = cv2.cornerSubPix(gray, new.reshape(-1, 1, 2).copy(), (hw, hw), (-1, -1),
                                    (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 10, 0.03))
             ref = ref.reshape(-1, 2)
             # keep the refinement only where it stays near (a corner, not an edge)
-            moved = np.linalg.norm(ref - new, axis=1) <= c.subpixel_max_move_px
+            moved = np.linalg.norm(ref - new, axis=1) <= SUBPIXEL_MAX_MOVE_PX
             new[moved] = ref[moved]
         return new[self._inside(new)]
 
@@ -779,7 +739,7 @@ class KltTracker:
             pts = cv2.goodFeaturesToTrack(gray[y0:y1, x0:x1], maxCorners=4 * c.max_per_cell,
                                           qualityLevel=c.gftt_quality,
                                           minDistance=c.min_distance_px, mask=roi_mask,
-                                          blockSize=c.gftt_block_size)
+                                          blockSize=GFTT_BLOCK_SIZE)
             if pts is None:
                 continue
             xy = pts.reshape(-1, 2).astype(np.float32) + np.array([x0, y0], np.float32)

@@ -64,7 +64,7 @@ def _load_root_config(source: Any) -> Any:
 
 
 def job_config(base: Any, backend: str, variant: str, max_seconds: float | None = None) -> Any:
-    """The root config of one run: ``base`` with the back-end and its variant set.
+    """The root config of one run: ``base`` with the back-end and the variant set.
 
     Args:
         base: the root :class:`gpsvwo.run_config.Config`.
@@ -75,7 +75,7 @@ def job_config(base: Any, backend: str, variant: str, max_seconds: float | None 
     Raises:
         BackendUnavailableError: ``backend`` is not registered, or the config has no
             section for it.
-        ConfigError: an invalid variant for that back-end.
+        ConfigError: an invalid variant.
     """
     from gpsvwo.backends.base import Variant, available
 
@@ -88,9 +88,9 @@ def job_config(base: Any, backend: str, variant: str, max_seconds: float | None 
         raise BackendUnavailableError(f"the root config has no '{backend}' section")
     changes: dict[str, Any] = {"backend": backend}
     try:
-        changes[backend] = dataclasses.replace(section, variant=Variant(variant))
-    except (TypeError, ValueError) as e:
-        raise ConfigError(f"{backend}: variant '{variant}': {e}") from None
+        changes["variant"] = Variant(variant)
+    except ValueError as e:
+        raise ConfigError(f"variant '{variant}': {e}") from None
     if max_seconds is not None:
         changes["run"] = dataclasses.replace(base.run, max_seconds=max_seconds)
     try:

@@ -132,6 +132,13 @@ def _is_section(tp: Any) -> bool:
 def _type_text(tp: Any, path: str) -> str:
     if path in _STR_CHOICES:
         return "one of " + ", ".join(f"`{c}`" for c in _STR_CHOICES[path])
+    from gpsvwo.config import constraints_text
+
+    if get_origin(tp) is typing.Annotated:
+        base = get_args(tp)[0]
+        cons = constraints_text(tp)
+        text = _type_text(base, "")
+        return f"{text} {cons}" if cons else text
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
@@ -158,12 +165,17 @@ def _type_text(tp: Any, path: str) -> str:
 
 def iter_keys(cls: type, default: Any = None, prefix: str = "",
               depth: int = 0) -> Iterator[KeyInfo]:
-    """Every key of the dataclass tree rooted at ``cls``, depth first, in field order."""
+    """Every key of the dataclass tree rooted at ``cls``, depth first, in field order.
+
+    A nested section's composed fields (set at the root, :func:`gpsvwo.config.composed`) are
+    not its keys and are left out."""
+    from gpsvwo.config import composed_key
+
     inst = cls() if default is None else default
-    hints = get_type_hints(cls)
+    hints = get_type_hints(cls, include_extras=True)
     docs = attribute_docs(cls)
     for f in dataclasses.fields(cls):
-        if not f.init:
+        if not f.init or (depth > 0 and composed_key(f)):
             continue
         path = f"{prefix}{f.name}"
         tp = hints[f.name]

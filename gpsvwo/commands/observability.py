@@ -6,7 +6,7 @@ import argparse
 import itertools
 import json
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:
     import numpy as np
@@ -181,25 +181,28 @@ class MsckfProbe:
         origin: origin of E.
         ext_sigma_deg: prior 1-sigma of the extrinsic angles, deg.
         free_sigma_rad, free_sigma_m: the V-free prior on the first pose.
-        **config: further :class:`gpsvwo.backends.msckf.MsckfConfig` fields.
+        gps_covariance: ``gps.covariance`` (the GPS bias is off: the paper's white model).
+        **config: further :class:`gpsvwo.backends.msckf.MsckfConfig` fields of its own.
     """
 
     def __init__(self, calibration: Calibration, parameterization: str, *, anchored: bool,
                  R_E_V: np.ndarray, p_E_V: np.ndarray, origin: Any = None,
                  ext_sigma_deg: float = 10.0, free_sigma_rad: float = 10.0,
-                 free_sigma_m: float = 1e3, **config: Any) -> None:
+                 free_sigma_m: float = 1e3, gps_covariance: Literal["fix", "config"] = "fix",
+                 **config: Any) -> None:
         from gpsvwo.backends.base import ExtrinsicParam
+        from gpsvwo.backends.config import GpsBiasConfig, GpsConfig, InitConfig
         from gpsvwo.backends.msckf import MsckfBackend, MsckfConfig
 
-        base = MsckfConfig()
+        base = InitConfig()
         # the analysis is of the paper's model (white GPS, eqs. 6-13); the optional GPS
         # bias state of the MSCKF (docs/msckf.md) would add its own directions
-        config.setdefault("gps_bias", False)
-        sr = base.init_pose_sigma_rad if anchored else free_sigma_rad
-        sm = base.init_pose_sigma_m if anchored else free_sigma_m
-        self.config = MsckfConfig(extrinsic=ExtrinsicParam(parameterization),
-                                  init_yaw_error_deg=0.0, init_perturbed_sigma_deg=ext_sigma_deg,
-                                  init_pose_sigma_rad=sr, init_pose_sigma_m=sm, **config)
+        gps = GpsConfig(covariance=gps_covariance, bias=GpsBiasConfig(tau_s=0.0))
+        init = InitConfig(yaw_error_deg=0.0, perturbed_sigma_deg=ext_sigma_deg,
+                          pose_sigma_rad=base.pose_sigma_rad if anchored else free_sigma_rad,
+                          pose_sigma_m=base.pose_sigma_m if anchored else free_sigma_m)
+        self.config = MsckfConfig(extrinsic=ExtrinsicParam(parameterization), init=init,
+                                  gps=gps, **config)
         self.backend = MsckfBackend(calibration, self.config, origin=origin,
                                     initial_extrinsic=(R_E_V, p_E_V))
         self._dof = 3 if parameterization == "3dof" else 1
@@ -240,8 +243,8 @@ class MsckfProbe:
         import numpy as np
 
         c = self.config
-        return np.diag([c.init_pose_sigma_rad**2] * 3 + [c.init_pose_sigma_m**2] * 3
-                       + [math.radians(c.init_perturbed_sigma_deg) ** 2] * self._dof)
+        return np.diag([c.init.pose_sigma_rad**2] * 3 + [c.init.pose_sigma_m**2] * 3
+                       + [math.radians(c.init.perturbed_sigma_deg) ** 2] * self._dof)
 
     def anchor_mean(self) -> tuple[np.ndarray, np.ndarray]:
         """The first pose ``(R_V_O, p_V_O)`` (identity and zero: V = O at the start)."""
@@ -303,8 +306,8 @@ def msckf_filter_check(parameterization: str = "yaw", *, anchored: bool = False,
                         f"{'noisy' if drive.noise else 'noise-free'} measurements",
                "filter": "MSCKF gps-vwo, truth start, p_E_V fixed, V "
                          + ("anchored (prior 1e-6 on the first pose)" if anchored else
-                            f"free (prior {probe.config.init_pose_sigma_m:g} m, "
-                            f"{probe.config.init_pose_sigma_rad:g} rad on the first pose)")}
+                            f"free (prior {probe.config.init.pose_sigma_m:g} m, "
+                            f"{probe.config.init.pose_sigma_rad:g} rad on the first pose)")}
     with single_threaded_blas():
         check = run_filter_check(probe, drive.records, parameterization=parameterization,
                                  anchored=anchored, p_O_G=drive.calibration.p_O_G,

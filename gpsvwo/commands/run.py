@@ -65,25 +65,24 @@ def build_config(args: argparse.Namespace) -> Any:
         changes["dataset"] = dataclasses.replace(cfg.dataset, strict=True)
     if args.max_seconds is not None:
         changes["run"] = dataclasses.replace(cfg.run, max_seconds=args.max_seconds)
-    section = getattr(cfg, backend, None)
-    if section is None:
+    if getattr(cfg, backend, None) is None:
         raise ConfigError(f"backend '{backend}' is not available yet")
-    sec: dict[str, Any] = {}
     from gpsvwo.backends.base import ExtrinsicParam, Variant
 
     if args.variant is not None:
-        sec["variant"] = Variant(args.variant)
+        changes["variant"] = Variant(args.variant)
     if args.extrinsic is not None:
-        sec["extrinsic"] = ExtrinsicParam(args.extrinsic)
-    for ang in ("yaw", "pitch", "roll"):
-        v = getattr(args, f"init_{ang}_error_deg")
-        if v is not None:
-            sec[f"init_{ang}_error_deg"] = v
-    if sec:
-        try:
-            changes[backend] = dataclasses.replace(section, **sec)
-        except TypeError as e:
-            raise ConfigError(f"{backend}: {e}") from None
+        if backend != "msckf" and ExtrinsicParam(args.extrinsic) is not ExtrinsicParam.YAW:
+            raise ConfigError(f"--extrinsic {args.extrinsic}: the {backend} back-end estimates "
+                              "the yaw only; use --backend msckf")
+        if backend == "msckf":
+            changes["msckf"] = dataclasses.replace(cfg.msckf,
+                                                   extrinsic=ExtrinsicParam(args.extrinsic))
+    init = {f"{ang}_error_deg": getattr(args, f"init_{ang}_error_deg")
+            for ang in ("yaw", "pitch", "roll")}
+    init = {k: v for k, v in init.items() if v is not None}
+    if init:
+        changes["init"] = dataclasses.replace(cfg.init, **init)
     return dataclasses.replace(cfg, **changes)
 
 
