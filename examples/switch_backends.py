@@ -1,9 +1,10 @@
 """Switch back-ends from the configuration alone: the same run with the MSCKF, then the
 GTSAM fixed-lag smoother.
 
-Nothing in the code names a back-end: the YAML below does (``backend:``), and each back-end
-reads its own section (``msckf:``, ``smoother:``), with its own ``variant``. A config file
-passed as argument replaces the built-in text.
+Nothing in the code names a back-end: the YAML below does (``backend:``). The variant and the
+sections both back-ends use (``init``, ``gps``, ``recovery``, ``visual``) are top-level keys,
+so both runs use the same ones by construction; each back-end also reads its own section
+(``msckf:``, ``smoother:``). A config file passed as argument replaces the built-in text.
 
     python examples/switch_backends.py                   # the shipped sample, 75 s
     python examples/switch_backends.py my_config.yaml --dataset DATASET
@@ -23,12 +24,11 @@ import gpsvwo
 
 CONFIG = """
 backend: msckf            # overridden below: msckf, then smoother
+variant: gps-vwo          # the paper: 1-DoF extrinsic yaw estimated online (both back-ends)
 tracker: auto             # KLT on images, the simulator's features, or wheel + GPS only
 msckf:
-  variant: gps-vwo        # the paper: 1-DoF extrinsic yaw estimated online
   max_clones: 11
 smoother:
-  variant: gps-vwo
   lag_s: 1.1
 run:
   max_seconds: 75.0

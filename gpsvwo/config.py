@@ -418,7 +418,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "", *,
     Args:
         cls: a config dataclass.
         data: its keys.
-        prefix: its dotted path (for the messages).
+        prefix: its dotted path (for the messages; default: the section's ``SECTION``).
         legacy: old keys, for errors that name their replacement.
         nested: ``cls`` is a section inside a root configuration: its composed fields
             (:func:`composed`) are set at the root and are an error here.
@@ -430,6 +430,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "", *,
     """
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
+    prefix = prefix or getattr(cls, "SECTION", "")
     hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     own = sorted(k for k, f in fields.items() if not (nested and composed_key(f)))

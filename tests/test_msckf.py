@@ -37,7 +37,7 @@ from gpsvwo.backends.msckf.models import (
 )
 from gpsvwo.backends.msckf.state import POSE, ExtrinsicState, MsckfState, clone_name
 from gpsvwo.backends.msckf.visual import FeatureStore, compress, triangulate, visual_update
-from gpsvwo.config import from_dict
+from gpsvwo.config import from_dict, with_keys
 from gpsvwo.errors import ConfigError, NumericalError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geometry import (
@@ -135,13 +135,18 @@ def yaw_error_deg(be: MsckfBackend, drive: SynthDrive) -> float:
 # --------------------------------------------------------------------------- config
 def test_config_validates_and_loads_from_dict():
     cfg = from_dict(MsckfConfig, {"variant": "gps-vwo-fixed", "extrinsic": "pitch",
-                                  "gps_sigma_m": [1, 1, 3], "init_yaw_error_deg": 120})
+                                  "gps": {"sigma_m": [1, 1, 3]}, "init": {"yaw_error_deg": 120}})
     assert cfg.variant is Variant.GPS_VWO_FIXED and cfg.extrinsic is ExtrinsicParam.PITCH
     assert cfg.init.perturbed_start and cfg.fuses_gps and not cfg.estimates_extrinsic
-    for bad in ({"max_clones": 1}, {"gps_chi2_prob": 1.5}, {"pixel_sigma_px": 0},
-                {"init_yaw_error_deg": 400}, {"tri_max_depth_m": 0.1},
-                {"gps_covariance": "file"}, {"init_min_fixes": 2}):
-        with pytest.raises(ConfigError):
+    assert cfg.gps.sigma_m == (1.0, 1.0, 3.0)
+    for bad, key in (({"max_clones": 1}, "msckf.max_clones"),
+                     ({"gps": {"chi2_prob": 1.5}}, "gps.chi2_prob"),
+                     ({"visual": {"pixel_sigma_px": 0}}, "visual.pixel_sigma_px"),
+                     ({"init": {"yaw_error_deg": 400}}, "init.yaw_error_deg"),
+                     ({"tri_min_depth_m": 200.0}, "msckf.tri_min_depth_m"),
+                     ({"gps": {"covariance": "file"}}, "gps.covariance"),
+                     ({"init": {"min_fixes": 2}}, "init.min_fixes")):
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
             from_dict(MsckfConfig, bad)
     with pytest.raises(ConfigError, match="valid keys"):
         from_dict(MsckfConfig, {"max_clone": 3})
@@ -687,10 +692,10 @@ def city_runs(city: SynthDrive) -> LazyMap:
     cases = (("vwo", replace(base, variant=Variant.VWO), False),
              ("fixed", replace(base, variant=Variant.GPS_VWO_FIXED), False),
              ("gps-vwo", base, False),
-             ("fixed+5", replace(base, variant=Variant.GPS_VWO_FIXED, init_yaw_error_deg=5.0),
-              True),
-             ("gps-vwo+5", replace(base, init_yaw_error_deg=5.0), True),
-             ("gps-vwo+120", replace(base, init_yaw_error_deg=120.0), True))
+             ("fixed+5", with_keys(base, {"variant": Variant.GPS_VWO_FIXED,
+                                          "init.yaw_error_deg": 5.0}), True),
+             ("gps-vwo+5", with_keys(base, {"init.yaw_error_deg": 5.0}), True),
+             ("gps-vwo+120", with_keys(base, {"init.yaw_error_deg": 120.0}), True))
     # each run is made when a test first asks for it (the quick tier needs three)
     return LazyMap({name: functools.partial(run_estimates, city, cfg, truth)
                     for name, cfg, truth in cases})

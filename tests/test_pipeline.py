@@ -26,7 +26,7 @@ def sample_runs(tmp_path_factory):
     out = {}
     for variant in ("vwo", "gps-vwo-fixed", "gps-vwo"):
         d = tmp_path_factory.mktemp(variant)
-        cfg = load_config({"msckf": {"variant": variant}, "tracker": "none"})
+        cfg = load_config({"variant": variant, "tracker": "none"})
         res = Estimator(cfg).run(sample_dataset_path(), out_dir=d)
         out[variant] = (res, d)
     return out
@@ -60,7 +60,7 @@ def test_gps_fusion_beats_gps_on_real_wheel_odometry(sample_runs):
 
 
 def test_yaw_converges_from_120_degrees(tmp_path):
-    cfg = load_config({"msckf": {"variant": "gps-vwo", "init_yaw_error_deg": 120.0},
+    cfg = load_config({"variant": "gps-vwo", "init": {"yaw_error_deg": 120.0},
                        "tracker": "none"})
     res = Estimator(cfg).run(sample_dataset_path(), ground_truth_extrinsic=True)
     m = res.metrics
@@ -71,7 +71,7 @@ def test_yaw_converges_from_120_degrees(tmp_path):
 
 
 def test_perturbed_start_needs_ground_truth(tmp_path):
-    bag_free = load_config({"msckf": {"init_yaw_error_deg": 30.0}, "tracker": "none"})
+    bag_free = load_config({"init": {"yaw_error_deg": 30.0}, "tracker": "none"})
     with pytest.raises(ConfigError, match="initial_extrinsic|ground truth"):
         Estimator(bag_free).run(sample_dataset_path())
 

@@ -97,14 +97,16 @@ def test_config_validates_and_loads_from_dict():
     cfg = from_dict(SmootherConfig, {"variant": "gps-vwo-fixed", "lag_s": 3.0,
                                      "smoother": "batch", "gps_robust": "cauchy"})
     assert cfg.variant is Variant.GPS_VWO_FIXED and cfg.lag_s == 3.0 and not cfg.estimates_yaw
-    for bad in ({"extrinsic": "pitch"}, {"extrinsic": "3dof"}, {"lag_s": 0.0},
-                {"smoother": "lm"}, {"gps_robust": "tukey"}, {"gps_chi2_prob": 0.0},
-                {"init_yaw_error_deg": 200.0}, {"planar_sigma_rad": -1.0},
-                {"smart_min_observations": 1}):
-        with pytest.raises(ConfigError, match=next(iter(bad))):
+    assert cfg.extrinsic is ExtrinsicParam.YAW          # the yaw only, not a key
+    for bad, key in (({"lag_s": 0.0}, "smoother.lag_s"), ({"smoother": "lm"}, "smoother.smoother"),
+                     ({"gps_robust": "tukey"}, "smoother.gps_robust"),
+                     ({"gps": {"chi2_prob": 0.0}}, "gps.chi2_prob"),
+                     ({"init": {"yaw_error_deg": 200.0}}, "init.yaw_error_deg"),
+                     ({"planar_sigma_rad": -1.0}, "smoother.planar_sigma_rad"),
+                     ({"visual": {"min_observations": 1}}, "visual.min_observations"),
+                     ({"extrinsic": "pitch"}, "valid keys")):
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
             from_dict(SmootherConfig, bad)
-    with pytest.raises(ConfigError, match="pitch"):
-        replace(SmootherConfig(), extrinsic=ExtrinsicParam.PITCH)
 
 
 def test_registered_lazily_and_wired_into_the_run_config():

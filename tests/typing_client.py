@@ -40,7 +40,7 @@ def is_usable(e: Estimate) -> bool:
 
 
 def batch(path: Path) -> float:
-    cfg: Config = load_config({"backend": "smoother", "smoother": {"variant": "gps-vwo"}})
+    cfg: Config = load_config({"backend": "smoother", "variant": "gps-vwo"})
     ds: Dataset = open_dataset(path, cfg.dataset)
     result: Result = Estimator(cfg).run(ds, out_dir=path / "out")
     again: Result = read_result(path / "out")

@@ -105,18 +105,26 @@ def make_config(*, use_camera: bool = True, tracker: str | None = None,
                 max_seconds: float | None = None, **msckf: Any) -> Any:
     """The root :class:`gpsvwo.run_config.Config` with MSCKF options replaced.
 
-    ``msckf`` values may be strings for the enums (``variant="gps-vwo-fixed"``,
-    ``extrinsic="pitch"``).
+    ``msckf``: ``variant`` (a string), a shared section as a dict of its dotted keys
+    (``init={"yaw_error_deg": 120.0}``, ``gps={"bias.tau_s": 0.0}``), or a key of the
+    ``msckf`` section (``extrinsic="pitch"``).
     """
     from gpsvwo.backends.base import ExtrinsicParam, Variant
+    from gpsvwo.config import with_keys
     from gpsvwo.run_config import Config, TrackerKind
 
     cfg = Config()
-    if "variant" in msckf and isinstance(msckf["variant"], str):
-        msckf["variant"] = Variant(msckf["variant"])
-    if "extrinsic" in msckf and isinstance(msckf["extrinsic"], str):
-        msckf["extrinsic"] = ExtrinsicParam(msckf["extrinsic"])
-    changes: dict[str, Any] = {"msckf": dataclasses.replace(cfg.msckf, **msckf)}
+    keys: dict[str, Any] = {}
+    for k, v in msckf.items():
+        if k == "variant":
+            keys[k] = Variant(v) if isinstance(v, str) else v
+        elif k in ("init", "gps", "recovery", "visual"):
+            keys.update({f"{k}.{sub}": x for sub, x in v.items()})
+        else:
+            keys[f"msckf.{k}"] = ExtrinsicParam(v) if k == "extrinsic" and isinstance(
+                v, str) else v
+    cfg = with_keys(cfg, keys)
+    changes: dict[str, Any] = {}
     if not use_camera:
         changes["frontend"] = dataclasses.replace(cfg.frontend, use_camera=False)
         changes["tracker"] = TrackerKind.NONE
@@ -131,7 +139,7 @@ def run(dataset: Path | str, *, out_dir: Path | None = None, use_camera: bool = 
         tracker: str | None = None, max_seconds: float | None = None, **msckf: Any) -> Any:
     """Run the MSCKF on ``dataset`` in-process; returns the pipeline's ``Result``.
 
-    A perturbed start (``init_*_error_deg``) starts from the ground truth, as
+    A perturbed start (``init={"yaw_error_deg": ...}``) starts from the ground truth, as
     ``gpsvwo run --init-yaw-error-deg`` does.
     """
     import logging

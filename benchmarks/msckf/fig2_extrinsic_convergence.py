@@ -91,11 +91,12 @@ def prepare(drive: str, work: Path, duration_s: float, seed: int) -> tuple[Path,
 
 
 def one_run(folder: Path, camera: bool, extrinsic: str, errors: dict[str, float]) -> dict:
-    kw = {f"init_{a}_error_deg": v for a, v in errors.items()}
+    kw = {"init": {f"{a}_error_deg": v for a, v in errors.items()}}
     t0 = time.perf_counter()
     # the paper's Sec. V-A GPS is white with an honest covariance: the GPS bias state is off
     # (GPS_BIAS; --gps-bias turns it on to show what it does to a large initial error)
-    res = run(folder, use_camera=camera, extrinsic=extrinsic, gps_bias=GPS_BIAS, **kw)
+    res = run(folder, use_camera=camera, extrinsic=extrinsic,
+              **({} if GPS_BIAS else {"gps": {"bias.tau_s": 0.0}}), **kw)
     wall = time.perf_counter() - t0
     init = res.diagnostics["backend"]["init"]
     true = np.array([init["yaw_deg"], init["pitch_deg"], init["roll_deg"]]) - np.array(

@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                          "ate_se3_m": ate(gps, antenna_truth(gt, p_O_G), "se3").rmse}}
     for e0 in YAW_ERRORS:
         for variant, label in (("vwo", "VWO"), ("gps-vwo", "GPS-VWO")):
-            res = run(folder, variant=variant, init_yaw_error_deg=e0)
+            res = run(folder, variant=variant, init={"yaw_error_deg": e0})
             s = distance_error_series(res.trajectory, gt, "none", t0_ns=t0)
             key = f"{label} (yaw {e0:.0f}°)"
             series[key] = s

@@ -18,11 +18,13 @@ over the drive, V free against anchored, and the singular values of every noise-
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,20 @@ from gpsvwo.provenance import PROVENANCE_KEY, provenance  # noqa: E402
 PARS = ("yaw", "pitch", "roll", "3dof")
 MOTIONS = ("general", "straight", "still")
 
+
+
+@contextlib.contextmanager
+def _fej(on: bool) -> Iterator[None]:
+    """First-estimate Jacobians are the filter's behaviour (the constant
+    ``gpsvwo.backends.msckf.config.FEJ``, measured better); the ``fej=False`` rows measure the
+    alternative by setting the filter module's constant for their runs."""
+    import gpsvwo.backends.msckf.filter as flt
+
+    old, flt.FEJ = flt.FEJ, on
+    try:
+        yield
+    finally:
+        flt.FEJ = old
 
 def _short(d: str) -> str:
     return d.split(":")[0]
@@ -123,13 +139,15 @@ def main() -> int:
                     null_of[(par, anch)] = c.report.nullspace.copy()
     variants: list[tuple[str, dict[str, Any]]] = [("default", {})]
     variants_free = variants + [("gps_iterations=1", {"gps_iterations": 1}),
-                                ("fej=False", {"fej": False})]
+                                ("fej=False", {"_fej": False})]
     for par, anch in itertools.product(("yaw", "3dof"), (False, True)):
         for name, opts in (variants if anch else variants_free):
             for seed in range(a.seeds):
                 t0 = time.perf_counter()
-                c = msckf_filter_check(par, anchored=anch, noise=True, seed=seed,
-                                       duration_s=a.duration_s, **opts)
+                kw = dict(opts)
+                with _fej(kw.pop("_fej", True)):
+                    c = msckf_filter_check(par, anchored=anch, noise=True, seed=seed,
+                                           duration_s=a.duration_s, **kw)
                 wall = time.perf_counter() - t0
                 extra: dict[str, Any] = {"noise": True, "seed": seed, "variant": name}
                 if not anch:

@@ -115,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     cases = (("gps-vwo", {"variant": "gps-vwo"}),
              ("gps-vwo-fixed", {"variant": "gps-vwo-fixed"}),
              ("vwo", {"variant": "vwo"}),
-             ("gps-vwo, sigma (3, 3, 15) m", {"variant": "gps-vwo", "gps_covariance": "config",
-                                               "gps_sigma_m": (3.0, 3.0, 15.0)}))
+             ("gps-vwo, sigma (3, 3, 15) m", {"variant": "gps-vwo", "gps": {
+                 "covariance": "config", "sigma_m": (3.0, 3.0, 15.0)}}))
     for variant, kw in cases:
         res = run(args.bag, use_camera=False, max_seconds=args.max_seconds, **kw)
         if st is None:

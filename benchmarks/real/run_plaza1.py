@@ -94,20 +94,20 @@ def main(argv: list[str] | None = None) -> int:
              ("GPS-VWO-fixed", folder, {"variant": "gps-vwo-fixed"}),
              ("GPS-VWO", folder, {"variant": "gps-vwo"}),
              ("GPS-VWO from yaw +120°", folder, {"variant": "gps-vwo",
-                                                 "init_yaw_error_deg": 120.0}),
+                                                 "init": {"yaw_error_deg": 120.0}}),
              ("GPS-VWO from yaw -120°", folder, {"variant": "gps-vwo",
-                                                 "init_yaw_error_deg": -120.0}),
+                                                 "init": {"yaw_error_deg": -120.0}}),
              ("from yaw +120° (after the standstill)", folder2,
-              {"variant": "gps-vwo", "init_yaw_error_deg": 120.0}),
+              {"variant": "gps-vwo", "init": {"yaw_error_deg": 120.0}}),
              ("from yaw -120° (after the standstill)", folder2,
-              {"variant": "gps-vwo", "init_yaw_error_deg": -120.0})]
+              {"variant": "gps-vwo", "init": {"yaw_error_deg": -120.0}})]
     for label, fold, kw in cases:
         res = run(fold, use_camera=False, **kw)
         r = backend_summary(res)
         r["ratio_to_gps_ate"] = r["ate_rmse_m"] / gps_ate
         ty = true_yaw_deg(res)
         ext = res.extrinsic
-        if ty is not None and "init_yaw_error_deg" in kw:
+        if ty is not None and "init" in kw:
             init = res.diagnostics["backend"]["init"]
             t = np.concatenate([[0.0], (ext.stamps_ns - init["stamp_ns"]) * 1e-9])
             err = wrap_deg(np.concatenate([[init["yaw_deg"]],

@@ -59,25 +59,17 @@ def worker(dataset: str, backend: str, overrides: dict[str, Any], no_camera: boo
 
     sys.path.insert(0, str(REPO))
     logging.getLogger("gpsvwo.datasets").setLevel(logging.ERROR)
-    import dataclasses
-
-    from gpsvwo.backends.msckf.config import MsckfConfig
-    from gpsvwo.backends.smoother.config import SmootherConfig
+    from gpsvwo.config import with_keys
     from gpsvwo.pipeline import Estimator
     from gpsvwo.run_config import load_config
 
-    known = {f.name for f in dataclasses.fields(
-        SmootherConfig if backend == "smoother" else MsckfConfig)}
-    missing = sorted(set(overrides) - known)
-    if missing:                        # e.g. gps_bias_* before the MSCKF has them
-        return {"skipped": f"{backend} config has no {missing}"}
-    cfg: dict[str, Any] = {"backend": backend, backend: overrides}
+    cfg: dict[str, Any] = {"backend": backend}
     if no_camera:
         cfg["frontend"] = {"use_camera": False}
         cfg["tracker"] = "none"
     if max_seconds is not None:
         cfg["run"] = {"max_seconds": max_seconds}
-    conf = load_config(cfg)
+    conf = with_keys(load_config(cfg), overrides)   # dotted keys from the root
     c0 = time.process_time()
     res = Estimator(conf).run(dataset)
     cpu = time.process_time() - c0
@@ -93,8 +85,8 @@ def worker(dataset: str, backend: str, overrides: dict[str, Any], no_camera: boo
         "failures": b.get("failures"), "recoveries": b.get("recoveries"),
         "divergence_recoveries": b.get("divergence_recoveries"),
         "gps_bias": b.get("gps_bias"),
-        "bias_fields": {k: getattr(getattr(conf, backend), k, None) for k in
-                        ("gps_bias_sigma_h_m", "gps_bias_sigma_v_m", "gps_bias_tau_s")},
+        "bias_fields": {f"gps.bias.{k}": getattr(conf.gps.bias, k) for k in
+                        ("sigma_h_m", "sigma_v_m", "tau_s")},
     })
     return out
 
@@ -379,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     first = data[0][1]
     res["lag_sweep_data"] = data[0][0]
     for lag in a.lags:
-        r = run_one(first, "smoother", {"lag_s": lag})
+        r = run_one(first, "smoother", {"smoother.lag_s": lag})
         res["lag_sweep"][str(lag)] = r
         save(res, a.out)
         print("lag", lag, {k: r.get(k) for k in ("ate_rmse_m", "final_yaw_error_deg",
@@ -387,10 +379,10 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
     if not a.no_options:
         for name, backend, over in (
-                ("smoother, GPS bias off", "smoother", {"gps_bias_tau_s": 0.0}),
-                ("msckf, GPS bias off", "msckf", {"gps_bias_tau_s": 0.0}),
-                ("smoother, batch (LM, QR)", "smoother", {"smoother": "batch"}),
-                ("smoother, no GPS gate (Huber only)", "smoother", {"gps_chi2_prob": 1.0})):
+                ("smoother, GPS bias off", "smoother", {"gps.bias.tau_s": 0.0}),
+                ("msckf, GPS bias off", "msckf", {"gps.bias.tau_s": 0.0}),
+                ("smoother, batch (LM, QR)", "smoother", {"smoother.smoother": "batch"}),
+                ("smoother, no GPS gate (Huber only)", "smoother", {"gps.chi2_prob": 1.0})):
             r = run_one(first, backend, over)
             res["options"][name] = {"backend": backend, "overrides": over, **r}
             save(res, a.out)
