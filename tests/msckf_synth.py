@@ -97,12 +97,12 @@ class SynthDrive:
         return R, p
 
 
-def _yaw_rate_profile(cfg: SynthConfig, n: int, rng: np.random.Generator) -> F64:
+def _yaw_rate_profile(sc: SynthConfig, n: int, rng: np.random.Generator) -> F64:
     dt = DT_NS / NS
     w = np.zeros(n)
-    t = cfg.first_straight_s
-    if cfg.accel_mps2 > 0:
-        t += cfg.speed_mps / cfg.accel_mps2
+    t = sc.first_straight_s
+    if sc.accel_mps2 > 0:
+        t += sc.speed_mps / sc.accel_mps2
     while t < n * dt:
         turn = math.radians(rng.uniform(45.0, 120.0)) * rng.choice([-1.0, 1.0])
         dur = rng.uniform(4.0, 7.0)
@@ -112,23 +112,23 @@ def _yaw_rate_profile(cfg: SynthConfig, n: int, rng: np.random.Generator) -> F64
     return w
 
 
-def _noise_cov(cfg: SynthConfig, dt_s: float) -> F64:
-    return np.diag(np.concatenate([cfg.q_rot, cfg.q_pos])) * dt_s
+def _noise_cov(sc: SynthConfig, dt_s: float) -> F64:
+    return np.diag(np.concatenate([sc.q_rot, sc.q_pos])) * dt_s
 
 
-def make_drive(cfg: SynthConfig) -> SynthDrive:
-    """Generate a drive (deterministic for a given ``cfg.seed``)."""
-    rng = np.random.default_rng(cfg.seed)
-    n = int(round(cfg.duration_s * NS / DT_NS)) + 1
+def make_drive(sc: SynthConfig) -> SynthDrive:
+    """Generate a drive (deterministic for a given ``sc.seed``)."""
+    rng = np.random.default_rng(sc.seed)
+    n = int(round(sc.duration_s * NS / DT_NS)) + 1
     dt = DT_NS / NS
-    w = _yaw_rate_profile(cfg, n, rng)
+    w = _yaw_rate_profile(sc, n, rng)
     t_grid = np.arange(n) * dt
-    speed = (np.full(n, cfg.speed_mps) if cfg.accel_mps2 <= 0
-             else np.minimum(cfg.speed_mps, cfg.accel_mps2 * (t_grid + 0.5 * dt)))
-    v = cfg.speed_mps
+    speed = (np.full(n, sc.speed_mps) if sc.accel_mps2 <= 0
+             else np.minimum(sc.speed_mps, sc.accel_mps2 * (t_grid + 0.5 * dt)))
+    v = sc.speed_mps
     psi = np.empty(n)
     p = np.zeros((n, 3))
-    psi[0] = math.radians(cfg.yaw0_deg)
+    psi[0] = math.radians(sc.yaw0_deg)
     p[0] = np.array([3.0, -2.0, 0.0])
     for k in range(n - 1):
         wk = w[k] * speed[k] / v      # turns keep their radius while accelerating
@@ -152,17 +152,17 @@ def make_drive(cfg: SynthConfig) -> SynthDrive:
     def idx(t_ns: int) -> int:
         return int(t_ns // DT_NS)
 
-    kf_step = int(round(NS / cfg.keyframe_hz))
+    kf_step = int(round(NS / sc.keyframe_hz))
     kf_stamps = np.arange(0, grid_ns[-1] + 1, kf_step, dtype=np.int64)
-    gps_step = int(round(NS / cfg.gps_hz))
-    gps_stamps_all = np.arange(int(cfg.gps_offset_s * NS), grid_ns[-1] + 1, gps_step,
+    gps_step = int(round(NS / sc.gps_hz))
+    gps_stamps_all = np.arange(int(sc.gps_offset_s * NS), grid_ns[-1] + 1, gps_step,
                                dtype=np.int64)
 
     def measured_delta(t0: int, t1: int) -> tuple[F64, F64]:
         """One piece: (T̂ (4, 4), Σ (6, 6))."""
         T = np.linalg.solve(T_at(idx(t0)), T_at(idx(t1)))
-        S = _noise_cov(cfg, (t1 - t0) / NS)
-        if cfg.wheel_noise and t1 > t0:
+        S = _noise_cov(sc, (t1 - t0) / NS)
+        if sc.wheel_noise and t1 > t0:
             xi = rng.multivariate_normal(np.zeros(6), S)
             T = T @ se3_exp(-xi)
         return T, S
@@ -181,9 +181,9 @@ def make_drive(cfg: SynthConfig) -> SynthDrive:
     # camera & landmarks
     cam = camera_calibration()
     lm = np.zeros((0, 3))
-    if cfg.camera:
-        path_len = v * cfg.duration_s
-        n_lm = int(path_len * cfg.landmarks_per_m)
+    if sc.camera:
+        path_len = v * sc.duration_s
+        n_lm = int(path_len * sc.landmarks_per_m)
         s_idx = rng.integers(0, n, size=2 * n_lm)
         side = np.repeat([1.0, -1.0], n_lm)
         lat = rng.uniform(4.0, 30.0, size=2 * n_lm) * side
@@ -205,10 +205,10 @@ def make_drive(cfg: SynthConfig) -> SynthDrive:
         R_E_C = T[:3, :3] @ R_O_C
         p_E_C = T[:3, 3] + T[:3, :3] @ P_O_C
         p_C = (lm - p_E_C) @ R_E_C
-        near = (p_C[:, 2] > 1.0) & (p_C[:, 2] < cfg.max_depth_m)
+        near = (p_C[:, 2] > 1.0) & (p_C[:, 2] < sc.max_depth_m)
         ids = np.flatnonzero(near)
         uv, valid, _ = project(p_C[ids], cam)
-        uv = uv + rng.normal(0.0, cfg.pixel_sigma_px, uv.shape)
+        uv = uv + rng.normal(0.0, sc.pixel_sigma_px, uv.shape)
         ok = valid & in_image(uv, cam, 2.0)
         ids, uv = ids[ok], uv[ok]
         xn = pixels_to_normalized(uv, cam) if len(ids) else np.zeros((0, 2))
@@ -228,12 +228,12 @@ def make_drive(cfg: SynthConfig) -> SynthDrive:
             t_prev_kf = int(kf_stamps[k - 1])
             delta = as_delta(t_prev_kf, tk, pending,
                              float(s_grid[idx(tk)] - s_grid[idx(t_prev_kf)]))
-        feats = observe(idx(tk)) if cfg.camera else FeatureObservations.empty(tk)
+        feats = observe(idx(tk)) if sc.camera else FeatureObservations.empty(tk)
         cur = set(feats.track_ids.tolist())
         lost = np.array(sorted(prev_ids - cur), dtype=np.int64)
         prev_ids = cur
         n_feat.append(len(feats))
-        events.append(KeyframeEvent(tk, delta, feats, lost, has_image=cfg.camera))
+        events.append(KeyframeEvent(tk, delta, feats, lost, has_image=sc.camera))
         # the next interval, split at the GPS stamps inside it
         t_next = int(kf_stamps[k + 1]) if k + 1 < len(kf_stamps) else None
         if t_next is None:
@@ -245,16 +245,16 @@ def make_drive(cfg: SynthConfig) -> SynthDrive:
             acc = compose(acc, measured_delta(t_prev, tg)) if tg > t_prev else acc
             t_prev = tg
             tsec = tg / NS
-            if cfg.outage_s is not None and cfg.outage_s[0] <= tsec < cfg.outage_s[1]:
+            if sc.outage_s is not None and sc.outage_s[0] <= tsec < sc.outage_s[1]:
                 continue
             Tg = T_at(idx(tg))
             ant = Tg[:3, 3] + Tg[:3, :3] @ P_O_G
-            meas = ant + rng.normal(0.0, 1.0, 3) * np.asarray(cfg.gps_sigma_m)
-            if cfg.gps_jump is not None and abs(tsec - cfg.gps_jump[0]) < 0.5 / cfg.gps_hz:
-                meas = meas + np.asarray(cfg.gps_jump[1])
+            meas = ant + rng.normal(0.0, 1.0, 3) * np.asarray(sc.gps_sigma_m)
+            if sc.gps_jump is not None and abs(tsec - sc.gps_jump[0]) < 0.5 / sc.gps_hz:
+                meas = meas + np.asarray(sc.gps_jump[1])
             lat, lon, alt = frame.to_geodetic(meas)
             fix = GpsFix(tg, float(lat), float(lon), float(alt),
-                         np.diag(np.square(cfg.gps_sigma_m)))
+                         np.diag(np.square(sc.gps_sigma_m)))
             events.append(GpsEvent(fix, tk, as_delta(tk, tg, acc,
                                                      float(s_grid[idx(tg)] - s_grid[idx(tk)]))))
             gps_st.append(tg)
@@ -264,10 +264,10 @@ def make_drive(cfg: SynthConfig) -> SynthDrive:
 
     kidx = (kf_stamps // DT_NS).astype(int)
     R_E_O = np.array([rot_z(psi[i]) for i in kidx])
-    calib = Calibration(camera=cam if cfg.camera else None,
-                        R_O_C=R_O_C if cfg.camera else None,
-                        p_O_C=P_O_C if cfg.camera else None, p_O_G=P_O_G)
-    return SynthDrive(cfg, events, calib, ORIGIN, R_E_O[0].copy(), p[0].copy(), kf_stamps,
+    calib = Calibration(camera=cam if sc.camera else None,
+                        R_O_C=R_O_C if sc.camera else None,
+                        p_O_C=P_O_C if sc.camera else None, p_O_G=P_O_G)
+    return SynthDrive(sc, events, calib, ORIGIN, R_E_O[0].copy(), p[0].copy(), kf_stamps,
                       R_E_O, p[kidx].copy(), np.asarray(gps_st, dtype=np.int64),
                       np.asarray(gps_m).reshape(-1, 3), np.asarray(gps_t).reshape(-1, 3),
                       float(np.mean(n_feat)))

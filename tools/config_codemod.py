@@ -21,7 +21,10 @@ PATH: files or folders (``*.py`` below them). What it rewrites:
   (and imports the section classes). A keyword that became a constant, or a call that also
   passes the new section, is left alone and reported: fix it by hand.
 
-Attribute access through strings (``getattr(cfg, "gps_sigma_m")``) and ``dataclasses.replace``
+The receiver is recognized by its name, not its type: another object named like a config
+whose field has an old name (a ``cfg: SynthConfig`` with ``pixel_sigma_px``) would be
+rewritten too, so look at what ``--check`` lists and rename such a variable. Attribute
+access through strings (``getattr(cfg, "gps_sigma_m")``) and ``dataclasses.replace``
 keywords are not rewritten: the run lists none left in this repository. After rewriting, the
 imports it added are sorted with ``ruff check --select I --fix`` (``--no-ruff``: not). With
 ``--check`` nothing is written and the exit status is 1 when a file would change.
@@ -110,8 +113,8 @@ def _call_name(node: ast.Call) -> str | None:
     return name if name in _CLASSES else None
 
 
-def _group(pairs: list[tuple[str, str]]) -> str:
-    """``[("init.min_fixes", "3"), ...]`` -> keyword text ``init=InitConfig(min_fixes=3)``."""
+def _group(pairs: list[tuple[str, str]]) -> list[str]:
+    """``[("init.min_fixes", "3"), ...]`` -> keywords ``["init=InitConfig(min_fixes=3)"]``."""
     tree: dict[str, dict[str, str]] = {}
     for path, src in pairs:
         sec, leaf = path.rsplit(".", 1)
@@ -127,7 +130,7 @@ def _group(pairs: list[tuple[str, str]]) -> str:
             out.append(f"{top}={_section_call(top, {rest: _section_call(sec, kws)})}")
         else:
             out.append(f"{sec}={_section_call(sec, kws)}")
-    return ", ".join(out)
+    return out
 
 
 def _section_call(sec: str, kws: dict[str, str]) -> str:
@@ -177,7 +180,7 @@ def rewrite_calls(text: str, path: str) -> tuple[str, set[tuple[str, str]], list
                 imports.add(SECTION_CLASSES[".".join(p.split(".")[:i])])
         keep = [seg(a) for a in node.args] + [seg(kw) for kw in node.keywords
                                                 if kw not in moved]
-        args = keep + [_group(pairs)]
+        args = keep + _group(pairs)
         head = seg(node.func)
         col = node.col_offset + len(head) + 1
         one = f"{head}({', '.join(args)})"
