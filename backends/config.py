@@ -15,10 +15,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Annotated, ClassVar, Literal
 
+from gpsvwo.backends.base import Variant
 from gpsvwo.config import Each, Range, Rule, Section
 
 __all__ = [
-    "GpsBiasConfig", "GpsConfig", "InitConfig", "RecoveryConfig", "VisualConfig",
+    "BackendSections", "GpsBiasConfig", "GpsConfig", "InitConfig", "RecoveryConfig",
+    "VisualConfig",
     "GPS_BIAS_CAP_BY_FIX", "INIT_OUTLIER_REJECTION", "RECOVERY_REALIGN",
 ]
 
@@ -268,3 +270,41 @@ class VisualConfig(Section):
     max_features: Annotated[int, Range(ge=1)] = 100
     min_observations: Annotated[int, Range(ge=2)] = 3
     max_depth_m: _Pos = 150.0
+
+
+class BackendSections(Section):
+    """Base of both back-end configs: what they derive from the composed sections.
+
+    A subclass is a frozen dataclass with the fields ``variant``, ``gps`` and ``recovery``
+    and sets ``RECOVERY_POSE_SIGMA_M``, its default of ``recovery.pose_sigma_m``.
+    """
+
+    RECOVERY_POSE_SIGMA_M: ClassVar[float] = 0.0
+    variant: Variant
+    gps: GpsConfig
+    recovery: RecoveryConfig
+
+    @property
+    def recovery_pose_sigma_m(self) -> float:
+        """``recovery.pose_sigma_m``, or the back-end's default when it is ``None``, m."""
+        s = self.recovery.pose_sigma_m
+        return self.RECOVERY_POSE_SIGMA_M if s is None else s
+
+    @property
+    def bias_enabled(self) -> bool:
+        """Whether the GPS bias is modelled (``gps.bias.enabled``): in the V→E alignment's
+        covariance of every variant (the bias is the receiver's, whether or not the fixes are
+        fused afterwards; without it the VWO variant's alignment took white fixes' sigma and
+        placed the odometry in E up to 24° off on the rendered outage-s1 drive), and as a
+        state of the fused variants."""
+        return self.gps.bias.enabled
+
+    @property
+    def fuses_gps(self) -> bool:
+        """Whether GPS fixes are fused after the initialization."""
+        return self.variant is not Variant.VWO
+
+    @property
+    def models_gps_bias(self) -> bool:
+        """Whether the fused fixes carry the Gauss-Markov bias (a state, a variable)."""
+        return self.fuses_gps and self.bias_enabled

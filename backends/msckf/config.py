@@ -12,12 +12,13 @@ from typing import Annotated, ClassVar
 
 from gpsvwo.backends.base import ExtrinsicParam, Variant
 from gpsvwo.backends.config import (
+    BackendSections,
     GpsConfig,
     InitConfig,
     RecoveryConfig,
     VisualConfig,
 )
-from gpsvwo.config import Range, Rule, Section, composed
+from gpsvwo.config import Range, Rule, composed
 
 __all__ = ["FEJ", "JOSEPH_FORM", "PSD_TOLERANCE", "TRI_GN_ITERATIONS", "TRI_MAX_CONDITION",
            "MsckfConfig"]
@@ -54,7 +55,7 @@ def _depths(c: MsckfConfig) -> bool:
 
 
 @dataclass(frozen=True)
-class MsckfConfig(Section):
+class MsckfConfig(BackendSections):
     """Options of :class:`gpsvwo.backends.msckf.MsckfBackend` (tuning only; calibration apart).
 
     Attributes:
@@ -108,27 +109,6 @@ class MsckfConfig(Section):
     tri_max_reprojection_px: Annotated[float, Range(gt=0)] = 5.0
     fej_with_gps: bool = False
 
-    @property
-    def recovery_pose_sigma_m(self) -> float:
-        """``recovery.pose_sigma_m``, or the MSCKF's default when it is ``None``, m."""
-        s = self.recovery.pose_sigma_m
-        return self.RECOVERY_POSE_SIGMA_M if s is None else s
-
-    @property
-    def models_gps_bias(self) -> bool:
-        """Whether the fused fixes carry the Gauss-Markov bias state."""
-        return self.fuses_gps and self.bias_enabled
-
-    @property
-    def bias_enabled(self) -> bool:
-        """Whether the GPS bias is modelled (``gps.bias.enabled``): in the V→E alignment's
-        covariance of every variant, and as a state of the fused ones."""
-        return self.gps.bias.enabled
-
-    @property
-    def fuses_gps(self) -> bool:
-        """Whether GPS fixes are fused after the initialization."""
-        return self.variant is not Variant.VWO
 
     @property
     def estimates_extrinsic(self) -> bool:

@@ -12,8 +12,14 @@ from dataclasses import dataclass
 from typing import Annotated, ClassVar, Literal
 
 from gpsvwo.backends.base import ExtrinsicParam, Variant
-from gpsvwo.backends.config import GpsConfig, InitConfig, RecoveryConfig, VisualConfig
-from gpsvwo.config import Range, Section, composed
+from gpsvwo.backends.config import (
+    BackendSections,
+    GpsConfig,
+    InitConfig,
+    RecoveryConfig,
+    VisualConfig,
+)
+from gpsvwo.config import Range, composed
 
 __all__ = [
     "BATCH_MAX_ITERATIONS", "CARRY_P_E_V", "DIVERGENCE_SIGMA_M", "EXTRA_ITERATIONS",
@@ -81,7 +87,7 @@ MAX_RECOVERIES = 50
 
 
 @dataclass(frozen=True)
-class SmootherConfig(Section):
+class SmootherConfig(BackendSections):
     """Options of :class:`gpsvwo.backends.smoother.SmootherBackend` (tuning; calibration apart).
 
     The smoother estimates the extrinsic's yaw only (the issue's 1-DoF variable; pitch, roll
@@ -153,33 +159,6 @@ class SmootherConfig(Section):
         """The part of ``R_E_V`` estimated online: always the yaw (not a key)."""
         return ExtrinsicParam.YAW
 
-    @property
-    def recovery_pose_sigma_m(self) -> float:
-        """``recovery.pose_sigma_m``, or the smoother's default when it is ``None``, m."""
-        s = self.recovery.pose_sigma_m
-        return self.RECOVERY_POSE_SIGMA_M if s is None else s
-
-    @property
-    def bias_enabled(self) -> bool:
-        """Whether the GPS bias is modelled (``gps.bias.enabled``): in the V→E alignment's
-        covariance of every variant, and as a state of the fused ones."""
-        return self.gps.bias.enabled
-
-    @property
-    def fuses_gps(self) -> bool:
-        """Whether GPS fixes become factors after the initialization."""
-        return self.variant is not Variant.VWO
-
-    @property
-    def models_gps_bias(self) -> bool:
-        """Whether the fused fixes carry a Gauss-Markov bias variable.
-
-        The V→E alignment's covariance counts the bias in every variant
-        (``gps.bias.enabled``), as in the MSCKF: the bias is the receiver's, whether or not
-        the fixes are fused afterwards. Without it the VWO variant's alignment took white
-        fixes' sigma, passed ``init.max_yaw_sigma_deg`` after the first 20 m and placed the
-        odometry in E up to 24° off (the rendered outage-s1 drive)."""
-        return self.fuses_gps and self.bias_enabled
 
     @property
     def estimates_yaw(self) -> bool:
