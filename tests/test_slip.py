@@ -240,7 +240,7 @@ def _keyframes(folder: Path, monkeypatch, **settings) -> tuple[list, object]:
 
     with monkeypatch.context() as mp:
         mp.setattr(Frontend, "process", process)
-        res = Estimator({"backend": "msckf", "tracker": "sim", "msckf": {"variant": "vwo"},
+        res = Estimator({"backend": "msckf", "tracker": "sim", "variant": "vwo",
                          **settings}).run(folder)
     return kfs, res
 
@@ -340,34 +340,28 @@ def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends
         slip_edges_drive, monkeypatch):
     """A burst that starts and ends inside keyframe intervals leaves part of its yaw in the
     first and last keyframe, under their own gate. The bracket also gives those two the
-    camera's yaw: the emitted deltas then turn as the car did, where without it 1.4° of the
-    slip gets through."""
+    camera's yaw: the emitted deltas then turn as the car did (without it, measured before the
+    bracket became the behaviour, 1.4° of the slip got through)."""
     folder = slip_edges_drive
     g = np.loadtxt(folder / "simulation" / "ground_truth.csv", delimiter=",")
     t0 = faults.t0_ns(folder)
-    err = {}
-    for bracket in (True,):     # the bracket is the behaviour (1.42° stayed off without)
-        kfs, _ = _keyframes(folder, monkeypatch, run={"max_seconds": 45.0})
-        span = [e for e in kfs if t0 + int(39.5e9) < e.stamp_ns <= t0 + int(42.8e9)]
-        yaw = sum(float(so3_log(np.asarray(e.wheel.R_O0_O1))[2]) for e in span)
-        i0 = int(np.searchsorted(g[:, 0], span[0].wheel.t0_ns))
-        i1 = int(np.searchsorted(g[:, 0], span[-1].wheel.t1_ns))
-        R0, R1 = Rotation.from_quat(g[[i0, i1]][:, [5, 6, 7, 4]]).as_matrix()
-        err[bracket] = math.degrees(yaw - float(so3_log(R0.T @ R1)[2]))
-        slips = [i for i, e in enumerate(span) if e.wheel_slip]
-        assert slips, "the burst was not detected"
-        after = span[slips[-1] + 1]   # the keyframe after the last slip keyframe
-        tail_var = float(after.wheel.covariance[2, 2])
-        if bracket:
-            # the tail took the camera's yaw (its variance) without being a slip keyframe,
-            # and the slip keyframe's revisions reach one keyframe before the summed run
-            assert not after.wheel_slip and tail_var == pytest.approx(0.0075**2)
-            first = span[slips[0]]
-            assert first.wheel_revisions
-            assert first.wheel_revisions[0].delta.t1_ns == span[slips[0] - len(
-                first.wheel_revisions)].stamp_ns
-        else:
-            assert tail_var < 0.5 * 0.0075**2
-    print(f"yaw error over the burst: {err[True]:+.2f} deg")
-    assert abs(err[True]) < 0.4
-    assert abs(err[False]) > abs(err[True]) + 0.8
+    kfs, _ = _keyframes(folder, monkeypatch, run={"max_seconds": 45.0})
+    span = [e for e in kfs if t0 + int(39.5e9) < e.stamp_ns <= t0 + int(42.8e9)]
+    yaw = sum(float(so3_log(np.asarray(e.wheel.R_O0_O1))[2]) for e in span)
+    i0 = int(np.searchsorted(g[:, 0], span[0].wheel.t0_ns))
+    i1 = int(np.searchsorted(g[:, 0], span[-1].wheel.t1_ns))
+    R0, R1 = Rotation.from_quat(g[[i0, i1]][:, [5, 6, 7, 4]]).as_matrix()
+    err = math.degrees(yaw - float(so3_log(R0.T @ R1)[2]))
+    slips = [i for i, e in enumerate(span) if e.wheel_slip]
+    assert slips, "the burst was not detected"
+    after = span[slips[-1] + 1]   # the keyframe after the last slip keyframe
+    # the tail took the camera's yaw (its variance) without being a slip keyframe, and the
+    # slip keyframe's revisions reach one keyframe before the summed run
+    assert not after.wheel_slip
+    assert float(after.wheel.covariance[2, 2]) == pytest.approx(0.0075**2)
+    first = span[slips[0]]
+    assert first.wheel_revisions
+    assert first.wheel_revisions[0].delta.t1_ns == span[slips[0] - len(
+        first.wheel_revisions)].stamp_ns
+    print(f"yaw error over the burst: {err:+.2f} deg")
+    assert abs(err) < 0.4
