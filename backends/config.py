@@ -19,9 +19,15 @@ from gpsvwo.backends.base import Variant
 from gpsvwo.config import Each, Range, Rule, Section
 
 __all__ = [
-    "BackendSections", "GpsBiasConfig", "GpsConfig", "InitConfig", "RecoveryConfig",
+    "BackendSections",
+    "GpsBiasConfig",
+    "GpsConfig",
+    "InitConfig",
+    "RecoveryConfig",
     "VisualConfig",
-    "GPS_BIAS_CAP_BY_FIX", "INIT_OUTLIER_REJECTION", "RECOVERY_REALIGN",
+    "GPS_BIAS_CAP_BY_FIX",
+    "INIT_OUTLIER_REJECTION",
+    "RECOVERY_REALIGN",
 ]
 
 _Pos = Annotated[float, Range(gt=0)]
@@ -90,8 +96,12 @@ class InitConfig(Section):
 
     SECTION: ClassVar[str] = "init"
     RULES: ClassVar[tuple[Rule, ...]] = (
-        Rule("max_distance_m", _max_after_min,
-             "must be >= init.min_distance_m = {min_distance_m}, got {max_distance_m}"),)
+        Rule(
+            "max_distance_m",
+            _max_after_min,
+            "must be >= init.min_distance_m = {min_distance_m}, got {max_distance_m}",
+        ),
+    )
 
     min_fixes: Annotated[int, Range(ge=3)] = 10
     min_distance_m: _NonNeg = 20.0
@@ -110,8 +120,9 @@ class InitConfig(Section):
     @property
     def perturbed_start(self) -> bool:
         """Whether the extrinsic starts from the true one plus a perturbation (Sec. V-A)."""
-        return any(v is not None for v in (self.yaw_error_deg, self.pitch_error_deg,
-                                           self.roll_error_deg))
+        return any(
+            v is not None for v in (self.yaw_error_deg, self.pitch_error_deg, self.roll_error_deg)
+        )
 
 
 def _sigmas_when_on(c: GpsBiasConfig) -> bool:
@@ -144,8 +155,12 @@ class GpsBiasConfig(Section):
 
     SECTION: ClassVar[str] = "gps.bias"
     RULES: ClassVar[tuple[Rule, ...]] = (
-        Rule("sigma_h_m", _sigmas_when_on,
-             "the bias sigmas must be > 0 while the bias is on (gps.bias.tau_s > 0)"),)
+        Rule(
+            "sigma_h_m",
+            _sigmas_when_on,
+            "the bias sigmas must be > 0 while the bias is on (gps.bias.tau_s > 0)",
+        ),
+    )
 
     sigma_h_m: _NonNeg = 10.0
     sigma_v_m: _NonNeg = 12.0

@@ -112,39 +112,100 @@ SECTION_CLASSES: dict[str, tuple[str, str]] = {
 
 _WHY_CONSTANT = "it is now the constant {c} in {m} (its docstring says why: measured or derived)"
 _SHARED_MOVED = (
-    "variant", "init_min_fixes", "init_min_distance_m", "init_max_yaw_sigma_deg",
-    "init_max_distance_m", "init_alignment", "init_max_tilt_sigma_deg", "init_tilt_sigma_deg",
-    "init_yaw_error_deg", "init_pitch_error_deg", "init_roll_error_deg",
-    "init_perturbed_sigma_deg", "init_pose_sigma_rad", "init_pose_sigma_m", "gps_covariance",
-    "gps_sigma_m", "gps_chi2_prob",
-    "gps_gate_nonlinearity", "gps_nonlinear_chi2_prob", "gps_second_order",
-    "gps_degraded_after_s", "gps_bias_sigma_h_m", "gps_bias_sigma_v_m", "gps_bias_tau_s",
-    "gps_bias_cap_window_s", "pixel_sigma_px")
+    "variant",
+    "init_min_fixes",
+    "init_min_distance_m",
+    "init_max_yaw_sigma_deg",
+    "init_max_distance_m",
+    "init_alignment",
+    "init_max_tilt_sigma_deg",
+    "init_tilt_sigma_deg",
+    "init_yaw_error_deg",
+    "init_pitch_error_deg",
+    "init_roll_error_deg",
+    "init_perturbed_sigma_deg",
+    "init_pose_sigma_rad",
+    "init_pose_sigma_m",
+    "gps_covariance",
+    "gps_sigma_m",
+    "gps_chi2_prob",
+    "gps_gate_nonlinearity",
+    "gps_nonlinear_chi2_prob",
+    "gps_second_order",
+    "gps_degraded_after_s",
+    "gps_bias_sigma_h_m",
+    "gps_bias_sigma_v_m",
+    "gps_bias_tau_s",
+    "gps_bias_cap_window_s",
+    "pixel_sigma_px",
+)
 #: Keys of each old back-end section: moved to a shared section, or made constants.
 _OLD: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "msckf": (_SHARED_MOVED + (
-        "gps_recovery_after_s", "gps_recovery_min_rejects", "gps_recovery_sigma_m",
-        "gps_recovery_yaw_sigma_deg", "gps_recovery_settle_s", "gps_recovery_realign_max_rmse_m",
-        "gps_recovery_realign_min_sigma_deg", "max_features_per_update", "tri_min_observations",
-        "tri_max_depth_m"),
-        ("init_outlier_rejection",
-         "gps_bias_cap_by_fix", "gps_recovery_realign", "fej", "joseph_form", "psd_tolerance",
-         "tri_max_condition", "tri_gn_iterations")),
-    "smoother": (_SHARED_MOVED + (
-        "gps_reject_streak_s", "gps_reject_streak_min", "recovery_pose_sigma_m",
-        "recovery_yaw_sigma_deg", "recovery_settle_s", "recovery_realign_max_rmse_m",
-        "recovery_realign_min_sigma_deg", "smart_min_observations", "max_features_per_keyframe",
-        "smart_max_distance_m"),
-        ("gps_bias_cap_by_fix", "recovery_realign",
-         "hold_gps_poses", "hold_max_poses", "factorization", "relinearize_threshold",
-         "relinearize_skip", "extra_iterations", "batch_max_iterations", "carry_p_E_V",
-         "wheel_cov_floor", "wheel_cov_scale", "revise_slip_deltas", "smart_rank_tolerance",
-         "smart_refine", "divergence_sigma_m", "max_recoveries")),
+    "msckf": (
+        _SHARED_MOVED
+        + (
+            "gps_recovery_after_s",
+            "gps_recovery_min_rejects",
+            "gps_recovery_sigma_m",
+            "gps_recovery_yaw_sigma_deg",
+            "gps_recovery_settle_s",
+            "gps_recovery_realign_max_rmse_m",
+            "gps_recovery_realign_min_sigma_deg",
+            "max_features_per_update",
+            "tri_min_observations",
+            "tri_max_depth_m",
+        ),
+        (
+            "init_outlier_rejection",
+            "gps_bias_cap_by_fix",
+            "gps_recovery_realign",
+            "fej",
+            "joseph_form",
+            "psd_tolerance",
+            "tri_max_condition",
+            "tri_gn_iterations",
+        ),
+    ),
+    "smoother": (
+        _SHARED_MOVED
+        + (
+            "gps_reject_streak_s",
+            "gps_reject_streak_min",
+            "recovery_pose_sigma_m",
+            "recovery_yaw_sigma_deg",
+            "recovery_settle_s",
+            "recovery_realign_max_rmse_m",
+            "recovery_realign_min_sigma_deg",
+            "smart_min_observations",
+            "max_features_per_keyframe",
+            "smart_max_distance_m",
+        ),
+        (
+            "gps_bias_cap_by_fix",
+            "recovery_realign",
+            "hold_gps_poses",
+            "hold_max_poses",
+            "factorization",
+            "relinearize_threshold",
+            "relinearize_skip",
+            "extra_iterations",
+            "batch_max_iterations",
+            "carry_p_E_V",
+            "wheel_cov_floor",
+            "wheel_cov_scale",
+            "revise_slip_deltas",
+            "smart_rank_tolerance",
+            "smart_refine",
+            "divergence_sigma_m",
+            "max_recoveries",
+        ),
+    ),
 }
 _GPS_BIAS_GONE = (
     "the GPS bias model is the behaviour (measured: without it the 180 s city drive's ATE was "
     "3.88 m against 2.82 m with the MSCKF and 4.51 m against 1.97 m with the smoother, "
-    "smoother_vs_msckf); set gps.bias.tau_s: 0 for white fixes")
+    "smoother_vs_msckf); set gps.bias.tau_s: 0 for white fixes"
+)
 
 
 def _legacy() -> tuple[dict[str, str], dict[str, str]]:
@@ -152,17 +213,23 @@ def _legacy() -> tuple[dict[str, str], dict[str, str]]:
     removed: dict[str, str] = {}
     for section, (moved, constants) in _OLD.items():
         for k in moved:
-            new = {"variant": "variant", "gps_recovery_sigma_m": "recovery.pose_sigma_m",
-                   "recovery_pose_sigma_m": "recovery.pose_sigma_m"}.get(k) or ATTRIBUTES[k]
+            new = {
+                "variant": "variant",
+                "gps_recovery_sigma_m": "recovery.pose_sigma_m",
+                "recovery_pose_sigma_m": "recovery.pose_sigma_m",
+            }.get(k) or ATTRIBUTES[k]
             renamed[f"{section}.{k}"] = new
         for k in constants:
             mod, const = CONSTANTS[k]
             removed[f"{section}.{k}"] = _WHY_CONSTANT.format(c=const, m=mod)
         removed[f"{section}.gps_bias"] = _GPS_BIAS_GONE
-    removed["msckf.gps_recovery"] = ("recovery is on while recovery.streak_s > 0; set "
-                                     "recovery.streak_s: 0 to turn it off")
-    removed["smoother.extrinsic"] = ("the smoother estimates the yaw only; msckf.extrinsic "
-                                     "(with backend: msckf) estimates pitch, roll or 3dof")
+    removed["msckf.gps_recovery"] = (
+        "recovery is on while recovery.streak_s > 0; set recovery.streak_s: 0 to turn it off"
+    )
+    removed["smoother.extrinsic"] = (
+        "the smoother estimates the yaw only; msckf.extrinsic "
+        "(with backend: msckf) estimates pitch, roll or 3dof"
+    )
     return renamed, removed
 
 

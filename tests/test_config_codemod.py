@@ -14,8 +14,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def codemod():
-    spec = importlib.util.spec_from_file_location("config_codemod",
-                                                  ROOT / "tools" / "config_codemod.py")
+    spec = importlib.util.spec_from_file_location(
+        "config_codemod", ROOT / "tools" / "config_codemod.py"
+    )
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     sys.modules["config_codemod"] = mod
@@ -23,7 +24,7 @@ def codemod():
     return mod
 
 
-OLD = '''\
+OLD = """\
 from gpsvwo.backends.msckf.config import MsckfConfig
 
 
@@ -41,9 +42,9 @@ class B:
 
 def h(x):
     return x.gps_sigma_m, MsckfConfig(init_yaw_error_deg=5.0, gps_bias_tau_s=0.0, max_clones=4)
-'''
+"""
 
-NEW = '''\
+NEW = """\
 from gpsvwo.backends.config import GPS_BIAS_CAP_BY_FIX, GpsBiasConfig, GpsConfig, InitConfig
 from gpsvwo.backends.msckf.config import JOSEPH_FORM, MsckfConfig
 
@@ -63,13 +64,13 @@ def h(x):
     return x.gps_sigma_m, MsckfConfig(max_clones=4,
                                       init=InitConfig(yaw_error_deg=5.0),
                                       gps=GpsConfig(bias=GpsBiasConfig(tau_s=0.0)))
-'''
+"""
 
 
 def test_the_rewrite_and_its_idempotence(codemod, tmp_path):
     f = tmp_path / "sample.py"
     f.write_text(OLD)
-    assert codemod.main([str(f)]) == 0      # with ruff sorting the added imports
+    assert codemod.main([str(f)]) == 0  # with ruff sorting the added imports
     assert f.read_text() == NEW
     assert codemod.main(["--check", str(f)]) == 0
     assert codemod.rewrite(NEW)[0] == NEW
@@ -82,6 +83,7 @@ def test_a_keyword_that_became_a_constant_is_reported_not_rewritten(codemod):
 
 
 def test_nothing_in_the_repository_reads_an_old_attribute(codemod, capsys):
-    paths = [str(ROOT / d) for d in ("backends", "frontend", "gpsvwo", "tests", "benchmarks",
-                                     "examples")]
+    paths = [
+        str(ROOT / d) for d in ("backends", "frontend", "gpsvwo", "tests", "benchmarks", "examples")
+    ]
     assert codemod.main(["--check", *paths]) == 0, capsys.readouterr().out

@@ -50,8 +50,10 @@ from gpsvwo.config_renames import (  # noqa: E402  (after the path)
     SECTION_CLASSES,
 )
 
-_RECEIVER = re.compile(r"^_?(cfg|config|conf|msckf|smoother|backend_options|section|sec|options)$"
-                       r"|_(cfg|config)$")
+_RECEIVER = re.compile(
+    r"^_?(cfg|config|conf|msckf|smoother|backend_options|section|sec|options)$"
+    r"|_(cfg|config)$"
+)
 _CLASSES = {"MsckfConfig": "msckf", "SmootherConfig": "smoother"}
 
 
@@ -72,16 +74,24 @@ def _receiver_start(toks: list[tokenize.TokenInfo], j: int) -> int | None:
         while j >= 2 and toks[j - 1].string == "." and toks[j - 2].type == tokenize.NAME:
             j -= 2
         return j
-    if t.string == ")" and j >= 2 and toks[j - 1].string == "(" and \
-            toks[j - 2].type == tokenize.NAME and toks[j - 2].string.endswith("Config"):
+    if (
+        t.string == ")"
+        and j >= 2
+        and toks[j - 1].string == "("
+        and toks[j - 2].type == tokenize.NAME
+        and toks[j - 2].string.endswith("Config")
+    ):
         return j - 2
     return None
 
 
 def rewrite_attributes(text: str) -> tuple[str, set[tuple[str, str]]]:
     """The attribute rewrites; returns the new text and the (module, name) imports needed."""
-    toks = [t for t in tokenize.generate_tokens(io.StringIO(text).readline)
-            if t.type not in (tokenize.NL, tokenize.COMMENT)]
+    toks = [
+        t
+        for t in tokenize.generate_tokens(io.StringIO(text).readline)
+        if t.type not in (tokenize.NL, tokenize.COMMENT)
+    ]
     off = _offsets(text)
     edits: list[tuple[int, int, str]] = []
     imports: set[tuple[str, str]] = set()
@@ -120,8 +130,9 @@ def _group(pairs: list[tuple[str, str]]) -> list[str]:
         sec, leaf = path.rsplit(".", 1)
         tree.setdefault(sec, {})[leaf] = src
     out = []
-    for sec in [s for s in tree if "." not in s] + [s for s in tree if "." in s
-                                                   and s.split(".")[0] not in tree]:
+    for sec in [s for s in tree if "." not in s] + [
+        s for s in tree if "." in s and s.split(".")[0] not in tree
+    ]:
         kws = dict(tree[sec])
         for sub in [s for s in tree if s.startswith(f"{sec}.")]:
             kws[sub.split(".", 1)[1]] = _section_call(sub, tree[sub])
@@ -170,7 +181,7 @@ def rewrite_calls(text: str, path: str) -> tuple[str, set[tuple[str, str]], list
             continue
 
         def seg(n: ast.AST) -> str:
-            a = off[n.lineno - 1] + n.col_offset   # type: ignore[attr-defined]
+            a = off[n.lineno - 1] + n.col_offset  # type: ignore[attr-defined]
             b = off[n.end_lineno - 1] + n.end_col_offset  # type: ignore[attr-defined]
             return text[a:b]
 
@@ -178,8 +189,7 @@ def rewrite_calls(text: str, path: str) -> tuple[str, set[tuple[str, str]], list
         for p, _ in pairs:
             for i in range(1, p.count(".") + 1):
                 imports.add(SECTION_CLASSES[".".join(p.split(".")[:i])])
-        keep = [seg(a) for a in node.args] + [seg(kw) for kw in node.keywords
-                                                if kw not in moved]
+        keep = [seg(a) for a in node.args] + [seg(kw) for kw in node.keywords if kw not in moved]
         args = keep + _group(pairs)
         head = seg(node.func)
         col = node.col_offset + len(head) + 1
@@ -196,7 +206,7 @@ def rewrite_calls(text: str, path: str) -> tuple[str, set[tuple[str, str]], list
     edits.sort(reverse=True)
     last = len(text) + 1
     for a, b, new in edits:
-        if b > last:            # nested in a call already rewritten: next run
+        if b > last:  # nested in a call already rewritten: next run
             continue
         text = text[:a] + new + text[b:]
         last = a
@@ -206,10 +216,19 @@ def rewrite_calls(text: str, path: str) -> tuple[str, set[tuple[str, str]], list
 def add_imports(text: str, imports: set[tuple[str, str]]) -> str:
     """``from MODULE import NAME`` for every (module, name) not imported yet."""
     tree = ast.parse(text)
-    have = {(n.module, a.asname or a.name) for n in tree.body if isinstance(n, ast.ImportFrom)
-            for a in n.names}
-    defined = {t.id for n in tree.body if isinstance(n, ast.Assign) for t in n.targets
-               if isinstance(t, ast.Name)}
+    have = {
+        (n.module, a.asname or a.name)
+        for n in tree.body
+        if isinstance(n, ast.ImportFrom)
+        for a in n.names
+    }
+    defined = {
+        t.id
+        for n in tree.body
+        if isinstance(n, ast.Assign)
+        for t in n.targets
+        if isinstance(t, ast.Name)
+    }
     need = sorted((m, n) for m, n in imports if (m, n) not in have and n not in defined)
     if not need:
         return text
@@ -232,14 +251,22 @@ def drop_unused_config_locals(text: str) -> str:
         if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
             continue
         for st in fn.body:
-            if not (isinstance(st, ast.Assign) and len(st.targets) == 1
-                    and isinstance(st.targets[0], ast.Name) and isinstance(st.value, ast.Attribute)
-                    and isinstance(st.value.value, ast.Name) and st.value.value.id == "self"
-                    and st.value.attr == "config" and st.lineno == st.end_lineno):
+            if not (
+                isinstance(st, ast.Assign)
+                and len(st.targets) == 1
+                and isinstance(st.targets[0], ast.Name)
+                and isinstance(st.value, ast.Attribute)
+                and isinstance(st.value.value, ast.Name)
+                and st.value.value.id == "self"
+                and st.value.attr == "config"
+                and st.lineno == st.end_lineno
+            ):
                 continue
             name = st.targets[0].id
-            used = any(isinstance(n, ast.Name) and n.id == name and isinstance(n.ctx, ast.Load)
-                       for n in ast.walk(fn))
+            used = any(
+                isinstance(n, ast.Name) and n.id == name and isinstance(n.ctx, ast.Load)
+                for n in ast.walk(fn)
+            )
             if not used:
                 dead.append(st.lineno)
     if not dead:
@@ -285,8 +312,20 @@ def main(argv: list[str] | None = None) -> int:
     for f in changed:
         print(f"{'would rewrite' if args.check else 'rewrote'} {f}")
     if changed and not args.check and not args.no_ruff:
-        subprocess.run([sys.executable, "-m", "ruff", "check", "--select", "I", "--fix",
-                        "--quiet", *map(str, changed)], check=False)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "ruff",
+                "check",
+                "--select",
+                "I",
+                "--fix",
+                "--quiet",
+                *map(str, changed),
+            ],
+            check=False,
+        )
     return 1 if (args.check and changed) else 0
 
 
