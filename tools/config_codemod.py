@@ -5,7 +5,7 @@ attribute path; ``CONSTANTS``: old attribute -> module constant). Idempotent: a 
 changes nothing, so it can be run again on code written against the old names (a branch
 merged later)::
 
-    python tools/config_codemod.py [--check] [--no-ruff] PATH ...
+    python tools/config_codemod.py [--check] [--no-ruff] [--exclude GLOB] PATH ...
 
 PATH: files or folders (``*.py`` below them). What it rewrites:
 
@@ -23,7 +23,9 @@ PATH: files or folders (``*.py`` below them). What it rewrites:
 
 The receiver is recognized by its name, not its type: another object named like a config
 whose field has an old name (a ``cfg: SynthConfig`` with ``pixel_sigma_px``) would be
-rewritten too, so look at what ``--check`` lists and rename such a variable. Attribute
+rewritten too: such files are in ``SKIP_FILES`` (the synthetic drives), carry the line
+``# config_codemod: skip-file``, or are given with ``--exclude``; look at what ``--check``
+lists before writing. Attribute
 access through strings (``getattr(cfg, "gps_sigma_m")``) and ``dataclasses.replace``
 keywords are not rewritten: the run lists none left in this repository. After rewriting, the
 imports it added are sorted with ``ruff check --select I --fix`` (``--no-ruff``: not). With
@@ -39,6 +41,7 @@ import re
 import subprocess
 import sys
 import tokenize
+from collections.abc import Sequence
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -284,12 +287,27 @@ def rewrite(text: str, path: str = "<text>") -> tuple[str, list[str]]:
     return add_imports(text, imp1 | imp2), notes
 
 
-def _files(paths: list[str]) -> list[Path]:
+#: Files whose ``cfg`` is not a back-end config although it has fields of the old names (the
+#: synthetic drives' ``SynthConfig``: ``pixel_sigma_px``, ``gps_sigma_m``). A file can also
+#: opt out with a line ``# config_codemod: skip-file``; ``--exclude`` adds more.
+SKIP_FILES = ("gpsvwo/testing/drive.py", "tests/msckf_synth.py")
+_PRAGMA = "# config_codemod: skip-file"
+
+
+def _files(paths: list[str], exclude: Sequence[str] = ()) -> list[Path]:
     out: list[Path] = []
     for p in map(Path, paths):
         out += sorted(p.rglob("*.py")) if p.is_dir() else [p]
     here = Path(__file__).resolve()
-    return [f for f in out if f.resolve() != here and "config_renames" not in f.name]
+    skip = (*SKIP_FILES, *exclude)
+    return [
+        f
+        for f in out
+        if f.resolve() != here
+        and "config_renames" not in f.name
+        and not any(f.as_posix().endswith(x) or f.match(x) for x in skip)
+        and _PRAGMA not in f.read_text(encoding="utf-8")
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -298,9 +316,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("paths", nargs="+")
     ap.add_argument("--check", action="store_true", help="write nothing; exit 1 on a change")
     ap.add_argument("--no-ruff", action="store_true", help="do not sort the imports")
+    ap.add_argument(
+        "--exclude",
+        action="append",
+        default=[],
+        metavar="GLOB",
+        help="leave files matching GLOB alone (besides SKIP_FILES)",
+    )
     args = ap.parse_args(argv)
     changed: list[Path] = []
-    for f in _files(args.paths):
+    for f in _files(args.paths, args.exclude):
         old = f.read_text(encoding="utf-8")
         new, notes = rewrite(old, str(f))
         for n in notes:
