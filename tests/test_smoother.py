@@ -36,6 +36,7 @@ from gpsvwo.backends.smoother.factors import (
     yaw_sigma_of_rotation_cov,
     yaw_translation_cov,
 )
+from gpsvwo.backends.smoother.marginal import dense_marginal
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
@@ -332,7 +333,7 @@ def test_variants_and_statuses(city, city_runs):
     n_slots = be.smoother.getFactors().size()       # slots reused, not grown (~9000 otherwise)
     print("factor slots", n_slots)
     assert n_slots < 1000
-    assert set(be._alive.values()) <= ts                       # bookkeeping matches gtsam
+    assert set(be.window_poses().values()) <= ts               # bookkeeping matches gtsam
 
 
 @pytest.mark.parametrize("e0", [-120.0, 120.0])
@@ -418,7 +419,7 @@ def test_survives_a_60_s_gps_outage():
 
 def _fail_once_at(be: SmootherBackend, n: int) -> None:
     """Make the n-th next smoother update raise gtsam's IndeterminantLinearSystem message."""
-    real = be._smoother
+    real = be.smoother
     calls = {"n": 0}
 
     class Failing:
@@ -432,7 +433,7 @@ def _fail_once_at(be: SmootherBackend, n: int) -> None:
                                    "variable 8646911284551352322 (Symbol: x2).")
             return real.update(*a)
 
-    be._smoother = Failing()
+    be.smoother = Failing()
 
 
 @pytest.mark.slow
@@ -449,11 +450,14 @@ def test_recovers_from_failures_without_crashing():
                 _fail_once_at(be, 1)
             if n_kf == 250:                       # a real one: a rank-deficient new key
                 k = pose_key(10**6)
-                be._pending_values.insert(k, gtsam.Pose3())
-                be._pending_graph.add(gtsam.GPSFactor(k, np.zeros(3),
-                                                      gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+                g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+                v.insert(k, gtsam.Pose3())
+                g.add(gtsam.GPSFactor(k, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+                be.add_to_next_update(g, v)
             if n_kf == 300:                       # a key without any factor
-                be._pending_values.insert(pose_key(10**6 + 1), gtsam.Pose3())
+                v = gtsam.Values()
+                v.insert(pose_key(10**6 + 1), gtsam.Pose3())
+                be.add_to_next_update(values=v)
         e = be.process(ev)
         if e is not None:
             ests.append(e)
@@ -494,9 +498,9 @@ def test_batch_smoother_and_planar_prior_run():
     assert a_b < 1.5 * a_i + 0.2 and a_p < 1.5 * a_i + 0.2
     assert abs(yaw_error_deg(bat, drive)) < 3.0 and not bat.diagnostics()["failures"]
     # the batch smoother's dense-QR marginal equals gtsam.Marginals where that works
-    key = bat._latest[1]
+    key = bat.latest_key
     ref = gtsam.Marginals(bat.smoother.getFactors(), bat.smoother.calculateEstimate())
-    np.testing.assert_allclose(bat._dense_marginal([key, YAW_KEY]),
+    np.testing.assert_allclose(dense_marginal(bat.smoother, [key, YAW_KEY], 1),
                                ref.jointMarginalCovariance([key, YAW_KEY]).fullMatrix(),
                                rtol=1e-6, atol=1e-12)
     # the planar prior keeps the (flat) drive's height at 0

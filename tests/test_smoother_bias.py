@@ -32,6 +32,7 @@ from gpsvwo.backends.smoother.factors import (
     gps_yaw_factor,
     rot_pr,
 )
+from gpsvwo.backends.smoother.marginal import GPS_BIAS, Marginal
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent
@@ -294,18 +295,19 @@ def test_blow_up_is_undone(start):
 
     def inject(be: SmootherBackend, n: int) -> None:
         if n == 350:                              # an absurd marginal once
-            real_marginal = be._marginal
+            real_marginal = be.marginal
             calls = {"n": 0}
 
             def marginal(key):
                 calls["n"] += 1
                 C = real_marginal(key)
-                return C * 1e9 if calls["n"] == 1 else C
+                return (Marginal(C.matrix * 1e9, C.ext_dim, C.has(GPS_BIAS))
+                        if calls["n"] == 1 else C)
 
-            be._marginal = marginal
+            be.marginal = marginal
         if n not in (250, 300):
             return
-        real = be._smoother
+        real = be.smoother
         state = {"armed": True}
 
         class Diverging:
@@ -320,7 +322,7 @@ def test_blow_up_is_undone(start):
                     return gtsam.Pose3(p.rotation(), p.translation() + shift)
                 return p
 
-        be._smoother = Diverging()
+        be.smoother = Diverging()
 
     be, ests, _ = run_logged(drive, cfg, inject)
     d = be.diagnostics()
@@ -448,8 +450,8 @@ def test_p_E_V_offset_takes_the_alignment_error_out_of_the_bias():
     assert all(0 < s < 20 for s in off["final_sigma_m"])
     assert be_on.pose_covariance().shape == (10, 10)
     # the final p_E_V is closer to the truth than the alignment's
-    p0 = np.asarray(be_on._ext.p_E_V_base)
     p1 = be_on.current_extrinsic()[1]
+    p0 = p1 - np.asarray(off["final_m"])            # the alignment's p_E_V (the factors')
     assert np.linalg.norm(p1 - drive.p_E_V) < np.linalg.norm(p0 - drive.p_E_V), (
         p0, p1, drive.p_E_V)
     assert raw_on < raw_off
