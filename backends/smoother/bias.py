@@ -185,11 +185,9 @@ class BiasChain:
     def sm_cov(self, C_full: Marginal) -> F64:
         """Marginal covariance of the smoother's newest bias, from ``C_full`` (the
         newest keyframe's marginal), or its stationary one."""
-        # the size test of the code this replaced (9 or 10 rows: pose + bias or
-        # pose + yaw + bias); kept for a bit-identical split, named in the next step
-        return (
-            np.asarray(C_full.matrix[-3:, -3:]) if C_full.dim in (9, 10) else np.diag(self.sigma**2)
-        )
+        if C_full.has(GPS_BIAS):
+            return np.asarray(C_full.cov(GPS_BIAS))
+        return np.diag(self.sigma**2)
 
     def drop_pending(self, C_full: Marginal) -> None:
         """Forget the biases of an update that is undone (a blow-up): back to the
