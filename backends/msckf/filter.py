@@ -14,22 +14,16 @@ from numpy.typing import NDArray
 
 from gpsvwo.backends.base import register
 from gpsvwo.backends.common.gps_init import (
-    AlignmentDeferred,
     GpsAligner,
     GpsAlignment,
-    Realignment,
-    SigmaWindow,
-    nonlinear_regime,
-    realign_extrinsic,
 )
+from gpsvwo.backends.common.gps_policy import GpsPolicy
+from gpsvwo.backends.common.stats import ms_stats
 from gpsvwo.backends.common.truth import checked_initial_extrinsic
-from gpsvwo.backends.msckf import helper
+from gpsvwo.backends.msckf import gps, helper
 from gpsvwo.backends.msckf.config import MsckfConfig
 from gpsvwo.backends.msckf.models import (
-    extrinsic_second_order_cov,
     fej_transition,
-    gauss_markov_transition,
-    gps_residual,
     pose_in_E,
     propagate_pose,
 )
@@ -43,18 +37,17 @@ from gpsvwo.backends.msckf.state import (
     ypr_rates_to_body,
 )
 from gpsvwo.backends.msckf.visual import FeatureStore, focal_length, visual_update
-from gpsvwo.errors import AlignmentError, ConfigError, NumericalError
+from gpsvwo.errors import ConfigError, NumericalError
 from gpsvwo.frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
-from gpsvwo.geometry import so3_exp, ypr_from_rot
-from gpsvwo.types import Calibration, Estimate, EstimateStatus, GpsFix
+from gpsvwo.geometry import ypr_from_rot
+from gpsvwo.types import Calibration, Estimate, EstimateStatus
 
 F64 = NDArray[np.float64]
 
 __all__ = ["ExtrinsicSample", "MsckfBackend", "NeesInputs"]
 
 _TMP_P_E_V = "p_E_V(init)"
-_MAX_STREAK_PAIRS = 2000   # rejected fixes kept for a re-alignment (400 s of 5 Hz fixes)
 _log = logging.getLogger(__name__)
 
 
@@ -111,14 +104,6 @@ class NeesInputs:
     P_pose_ext: F64
 
 
-def _ms_stats(v: list[float]) -> dict[str, float]:
-    if not v:
-        return {"n": 0, "mean": float("nan"), "median": float("nan"), "p99": float("nan")}
-    a = np.asarray(v)
-    return {"n": int(a.size), "mean": float(a.mean()), "median": float(np.median(a)),
-            "p99": float(np.percentile(a, 99))}
-
-
 @register("msckf")
 class MsckfBackend:
     """MSCKF GPS-VWO (the paper): implements :class:`gpsvwo.backends.base.Backend`.
@@ -135,43 +120,47 @@ class MsckfBackend:
         ConfigError: a perturbed start without ``initial_extrinsic``, or a bad one.
     """
 
-    def __init__(self, calibration: Calibration, config: MsckfConfig | None = None, *,
-                 origin: GeodeticPoint | None = None,
-                 initial_extrinsic: tuple[F64, F64] | None = None) -> None:
+    def __init__(
+        self,
+        calibration: Calibration,
+        config: MsckfConfig | None = None,
+        *,
+        origin: GeodeticPoint | None = None,
+        initial_extrinsic: tuple[F64, F64] | None = None,
+    ) -> None:
         self.config = cfg = config if config is not None else MsckfConfig()
         if not isinstance(cfg, MsckfConfig):
             raise ConfigError(f"msckf: config must be a MsckfConfig, got {type(cfg).__name__}")
         self.calibration = calibration
-        self._truth = checked_initial_extrinsic("msckf", cfg.perturbed_start,
-                                                initial_extrinsic)
+        self._truth = checked_initial_extrinsic("msckf", cfg.perturbed_start, initial_extrinsic)
         cam = calibration.camera
-        self._camera_on = (cam is not None and calibration.R_O_C is not None
-                           and calibration.p_O_C is not None)
-        self._R_O_C: F64 = (calibration.R_O_C if calibration.R_O_C is not None else np.eye(3))
-        self._p_O_C: F64 = (calibration.p_O_C if calibration.p_O_C is not None
-                            else np.zeros(3))
+        self._camera_on = (
+            cam is not None and calibration.R_O_C is not None and calibration.p_O_C is not None
+        )
+        self._R_O_C: F64 = calibration.R_O_C if calibration.R_O_C is not None else np.eye(3)
+        self._p_O_C: F64 = calibration.p_O_C if calibration.p_O_C is not None else np.zeros(3)
         self._focal = focal_length(cam.fx, cam.fy) if cam is not None else 1.0
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._window = cfg.max_clones if self._camera_on else 2
         self._frame = LocalFrame(origin) if origin is not None else None
-        self._aligner = GpsAligner(cfg.init_min_fixes, cfg.init_min_distance_m,
-                                   cfg.init_alignment, cfg.init_max_tilt_sigma_deg,
-                                   cfg.init_tilt_sigma_deg,
-                                   bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
-                                   bias_tau_s=cfg.gps_bias_tau_s if cfg.bias_enabled else None,
-                                   bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
-                                   bias_cap_window_s=cfg.gps_bias_cap_window_s,
-                                   outlier_rejection=cfg.init_outlier_rejection,
-                                   max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
-                                   max_distance_m=cfg.init_max_distance_m)
+        self._aligner = GpsAligner(
+            cfg.init_min_fixes,
+            cfg.init_min_distance_m,
+            cfg.init_alignment,
+            cfg.init_max_tilt_sigma_deg,
+            cfg.init_tilt_sigma_deg,
+            bias_sigma_m=cfg.gps_bias_sigma if cfg.bias_enabled else None,
+            bias_tau_s=cfg.gps_bias_tau_s if cfg.bias_enabled else None,
+            bias_cap_by_fix=cfg.gps_bias_cap_by_fix,
+            bias_cap_window_s=cfg.gps_bias_cap_window_s,
+            outlier_rejection=cfg.init_outlier_rejection,
+            max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
+            max_distance_m=cfg.init_max_distance_m,
+        )
         self._bias_sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
-        self._bias_sigma = self._bias_sigma_cfg.copy()     # at the latest fix (capped)
-        self._fix_sigmas = SigmaWindow(cfg.gps_bias_cap_window_s)   # reports in the cap window
-        # reject streak (divergence detection) and recoveries
-        self._streak_start: int | None = None
-        self._streak_n = 0
-        self._streak_r = np.zeros(3)
-        self._streak_pairs: list[tuple[int, F64, F64, F64]] = []  # (stamp, p_V_G, z_E, sigma)
+        self._bias_sigma = self._bias_sigma_cfg.copy()  # at the latest fix (capped)
+        # what to do with each fix (gate, bias cap, reject streak, recovery): shared
+        self._policy = GpsPolicy(gps.policy_params(cfg))
         self._recovered_at: int | None = None
         self._wheel_degraded = False
         self._recoveries: list[dict[str, Any]] = []
@@ -197,7 +186,7 @@ class MsckfBackend:
             return self._on_keyframe(event)
         if isinstance(event, GpsEvent):
             t0 = time.perf_counter()
-            self._on_gps(event)
+            gps.on_gps(self, event)
             self._t_gps.append(1e3 * (time.perf_counter() - t0))
             return None
         raise TypeError(f"msckf: unknown event type {type(event).__name__}")
@@ -218,8 +207,9 @@ class MsckfBackend:
             "features_candidates": c["features_candidates"],
             "features_used": c["features_used"],
             "features_rejected": dict(self._rej),
-            "visual_chi2_per_dof_mean": (float(np.mean(self._vis_c2)) if self._vis_c2
-                                         else float("nan")),
+            "visual_chi2_per_dof_mean": (
+                float(np.mean(self._vis_c2)) if self._vis_c2 else float("nan")
+            ),
             "gps_fixes": c["gps_fixes"],
             "gps_used": c["gps_used"],
             "gps_rejected": c["gps_rejected"],
@@ -230,11 +220,13 @@ class MsckfBackend:
             "gps_unplaceable": c["gps_unplaceable"],
             "gps_covariance_from_config": c["gps_cov_config"],
             "gps_bias_state": bool(st is not None and st.has(GPS_BIAS)),
-            "gps_bias_m": (st.gps_bias.tolist() if st is not None and st.has(GPS_BIAS)
-                           else None),
-            "gps_bias_sigma_m": (np.sqrt(np.diag(st.cov([GPS_BIAS]))).tolist()
-                                 if st is not None and st.has(GPS_BIAS) else None),
-            "gps_reject_streak_max": c["gps_reject_streak_max"],
+            "gps_bias_m": (st.gps_bias.tolist() if st is not None and st.has(GPS_BIAS) else None),
+            "gps_bias_sigma_m": (
+                np.sqrt(np.diag(st.cov([GPS_BIAS]))).tolist()
+                if st is not None and st.has(GPS_BIAS)
+                else None
+            ),
+            "gps_reject_streak_max": self._policy.longest_streak,
             "visual_numerical_skipped": c["visual_numerical_skipped"],
             "gps_numerical_skipped": c["gps_numerical_skipped"],
             "recoveries": len(self._recoveries),
@@ -242,14 +234,25 @@ class MsckfBackend:
             "wheel_slip_keyframes": c["wheel_slip_keyframes"],
             "wheel_degraded_keyframes": c["wheel_degraded_keyframes"],
             "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
-            "gps_nis_per_dof_mean": (float(np.mean(self._gps_nis)) / 3.0 if self._gps_nis
-                                     else float("nan")),
+            "gps_nis_per_dof_mean": (
+                float(np.mean(self._gps_nis)) / 3.0 if self._gps_nis else float("nan")
+            ),
             "init": self._init_info,
-            "warnings": {k: c[k] for k in ("wheel_gap", "keyframe_out_of_order",
-                                           "alignment_failed", "alignment_deferred") if c[k]},
-            "timing_ms": {"keyframe": _ms_stats(self._t_kf),
-                          "visual_update": _ms_stats(self._t_vis),
-                          "gps_event": _ms_stats(self._t_gps)},
+            "warnings": {
+                k: c[k]
+                for k in (
+                    "wheel_gap",
+                    "keyframe_out_of_order",
+                    "alignment_failed",
+                    "alignment_deferred",
+                )
+                if c[k]
+            },
+            "timing_ms": {
+                "keyframe": ms_stats(self._t_kf),
+                "visual_update": ms_stats(self._t_vis),
+                "gps_event": ms_stats(self._t_gps),
+            },
         }
 
     # ------------------------------------------------------------------ accessors
@@ -282,10 +285,17 @@ class MsckfBackend:
         ext = st.extrinsic
         names = [POSE] + ([EXTRINSIC] if st.has(EXTRINSIC) else [])
         P = st.cov(names)
-        return NeesInputs(st.stamp_ns, st.R_V_O.copy(), st.p_V_O.copy(), P[:6, :6],
-                          None if ext is None else ext.R_E_V.copy(),
-                          None if ext is None else ext.p_E_V.copy(),
-                          None if ext is None else ext.ypr, P[6:, 6:], P)
+        return NeesInputs(
+            st.stamp_ns,
+            st.R_V_O.copy(),
+            st.p_V_O.copy(),
+            P[:6, :6],
+            None if ext is None else ext.R_E_V.copy(),
+            None if ext is None else ext.p_E_V.copy(),
+            None if ext is None else ext.ypr,
+            P[6:, 6:],
+            P,
+        )
 
     # ------------------------------------------------------------------ keyframes
     def _on_keyframe(self, ev: KeyframeEvent) -> Estimate | None:
@@ -326,8 +336,16 @@ class MsckfBackend:
                 tv = time.perf_counter()
                 ordered = sorted(cand, key=lambda t: -self._store.length(t))
                 try:
-                    res = visual_update(st, self._store, ordered, self._R_O_C, self._p_O_C,
-                                        self._focal, cfg, fej=self._use_fej())
+                    res = visual_update(
+                        st,
+                        self._store,
+                        ordered,
+                        self._R_O_C,
+                        self._p_O_C,
+                        self._focal,
+                        cfg,
+                        fej=self._use_fej(),
+                    )
                 except NumericalError as e:
                     # the update did not touch the state (S is factored and P checked
                     # before anything is written): skip it, count it, go on
@@ -368,271 +386,6 @@ class MsckfBackend:
             return clone_name(stamp_ns), R, p
         return None
 
-    def _gps_covariance(self, fix: GpsFix) -> F64:
-        if self.config.gps_covariance == "fix":
-            C = fix.covariance_enu
-            if np.all(np.isfinite(C)):
-                C = 0.5 * (C + C.T)
-                try:
-                    np.linalg.cholesky(C)
-                    return np.asarray(C, dtype=np.float64)
-                except np.linalg.LinAlgError:
-                    pass
-        self._c["gps_cov_config"] += 1
-        return np.diag(np.square(np.asarray(self.config.gps_sigma_m, dtype=np.float64)))
-
-    def _on_gps(self, ev: GpsEvent) -> None:
-        cfg = self.config
-        self._c["gps_fixes"] += 1
-        st = self._state
-        if st is None:
-            self._c["gps_before_first_keyframe"] += 1
-            return
-        base = self._base_pose(ev.keyframe_stamp_ns)
-        if base is None:
-            self._c["gps_unplaceable"] += 1
-            return
-        name, R_k, p_k = base
-        fix = ev.fix
-        if self._frame is None:
-            self._frame = LocalFrame(GeodeticPoint(fix.lat_deg, fix.lon_deg, fix.alt_m))
-        z_E = np.asarray(self._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m),
-                         dtype=np.float64).reshape(3)
-        R_gps = self._gps_covariance(fix)
-        if cfg.gps_bias_cap_window_s > 0 and cfg.gps_bias_cap_by_fix and cfg.bias_enabled:
-            self._fix_sigmas.max(fix.stamp_ns, np.sqrt(np.diag(R_gps)), add=True)
-        d = ev.wheel_from_keyframe
-        if st.extrinsic is None:
-            if self._truth is not None:
-                self._init_from_truth(fix.stamp_ns)
-            else:
-                p_V_G = p_k + R_k @ (d.p_O0_O1 + d.R_O0_O1 @ self._p_O_G)
-                self._aligner.add(fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)))
-                self._c["gps_init"] += 1
-                if self._aligner.ready():
-                    try:
-                        sol = self._aligner.solve()
-                    except AlignmentDeferred:
-                        self._c["alignment_deferred"] += 1
-                        return
-                    except AlignmentError:
-                        self._c["alignment_failed"] += 1
-                        return
-                    self._init_from_alignment(sol)
-                return
-        ext = st.extrinsic
-        assert ext is not None
-        if not cfg.fuses_gps:
-            self._c["gps_not_fused"] += 1
-            return
-        A = ext.axes() if ext.estimated else np.zeros((3, 0))
-        has_b = st.has(GPS_BIAS)
-        if has_b:
-            self._propagate_bias(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
-        b0 = st.gps_bias if has_b else None
-        g = gps_residual(z_E, R_k, p_k, d.R_O0_O1, d.p_O0_O1, self._p_O_G, ext.R_E_V,
-                         ext.p_E_V, A, b0)
-        names = [name] + ([EXTRINSIC] if ext.estimated else []) + ([GPS_BIAS] if has_b else [])
-        n_e = A.shape[1]
-        gate: float | None = cfg.gps_chi2_prob
-        nonlinear = False
-        P_e = st.cov([EXTRINSIC]) if ext.estimated else np.zeros((0, 0))
-        if ext.estimated:
-            s_e = float(np.sqrt(np.max(np.linalg.eigvalsh(P_e))))
-            # the innovation's spread without the extrinsic's share: the fix's noise, the
-            # base pose's and the bias's uncertainty (the scale a chord error is judged by)
-            o_names = [name] + ([GPS_BIAS] if has_b else [])
-            H_o = np.hstack([g.H_r_D_pose] + ([g.H_r_D_bias] if has_b else []))
-            S_o = H_o @ st.cov(o_names) @ H_o.T + R_gps
-            s_ref = float(np.sqrt(max(float(np.min(np.linalg.eigvalsh(S_o))), 0.0)))
-            if nonlinear_regime(s_e, float(np.linalg.norm(g.p_V_G)), s_ref,
-                                cfg.gps_gate_nonlinearity):
-                # nonlinear regime: the gate is loosened (S includes the second-order
-                # term), or suspended when gps_nonlinear_chi2_prob is 1
-                nonlinear = True
-                gate = cfg.gps_nonlinear_chi2_prob if cfg.gps_nonlinear_chi2_prob < 1 else None
-                self._c["gps_ungated"] += 1
-        p_O_G = self._p_O_G
-
-        def model(dx: F64) -> tuple[F64, F64, F64]:
-            """GPS residual at the iterate x̂ ⊞ dx (base pose, then extrinsic)."""
-            Rb = R_k @ so3_exp(dx[:3])
-            pb = p_k + dx[3:6]
-            if ext.estimated:
-                e = ext.copy()
-                e.retract(dx[6:6 + n_e])
-                Ri, Ai = e.R_E_V, e.axes()
-            else:
-                Ri, Ai = ext.R_E_V, A
-            bi = None if b0 is None else b0 + dx[6 + n_e:9 + n_e]
-            gi = gps_residual(z_E, Rb, pb, d.R_O0_O1, d.p_O0_O1, p_O_G, Ri, ext.p_E_V, Ai, bi)
-            # the delta's noise enters through its Jacobian (independent of the state)
-            Rx = gi.H_r_D_delta @ d.covariance @ gi.H_r_D_delta.T
-            H = gi.H_r_D_pose
-            if ext.estimated:
-                H = np.hstack([H, gi.H_r_D_ext])
-                if cfg.gps_second_order:
-                    Rx = Rx + extrinsic_second_order_cov(Ri, gi.p_V_G, Ai, P_e)
-            if bi is not None:
-                H = np.hstack([H, gi.H_r_D_bias])
-            return gi.r, H, Rx
-
-        # nonlinear regime: iterated EKF; otherwise one EKF step
-        iters = cfg.gps_iterations if nonlinear else 1
-        try:
-            out = helper.iterated_update(st, names, model, R_gps, gate, iters, 1e-9,
-                                         cfg.joseph_form, cfg.psd_tolerance)
-        except NumericalError as e:
-            # nothing was written to the state: count the fix as skipped and go on
-            self._c["gps_numerical_skipped"] += 1
-            _log.warning("GPS update at %.3f s skipped: %s", fix.stamp_ns * 1e-9, e)
-            return
-        if out.accepted:
-            self._c["gps_used"] += 1
-            self._gps_nis.append(out.chi2)
-            self._last_gps_ok = fix.stamp_ns
-            self._streak_start, self._streak_n = None, 0
-            self._streak_pairs.clear()
-        else:
-            self._c["gps_rejected"] += 1
-            if cfg.gps_recovery and cfg.gps_recovery_realign:
-                if len(self._streak_pairs) >= _MAX_STREAK_PAIRS:   # bounded (newest kept)
-                    del self._streak_pairs[:len(self._streak_pairs) // 2]
-                self._streak_pairs.append((int(fix.stamp_ns),
-                                           np.asarray(g.p_V_G, dtype=np.float64), z_E,
-                                           np.sqrt(np.diag(R_gps))))
-            self._on_rejected(fix.stamp_ns, g.r)
-
-    # ------------------------------------------------------------------ bias, recovery
-    def _propagate_bias(self, stamp_ns: int, sigma_fix: F64) -> None:
-        """Gauss-Markov step of the GPS bias (mean and covariance) to ``stamp_ns``.
-
-        The stationary sigma is the configured one, capped by the fix's reported sigma when
-        ``gps_bias_cap_by_fix`` (``P ← φ² P + (1 - φ²) Σ``: it relaxes towards the level of
-        the current fixes): the largest sigma reported over the last
-        ``gps_bias_cap_window_s``.
-        """
-        st = self._state
-        assert st is not None and st.gps_bias_stamp_ns is not None
-        if self.config.gps_bias_cap_by_fix:
-            self._bias_sigma = np.minimum(self._bias_sigma_cfg,
-                                          self._fix_sigmas.max(stamp_ns, sigma_fix))
-        dt = (int(stamp_ns) - st.gps_bias_stamp_ns) * 1e-9
-        if dt <= 0.0:
-            return
-        Phi, Q = gauss_markov_transition(dt, self._bias_sigma, self.config.gps_bias_tau_s)
-        helper.propagate_block(st, GPS_BIAS, Phi, Q)
-        st.gps_bias = Phi @ st.gps_bias
-        st.gps_bias_stamp_ns = int(stamp_ns)
-
-    def _on_rejected(self, stamp_ns: int, r: F64) -> None:
-        """Track the streak of rejected fixes; recover once it looks like divergence."""
-        cfg = self.config
-        if self._streak_start is None:
-            self._streak_start, self._streak_n, self._streak_r = int(stamp_ns), 0, np.zeros(3)
-            self._streak_pairs = self._streak_pairs[-1:]
-        self._streak_n += 1
-        self._streak_r = self._streak_r + r
-        self._c["gps_reject_streak_max"] = max(self._c["gps_reject_streak_max"],
-                                               self._streak_n)
-        span_s = (int(stamp_ns) - self._streak_start) * 1e-9
-        if (cfg.gps_recovery and self._streak_n >= cfg.gps_recovery_min_rejects
-                and span_s >= cfg.gps_recovery_after_s):
-            self._recover(int(stamp_ns), self._streak_r / self._streak_n, span_s)
-
-    def _realign(self, span_s: float) -> Realignment | None:
-        """Re-solve the extrinsic's yaw and translation from the newest half of the streak's
-        rejected fixes (the odometry since the fault; the older half may straddle it)."""
-        cfg = self.config
-        st = self._state
-        assert st is not None and st.extrinsic is not None
-        pairs = self._streak_pairs
-        if not pairs:
-            return None
-        t_half = pairs[-1][0] - int(0.5 * span_s * 1e9)
-        use = [q for q in pairs if q[0] >= t_half]
-        return realign_extrinsic(st.extrinsic.R_E_V, st.extrinsic.p_E_V,
-                                 np.array([q[1] for q in use]), np.array([q[2] for q in use]),
-                                 np.array([q[3] for q in use]),
-                                 min_fixes=cfg.init_min_fixes,
-                                 min_distance_m=cfg.init_min_distance_m,
-                                 max_rmse_m=cfg.gps_recovery_realign_max_rmse_m)
-
-    def _recover(self, stamp_ns: int, mean_r: F64, span_s: float) -> None:
-        """Re-initialize from GPS after a divergence (a long streak of rejected fixes).
-
-        First, when ``gps_recovery_realign``, the extrinsic's yaw and translation are
-        re-solved from the newest half of the streak's fixes against the odometry
-        (:func:`gpsvwo.backends.common.gps_init.realign_extrinsic`): a heading error of any size
-        (a wheel-slip burst turns it by tens of degrees) becomes a turn of ``R_E_V``; the
-        estimated extrinsic angle(s) then restart, decorrelated, from the fit's yaw sigma
-        (at least ``gps_recovery_realign_min_sigma_deg``). Without a usable fit (too few
-        fixes, too short a path, a poor fit) the estimated angle(s) get
-        ``gps_recovery_yaw_sigma_deg`` added instead.
-
-        Then every position (the current pose and the clones) gets a common offset of
-        1-sigma ``max(gps_recovery_sigma_m, |mean residual|)`` (after a re-alignment: its
-        RMS residual instead of the mean residual), a global translation of V the visual and
-        wheel updates are blind to, so their information is kept; the GPS bias restarts from
-        its stationary covariance. The fixes that follow then pass the gate and pull the
-        filter back to GPS.
-        """
-        cfg = self.config
-        st = self._state
-        assert st is not None and st.extrinsic is not None
-        # gps-vwo-fixed keeps its extrinsic (the variant's definition): position only
-        re = (self._realign(span_s) if cfg.gps_recovery_realign and st.extrinsic.estimated
-              else None)
-        if st.has(GPS_BIAS):
-            helper.reset_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
-            st.gps_bias = np.zeros(3)
-        resid = float(np.linalg.norm(mean_r))
-        if re is not None:
-            st.extrinsic = ExtrinsicState(re.R_E_V, re.p_E_V, cfg.extrinsic,
-                                          cfg.estimates_extrinsic)
-            if st.has(EXTRINSIC):
-                s_e = max(re.yaw_sigma_rad, math.radians(cfg.gps_recovery_realign_min_sigma_deg))
-                helper.reset_block(st, EXTRINSIC, s_e**2 * np.eye(st.block(EXTRINSIC).dim))
-            resid = re.rmse_m
-        sig = max(cfg.gps_recovery_sigma_m, resid)
-        cols = 3 + (st.block(EXTRINSIC).dim if st.has(EXTRINSIC) and re is None else 0)
-        J = np.zeros((st.dim, cols))
-        RT = st.extrinsic.R_E_V.T
-        for b in st.blocks:
-            if b.name == POSE or b.name.startswith("clone:"):
-                J[b.offset + 3:b.offset + 6, :3] = RT
-        S = np.zeros((cols, cols))
-        S[:3, :3] = sig**2 * np.eye(3)
-        if cols > 3:
-            e = st.block(EXTRINSIC)
-            J[e.slice, 3:] = np.eye(e.dim)
-            S[3:, 3:] = math.radians(cfg.gps_recovery_yaw_sigma_deg) ** 2 * np.eye(e.dim)
-        helper.add_covariance(st, J, S, cfg.psd_tolerance)
-        ev: dict[str, Any] = {"stamp_ns": int(stamp_ns), "rejected_fixes": int(self._streak_n),
-                              "span_s": float(span_s),
-                              "mean_residual_m": float(np.linalg.norm(mean_r)),
-                              "position_sigma_added_m": sig, "realigned": re is not None}
-        if re is not None:
-            ev.update(realign_yaw_turn_deg=math.degrees(re.dyaw_rad),
-                      realign_yaw_sigma_deg=math.degrees(re.yaw_sigma_rad),
-                      realign_fixes=re.n, realign_distance_m=re.distance_m,
-                      realign_rmse_m=re.rmse_m)
-            _log.warning("msckf: divergence: %d GPS fixes rejected over %.1f s (mean residual "
-                         "%.1f m); re-initializing from GPS: extrinsic yaw turned by %.1f deg "
-                         "(fit of the last %d fixes over %.0f m, rmse %.1f m), position "
-                         "re-inflated by %.1f m (1-sigma)", self._streak_n, span_s,
-                         ev["mean_residual_m"], ev["realign_yaw_turn_deg"], re.n,
-                         re.distance_m, re.rmse_m, sig)
-        else:
-            _log.warning("msckf: divergence: %d GPS fixes rejected over %.1f s (mean residual "
-                         "%.1f m); re-inflating the position by %.1f m (1-sigma)%s and "
-                         "recovering from GPS", self._streak_n, span_s, ev["mean_residual_m"],
-                         sig, " and the extrinsic" if st.has(EXTRINSIC) else "")
-        self._recoveries.append(ev)
-        self._recovered_at = int(stamp_ns)
-        self._streak_start, self._streak_n = None, 0
-        self._streak_pairs = []
-
     # ------------------------------------------------------------------ initialization
     def _init_from_truth(self, stamp_ns: int) -> None:
         """Start from the true extrinsic perturbed by ``init_*_error_deg`` (Sec. V-A)."""
@@ -640,8 +393,13 @@ class MsckfBackend:
         st = self._state
         assert st is not None and self._truth is not None
         R_true, p_true = self._truth
-        err = np.radians([cfg.init_yaw_error_deg or 0.0, cfg.init_pitch_error_deg or 0.0,
-                          cfg.init_roll_error_deg or 0.0])
+        err = np.radians(
+            [
+                cfg.init_yaw_error_deg or 0.0,
+                cfg.init_pitch_error_deg or 0.0,
+                cfg.init_roll_error_deg or 0.0,
+            ]
+        )
         ypr = np.array(ypr_from_rot(R_true)) + err
         ext = ExtrinsicState.from_ypr(ypr, p_true, cfg.extrinsic, cfg.estimates_extrinsic)
         st.extrinsic = ext
@@ -652,10 +410,14 @@ class MsckfBackend:
             helper.insert_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
             st.gps_bias, st.gps_bias_stamp_ns = np.zeros(3), int(stamp_ns)
         self._init_stamp = stamp_ns
-        self._init_info = {"method": "truth+perturbation", "stamp_ns": int(stamp_ns),
-                           "yaw_deg": math.degrees(ypr[0]), "pitch_deg": math.degrees(ypr[1]),
-                           "roll_deg": math.degrees(ypr[2]),
-                           "error_deg": np.degrees(err).tolist()}
+        self._init_info = {
+            "method": "truth+perturbation",
+            "stamp_ns": int(stamp_ns),
+            "yaw_deg": math.degrees(ypr[0]),
+            "pitch_deg": math.degrees(ypr[1]),
+            "roll_deg": math.degrees(ypr[2]),
+            "error_deg": np.degrees(err).tolist(),
+        }
 
     def _init_from_alignment(self, sol: GpsAlignment) -> None:
         """Initialize from the SE(3)/4-DoF alignment; fold the p_E_V uncertainty into V."""
@@ -675,11 +437,11 @@ class MsckfBackend:
                 assert i is not None
                 _, pitch, roll = ext.ypr
                 Jyp = np.linalg.solve(ypr_rates_to_body(float(pitch), float(roll)), np.eye(3))
-                J = np.asarray(Jyp[i:i + 1], dtype=np.float64)
+                J = np.asarray(Jyp[i : i + 1], dtype=np.float64)
             C_ee = J @ C[:3, :3] @ J.T
             C_et = J @ C[:3, 3:]
             helper.insert_block(st, EXTRINSIC, C_ee)
-        X = sol.bias_cross                     # (6, 3) Cov((δθ, δt), b) or None
+        X = sol.bias_cross  # (6, 3) Cov((δθ, δt), b) or None
         if cfg.fuses_gps and cfg.bias_enabled:
             # the bias at the last fix, correlated with the alignment error (the fit has
             # absorbed the bias common to its fixes into p_E_V): Cov(δe, b), Cov(δt, b)
@@ -705,18 +467,25 @@ class MsckfBackend:
             t = st.block(_TMP_P_E_V).slice
             for b in st.blocks:
                 if b.name == POSE or b.name.startswith("clone:"):
-                    M[b.offset + 3:b.offset + 6, t] = ext.R_E_V.T
+                    M[b.offset + 3 : b.offset + 6, t] = ext.R_E_V.T
             helper.linear_map(st, M)
             helper.marginalize(st, _TMP_P_E_V)
         self._init_stamp = sol.stamp_ns
         y, p, r = ext.ypr
-        self._init_info = {"method": f"alignment-{sol.mode.value}", "stamp_ns": sol.stamp_ns,
-                           "fixes": sol.n, "distance_m": sol.distance_m, "rmse_m": sol.rmse_m,
-                           "yaw_deg": math.degrees(y), "pitch_deg": math.degrees(p),
-                           "roll_deg": math.degrees(r),
-                           "sigma_deg": np.degrees(np.sqrt(np.diag(C[:3, :3]))).tolist(),
-                           "sigma_p_E_V_m": np.sqrt(np.diag(C_tt)).tolist(),
-                           "outliers": sol.outliers, "variance_factor": sol.variance_factor}
+        self._init_info = {
+            "method": f"alignment-{sol.mode.value}",
+            "stamp_ns": sol.stamp_ns,
+            "fixes": sol.n,
+            "distance_m": sol.distance_m,
+            "rmse_m": sol.rmse_m,
+            "yaw_deg": math.degrees(y),
+            "pitch_deg": math.degrees(p),
+            "roll_deg": math.degrees(r),
+            "sigma_deg": np.degrees(np.sqrt(np.diag(C[:3, :3]))).tolist(),
+            "sigma_p_E_V_m": np.sqrt(np.diag(C_tt)).tolist(),
+            "outliers": sol.outliers,
+            "variance_factor": sol.variance_factor,
+        }
 
     # ------------------------------------------------------------------ outputs
     def _ext_sigmas(self) -> F64:
@@ -737,8 +506,11 @@ class MsckfBackend:
             return
         y, p, r = st.extrinsic.ypr
         s = self._ext_sigmas()
-        self._history.append(ExtrinsicSample(st.stamp_ns, float(y), float(p), float(r),
-                                             float(s[0]), float(s[1]), float(s[2])))
+        self._history.append(
+            ExtrinsicSample(
+                st.stamp_ns, float(y), float(p), float(r), float(s[0]), float(s[1]), float(s[2])
+            )
+        )
 
     def _make_estimate(self) -> Estimate:
         st = self._state
@@ -751,21 +523,28 @@ class MsckfBackend:
             J = np.eye(6)
             J[3:, 3:] = st.R_V_O.T
             cov = J @ st.cov([POSE]) @ J.T
-            return Estimate(st.stamp_ns, T, 0.5 * (cov + cov.T),
-                            status=EstimateStatus.VWO_ONLY, frame="V")
+            return Estimate(
+                st.stamp_ns, T, 0.5 * (cov + cov.T), status=EstimateStatus.VWO_ONLY, frame="V"
+            )
         A = ext.axes() if st.has(EXTRINSIC) else np.zeros((3, 0))
         names = [POSE] + ([EXTRINSIC] if st.has(EXTRINSIC) else [])
         T, J = pose_in_E(st.R_V_O, st.p_V_O, ext.R_E_V, ext.p_E_V, A)
         cov = J @ st.cov(names) @ J.T
         status = EstimateStatus.GPS_ALIGNED
-        if self.config.fuses_gps:
-            ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp
-            if ref is not None and (st.stamp_ns - ref) * 1e-9 > self.config.gps_degraded_after_s:
-                status = EstimateStatus.DEGRADED
-            rec = self._recovered_at
-            if rec is not None and (st.stamp_ns - rec) * 1e-9 < self.config.gps_recovery_settle_s:
-                status = EstimateStatus.DEGRADED
+        policy = self._policy
+        if self.config.fuses_gps and (
+            policy.stale(st.stamp_ns, self._last_gps_ok, self._init_stamp)
+            or policy.settling(st.stamp_ns, self._recovered_at)
+        ):
+            status = EstimateStatus.DEGRADED
         if self._wheel_degraded:
-            status = EstimateStatus.DEGRADED      # the front-end saw wheel slip
-        return Estimate(st.stamp_ns, T, 0.5 * (cov + cov.T), yaw_E_V_rad=float(ext.ypr[0]),
-                        yaw_sigma_rad=float(self._ext_sigmas()[0]), status=status, frame="E")
+            status = EstimateStatus.DEGRADED  # the front-end saw wheel slip
+        return Estimate(
+            st.stamp_ns,
+            T,
+            0.5 * (cov + cov.T),
+            yaw_E_V_rad=float(ext.ypr[0]),
+            yaw_sigma_rad=float(self._ext_sigmas()[0]),
+            status=status,
+            frame="E",
+        )

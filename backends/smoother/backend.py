@@ -21,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.backends.common.gps_init import GpsAligner
+from gpsvwo.backends.common.gps_policy import GpsPolicy
+from gpsvwo.backends.common.stats import ms_stats
 from gpsvwo.backends.common.truth import checked_initial_extrinsic
 from gpsvwo.backends.smoother import gps, recovery
 from gpsvwo.backends.smoother.bias import BiasChain
@@ -46,18 +48,6 @@ from gpsvwo.types import Calibration, Estimate, EstimateStatus
 F64 = NDArray[np.float64]
 
 __all__ = ["YAW_KEY", "ExtrinsicSample", "SmootherBackend", "bias_key", "is_bias_key", "pose_key"]
-
-
-def _ms_stats(v: list[float]) -> dict[str, float]:
-    if not v:
-        return {"n": 0, "mean": float("nan"), "median": float("nan"), "p99": float("nan")}
-    a = np.asarray(v)
-    return {
-        "n": int(a.size),
-        "mean": float(a.mean()),
-        "median": float(np.median(a)),
-        "p99": float(np.percentile(a, 99)),
-    }
 
 
 class SmootherBackend:
@@ -120,11 +110,10 @@ class SmootherBackend:
             max_yaw_sigma_deg=cfg.init_max_yaw_sigma_deg,
             max_distance_m=cfg.init_max_distance_m,
         )
-        self._gate = gps.chi2_gate(cfg.gps_chi2_prob)
-        self._gate_nonlinear = gps.chi2_gate(cfg.gps_nonlinear_chi2_prob)
+        self._policy = GpsPolicy(gps.policy_params(cfg))
         self._window = Window(cfg, health)
         self._bias = BiasChain(cfg)
-        self._div = Divergence(cfg)
+        self._div = Divergence()
         self._ext: Extrinsic | None = None
         self._yaw = YawConvergence(cfg, self._count)
         self._yaw_in_graph = False
@@ -212,10 +201,10 @@ class SmootherBackend:
                 if c[k]
             },
             "timing_ms": {
-                "keyframe": _ms_stats(self._t_kf),
-                "smoother_update": _ms_stats(self._t_update),
-                "marginal_covariance": _ms_stats(self._t_marg),
-                "gps_event": _ms_stats(self._t_gps),
+                "keyframe": ms_stats(self._t_kf),
+                "smoother_update": ms_stats(self._t_update),
+                "marginal_covariance": ms_stats(self._t_marg),
+                "gps_event": ms_stats(self._t_gps),
             },
         }
 
@@ -582,17 +571,14 @@ class SmootherBackend:
         T, J = pose_in_E(R_V_O, p_V_O, ext.R_E_V, ext.p_E_V, ext.offset)
         cov = J @ self._cov.matrix @ J.T if self._cov.has(EXTRINSIC) else self._cov.cov(POSE)
         status = EstimateStatus.GPS_ALIGNED
-        rec = self._div.recovered_at
+        policy = self._policy
         if (
             self._degraded_now
             or self._wheel_degraded
-            or (rec is not None and (stamp - rec) * 1e-9 < self.config.recovery_settle_s)
+            or policy.settling(stamp, self._div.recovered_at)
+            or (self.config.fuses_gps and policy.stale(stamp, self._last_gps_ok, self._init_stamp))
         ):
             status = EstimateStatus.DEGRADED
-        elif self.config.fuses_gps:
-            ref = self._last_gps_ok if self._last_gps_ok is not None else self._init_stamp
-            if ref is not None and (stamp - ref) * 1e-9 > self.config.gps_degraded_after_s:
-                status = EstimateStatus.DEGRADED
         return Estimate(
             stamp,
             T,

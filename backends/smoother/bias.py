@@ -17,7 +17,6 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from gpsvwo.backends.common.gps_init import SigmaWindow
 from gpsvwo.backends.smoother.config import SmootherConfig
 from gpsvwo.backends.smoother.factors import floor_covariance, gm_bias_factor, gm_discretization
 from gpsvwo.backends.smoother.keys import bias_key
@@ -65,7 +64,6 @@ class BiasChain:
         self.on = cfg.models_gps_bias
         self.sigma_cfg = np.asarray(cfg.gps_bias_sigma, dtype=np.float64)
         self.sigma = self.sigma_cfg.copy()  # at the newest fix (capped)
-        self.fix_sigmas = SigmaWindow(cfg.gps_bias_cap_window_s)  # reports in the cap window
         self.next = 0  # bias variables created
         self.key: int | None = None  # newest bias (pending or in the smoother)
         self.stamp: int | None = None  # its fix's stamp, ns
@@ -81,25 +79,20 @@ class BiasChain:
         self.norms: list[float] = []
 
     # ------------------------------------------------------------------ a new fix
-    def note_fix(self, stamp_ns: int, sigma_fix: F64) -> None:
-        """Remember a fix's reported sigma for the cap (``gps_bias_cap_by_fix``)."""
-        if self.on and self.cfg.gps_bias_cap_by_fix:
-            self.fix_sigmas.max(stamp_ns, sigma_fix, add=True)
+    def cap(self, sigma: F64) -> None:
+        """The chain's stationary sigma capped by the fix's (the policy's
+        ``bias_sigma``); a new chain starts at the capped level."""
+        self.sigma = sigma
+        if self.key is None:
+            self.cov_pred = np.diag(np.minimum(np.diag(self.cov_pred), self.sigma**2))
 
-    def predict(self, stamp_ns: int, sigma_fix: F64, C: Marginal) -> BiasPrediction:
+    def predict(self, stamp_ns: int, C: Marginal) -> BiasPrediction:
         """The bias at the fix at ``stamp_ns``: ``b = φ b_prev + w`` from the newest bias.
 
-        With ``gps_bias_cap_by_fix``, the chain's sigma is first capped by the fix's (the
-        largest reported over the cap window; a new chain starts at the capped level).
         ``C`` is the marginal the gate uses: with the smoother's newest bias in it, the
         prediction is joint with the pose (and yaw).
         """
         cfg = self.cfg
-        if cfg.gps_bias_cap_by_fix:
-            # a fix reported at 1 m cannot carry a 5 m bias (as the MSCKF's)
-            self.sigma = np.minimum(self.sigma_cfg, self.fix_sigmas.max(stamp_ns, sigma_fix))
-            if self.key is None:  # a new chain starts at the capped level
-                self.cov_pred = np.diag(np.minimum(np.diag(self.cov_pred), self.sigma**2))
         if self.key is None:
             q = np.zeros(3)
             return BiasPrediction(

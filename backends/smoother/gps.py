@@ -1,4 +1,10 @@
-"""The smoother's GPS fixes: placement, the V→E initialization, the gate and the GPS factors."""
+"""The smoother's GPS fixes: the shared policy's decisions applied as factors.
+
+:mod:`gpsvwo.backends.common.gps_policy` decides what a fix does (placement, the
+initialization, the gate, the second-order noise, the bias cap, the streak of bad fixes and
+the recovery); here the fix is placed at its keyframe, predicted against the keyframe's
+joint marginal (with the GPS bias chain) and, when fused, becomes a GPS factor.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +15,21 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from gpsvwo.backends.common.gps_init import nonlinear_regime
+from gpsvwo.backends.common.gps_policy import (
+    GpsPolicyParams,
+    Outcome,
+    Skip,
+    Start,
+    align,
+    fix_covariance,
+    placement,
+    start,
+)
+from gpsvwo.backends.smoother.bias import BiasPrediction
+from gpsvwo.backends.smoother.config import SmootherConfig
 from gpsvwo.backends.smoother.extrinsic import start_from_alignment, start_from_truth
 from gpsvwo.backends.smoother.factors import (
+    GpsYawError,
     antenna_in_keyframe,
     floor_covariance,
     gps_fixed_bias_factor,
@@ -23,8 +41,7 @@ from gpsvwo.backends.smoother.factors import (
     yaw_second_order_cov,
 )
 from gpsvwo.backends.smoother.keys import YAW_KEY
-from gpsvwo.backends.smoother.marginal import EXTRINSIC, POSE
-from gpsvwo.errors import AlignmentError
+from gpsvwo.backends.smoother.marginal import EXTRINSIC, POSE, Marginal
 from gpsvwo.frontend.events import GpsEvent
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.types import GpsFix
@@ -34,32 +51,34 @@ if TYPE_CHECKING:
 
 F64 = NDArray[np.float64]
 
-__all__ = ["chi2_gate", "gps_covariance", "on_gps"]
+__all__ = ["on_gps", "policy_params"]
 
 
-def chi2_gate(prob: float) -> float:
-    """The 3-dof chi² gate at ``prob`` (inf for 1: no gate)."""
-    if prob < 1.0:
-        from scipy.stats import chi2
-
-        return float(chi2.ppf(prob, 3))
-    return math.inf
-
-
-def gps_covariance(be: SmootherBackend, fix: GpsFix) -> F64:
-    """The fix's covariance in E: its own (``gps_covariance: fix``) when finite and PD,
-    else the config's ``gps_sigma_m`` (counted)."""
-    if be.config.gps_covariance == "fix":
-        C = fix.covariance_enu
-        if np.all(np.isfinite(C)):
-            C = 0.5 * (C + C.T)
-            try:
-                np.linalg.cholesky(C)
-                return np.asarray(C, dtype=np.float64)
-            except np.linalg.LinAlgError:
-                pass
-    be._c["gps_cov_config"] += 1
-    return np.diag(np.square(np.asarray(be.config.gps_sigma_m, dtype=np.float64)))
+def policy_params(cfg: SmootherConfig) -> GpsPolicyParams:
+    """The GPS policy's parameters from the smoother's config (the one place that maps its
+    keys onto the policy's)."""
+    return GpsPolicyParams(
+        chi2_prob=cfg.gps_chi2_prob,
+        nonlinear_chi2_prob=cfg.gps_nonlinear_chi2_prob,
+        gate_nonlinearity=cfg.gps_gate_nonlinearity,
+        second_order=cfg.gps_second_order,
+        robust_k=cfg.gps_robust_k,
+        recovery=cfg.gps_reject_streak_s > 0,
+        streak_s=cfg.gps_reject_streak_s,
+        streak_min=cfg.gps_reject_streak_min,
+        realign=cfg.recovery_realign,
+        realign_min_fixes=cfg.init_min_fixes,
+        realign_min_distance_m=cfg.init_min_distance_m,
+        realign_max_rmse_m=cfg.recovery_realign_max_rmse_m,
+        realign_min_sigma_deg=cfg.recovery_realign_min_sigma_deg,
+        recovery_sigma_m=cfg.recovery_pose_sigma_m,
+        recovery_yaw_sigma_deg=cfg.recovery_yaw_sigma_deg,
+        recovery_sigma_from_residual=False,
+        settle_s=cfg.recovery_settle_s,
+        degraded_after_s=cfg.gps_degraded_after_s,
+        bias_cap=cfg.models_gps_bias and cfg.gps_bias_cap_by_fix,
+        bias_cap_window_s=cfg.gps_bias_cap_window_s,
+    )
 
 
 def on_gps(be: SmootherBackend, ev: GpsEvent) -> None:
@@ -67,22 +86,22 @@ def on_gps(be: SmootherBackend, ev: GpsEvent) -> None:
     c = be._c
     win = be._window
     c["gps_fixes"] += 1
-    if win.latest is None:
-        c["gps_before_first_keyframe"] += 1
-        return
     kstamp = int(ev.keyframe_stamp_ns)
     key = win.alive.get(kstamp)
-    if key is None:
-        c["gps_unplaceable"] += 1
+    skip = placement(win.latest is not None, key is not None)
+    if skip is not None:
+        c[skip.value] += 1
         return
+    assert key is not None and win.latest is not None
     fix = ev.fix
     if be._frame is None:
         be._frame = LocalFrame(GeodeticPoint(fix.lat_deg, fix.lon_deg, fix.alt_m))
     z_E = np.asarray(
         be._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m), dtype=np.float64
     ).reshape(3)
-    R_gps = gps_covariance(be, fix)
-    be._bias.note_fix(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
+    R_gps, from_config = fix_covariance(fix, be.config.gps_covariance, be.config.gps_sigma_m)
+    c["gps_cov_config"] += int(from_config)
+    be._policy.note_fix(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
     d = ev.wheel_from_keyframe
     v, H_v_D = antenna_in_keyframe(np.asarray(d.R_O0_O1), np.asarray(d.p_O0_O1), be._p_O_G)
     if key == win.latest[1]:
@@ -92,43 +111,72 @@ def on_gps(be: SmootherBackend, ev: GpsEvent) -> None:
             pose = win.smoother.calculateEstimatePose3(key)
         except Exception as exc:  # noqa: BLE001
             be._health.failure("estimate", exc)
-            c["gps_unplaceable"] += 1
+            c[Skip.UNPLACEABLE.value] += 1
             return
         C = be.marginal(key)
     R_V_O = pose.rotation().matrix()
     p_V_O = np.asarray(pose.translation(), dtype=np.float64)
-    if be._ext is None and not _initialize(be, fix, p_V_O + R_V_O @ v, z_E, R_gps):
+    if not _initialize(be, fix, p_V_O + R_V_O @ v, z_E, R_gps):
         return
     if not be.config.fuses_gps:
-        c["gps_not_fused"] += 1
+        c[Skip.NOT_FUSED.value] += 1
         return
     _fuse(be, fix, key, kstamp, z_E, R_gps, R_V_O, p_V_O, v, H_v_D, d.covariance, C)
 
 
 def _initialize(be: SmootherBackend, fix: GpsFix, p_V_G: F64, z_E: F64, R_gps: F64) -> bool:
-    """Start the extrinsic: from the truth (a perturbed start; the fix is then fused), or
-    by the alignment once the aligner has enough fixes (its fixes are not fused again).
+    """The policy's initialization step: from the truth (a perturbed start; the fix is then
+    fused), or by the alignment once the aligner solves (its fixes are not fused again).
 
     Returns:
         whether the fix is to be fused now.
     """
-    if be._truth is not None:
+    step = start(be._ext is not None, be._truth is not None)
+    if step is Start.DONE:
+        return True
+    if step is Start.FROM_TRUTH:
+        assert be._truth is not None
         be._start_extrinsic(start_from_truth(be.config, be._truth, fix.stamp_ns), fix.stamp_ns)
         return True
-    be._aligner.add(fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)))
+    sol = align(be._aligner, fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)))
     be._c["gps_init"] += 1
-    if be._aligner.ready():
-        try:
-            sol = be._aligner.solve()
-        except AlignmentError as exc:
-            be._c[
-                "alignment_deferred"
-                if type(exc).__name__ == "AlignmentDeferred"
-                else "alignment_failed"
-            ] += 1
-            return False
+    if isinstance(sol, Skip):
+        be._c[sol.value] += 1
+    elif sol is not None:
         be._start_extrinsic(start_from_alignment(be.config, sol), sol.stamp_ns)
     return False
+
+
+def _predict(
+    be: SmootherBackend, g: GpsYawError, stamp_ns: int, sigma_fix: F64, C: Marginal
+) -> tuple[F64, F64, F64, F64, F64, BiasPrediction | None]:
+    """The fix's predicted error and its Jacobian on the marginal's variables:
+    ``(e_pred, H, Cx, S_extra, S_bias, bias prediction)``, ``S = H Cx Hᵀ + noise + S_extra``;
+    ``S_bias`` is the bias's share of the innovation."""
+    ext = be._ext
+    assert ext is not None
+    H = (
+        np.hstack([g.H_e_D_pose, g.H_e_D_yaw] + ([np.eye(3)] if ext.offset else []))
+        if ext.estimated
+        else g.H_e_D_pose
+    )
+    n = H.shape[1]
+    if ext.estimated and C.has(EXTRINSIC):
+        Cx = C.cov(POSE, EXTRINSIC)
+    elif ext.estimated:  # the marginal predates the yaw (a truth start at this fix)
+        Cx = np.pad(C.cov(POSE), ((0, n - 6),) * 2)
+    else:
+        Cx = C.cov(POSE)
+    bias = be._bias
+    if not bias.on:
+        return g.e, H, Cx, np.zeros((3, 3)), np.zeros((3, 3)), None
+    if be._policy.params.bias_cap:
+        bias.cap(be._policy.bias_sigma(bias.sigma_cfg, bias.sigma, stamp_ns, sigma_fix))
+    pred = bias.predict(stamp_ns, C)
+    if pred.joint:
+        H = np.hstack([H, pred.phi_joint * np.eye(3)])
+        Cx = C.matrix
+    return g.e + pred.b_pred, H, Cx, pred.S_extra, pred.S_bias, pred
 
 
 def _fuse(
@@ -143,39 +191,19 @@ def _fuse(
     v: F64,
     H_v_D: F64,
     cov_delta: F64,
-    C: Any,
+    C: Marginal,
 ) -> None:
     """Gate the fix against the marginal ``C`` of its keyframe; fuse it as a factor."""
     cfg = be.config
+    policy = be._policy
     ext = be._ext
     assert ext is not None
     g = gps_yaw_error(z_E, R_V_O, p_V_O, v, ext.yaw, ext.R_pr, ext.p_E_V)
     H_d = g.H_e_D_v @ H_v_D
     noise = R_gps + H_d @ np.asarray(cov_delta) @ H_d.T
-    gate = be._gate
-    H = (
-        np.hstack([g.H_e_D_pose, g.H_e_D_yaw] + ([np.eye(3)] if ext.offset else []))
-        if ext.estimated
-        else g.H_e_D_pose
-    )
-    n = H.shape[1]
-    if ext.estimated and C.has(EXTRINSIC):
-        Cx = C.cov(POSE, EXTRINSIC)
-    elif ext.estimated:
-        Cx = np.pad(C.cov(POSE), ((0, n - 6),) * 2)
-    else:
-        Cx = C.cov(POSE)
-    e_pred = g.e
-    S_extra = np.zeros((3, 3))
-    S_bias = np.zeros((3, 3))  # the bias's share of the innovation
-    pred = None
-    if be._bias.on:
-        pred = be._bias.predict(fix.stamp_ns, np.sqrt(np.diag(R_gps)), C)
-        if pred.joint:
-            H = np.hstack([H, pred.phi_joint * np.eye(3)])
-            Cx = C.matrix
-        S_extra, S_bias = pred.S_extra, pred.S_bias
-        e_pred = g.e + pred.b_pred
+    sigma_fix = np.sqrt(np.diag(R_gps))
+    e_pred, H, Cx, S_extra, S_bias, pred = _predict(be, g, fix.stamp_ns, sigma_fix, C)
+    gate = policy.gate(None, 0.0, 0.0)
     if ext.estimated:
         s_y = ext.yaw_sigma
         # the nonlinear regime is judged against the innovation's spread without the
@@ -183,24 +211,27 @@ def _fuse(
         Hp = g.H_e_D_pose
         S_o = Hp @ C.cov(POSE) @ Hp.T + noise + S_bias
         s_ref = float(np.sqrt(max(float(np.min(np.linalg.eigvalsh(0.5 * (S_o + S_o.T)))), 0.0)))
-        if nonlinear_regime(
-            s_y, float(np.linalg.norm(g.p_V_G[:2])), s_ref, cfg.gps_gate_nonlinearity
-        ):
-            gate = be._gate_nonlinear
+        gate = policy.gate(s_y, float(np.linalg.norm(g.p_V_G[:2])), s_ref)
+        if gate.nonlinear:
             be._c["gps_ungated"] += 1
-        if cfg.gps_second_order:
+        if policy.second_order(ext.estimated):
             noise = noise + yaw_second_order_cov(ext.R_E_V, g.p_V_G, s_y)
     S = H @ Cx @ H.T + noise + S_extra
     try:
         nis = float(e_pred @ np.linalg.solve(S, e_pred))
     except np.linalg.LinAlgError:
         nis = math.inf
-    pair = (int(fix.stamp_ns), p_V_O + R_V_O @ v, z_E, np.sqrt(np.diag(R_gps)))
-    if not nis <= gate:
+    pair = (int(fix.stamp_ns), p_V_O + R_V_O @ v, z_E, sigma_fix)
+    outcome = policy.classify(nis, gate)
+    if outcome is Outcome.REJECTED:
         be._c["gps_rejected"] += 1
-        be._div.streak(fix.stamp_ns, bad=True, pair=pair)
+    if (
+        policy.record(fix.stamp_ns, outcome, pair, recovery_pending=be._div.reanchor is not None)
+        is not None
+    ):
+        be._div.reanchor = "gps_reject_streak"  # at the next keyframe
+    if outcome is Outcome.REJECTED:
         return
-    be._div.streak(fix.stamp_ns, bad=math.isfinite(gate) and nis > cfg.gps_robust_k**2, pair=pair)
     noise = floor_covariance(noise, 1e-6)
     win = be._window
     bk = (
@@ -208,7 +239,7 @@ def _fuse(
         if pred is not None
         else None
     )
-    win.pending_graph.add(_factor(be, key, bk, z_E, v, noise, math.isfinite(gate)))
+    win.pending_graph.add(_factor(be, key, bk, z_E, v, noise, gate.robust))
     if ext.estimated and cfg.hold_gps_poses and be._converging():
         win.hold(key, kstamp, bk, be._bias.held)
     be._c["gps_used"] += 1
@@ -218,10 +249,10 @@ def _fuse(
 
 
 def _factor(
-    be: SmootherBackend, key: int, bk: int | None, z_E: F64, v: F64, noise: F64, gated: bool
+    be: SmootherBackend, key: int, bk: int | None, z_E: F64, v: F64, noise: F64, robust: bool
 ) -> Any:
     """The GPS factor of a fused fix: on the pose, the yaw (estimated) and the bias (when
-    modelled); an ungated fix (nonlinear regime) gets no robust loss."""
+    modelled); without a robust gate (an ungated fix) no robust loss."""
     cfg = be.config
     ext = be._ext
     assert ext is not None
@@ -231,7 +262,7 @@ def _factor(
         # the yaw half-way and the gate would then lock it out)
         nm = robust_noise(
             gtsam.noiseModel.Gaussian.Covariance(noise),
-            cfg.gps_robust if gated else "none",
+            cfg.gps_robust if robust else "none",
             cfg.gps_robust_k,
         )
         if bk is None:

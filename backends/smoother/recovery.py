@@ -3,10 +3,10 @@
 * :func:`recover` resets the smoother around the newest estimate after a GTSAM failure
   (or, loosened, for a divergence re-anchor) and re-adds what still fits;
 * :func:`give_up` dead-reckons a keyframe when that fails too;
-* :func:`divergence_recovery` re-anchors after a reject streak or a blow-up, first
-  re-solving the extrinsic from the streak's fixes (``recovery_realign``);
-* :class:`Divergence` holds the guards' state (the streak, the pending re-anchor, what
-  happened).
+* :func:`divergence_recovery` re-anchors after a reject streak or a blow-up with the
+  GPS policy's recovery plan (:mod:`gpsvwo.backends.common.gps_policy`: first re-solving
+  the extrinsic from the streak's fixes, ``recovery_realign``);
+* :class:`Divergence` holds the guards' state (the pending re-anchor, what happened).
 
 docs/smoother.md, "Failure guards", gives the reasons.
 """
@@ -22,9 +22,9 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from gpsvwo.backends.common.gps_init import Realignment, realign_extrinsic
+from gpsvwo.backends.common.gps_policy import RecoveryPlan
 from gpsvwo.backends.smoother.config import SmootherConfig
-from gpsvwo.backends.smoother.extrinsic import Extrinsic, extrinsic_prior
+from gpsvwo.backends.smoother.extrinsic import extrinsic_prior
 from gpsvwo.backends.smoother.factors import floor_covariance
 from gpsvwo.backends.smoother.keys import YAW_KEY, copy_value, factor_keys, is_bias_key
 from gpsvwo.backends.smoother.marginal import POSE, Marginal
@@ -46,85 +46,29 @@ __all__ = [
 
 log = logging.getLogger("gpsvwo.smoother")
 
-StreakPair = tuple[int, F64, F64, F64]
-"""A fix kept for a re-alignment: (stamp, antenna in V, fix in E, fix sigma)."""
-
 
 class Divergence:
-    """The divergence guards' state: the streak of bad fixes, a re-anchor due at the next
-    keyframe, and what was done.
+    """The divergence guards' state (the streak of bad fixes is the GPS policy's).
 
     Attributes:
         reanchor: the reason of a re-anchor due at the next keyframe, or None.
         counts: re-anchors by reason.
         realigns: the re-alignments (for the diagnostics).
         recovered_at: stamp of the last re-anchor, ns (the status stays DEGRADED after it).
-        realign_sigma: the yaw sigma of a re-alignment in progress, rad.
     """
 
-    def __init__(self, cfg: SmootherConfig) -> None:
-        self.cfg = cfg
-        self.streak_n = 0
-        self.streak_t0: int | None = None
+    def __init__(self) -> None:
         self.reanchor: str | None = None
         self.counts: Counter[str] = Counter()
-        self.streak_pairs: list[StreakPair] = []
-        self.realign_sigma: float | None = None
         self.realigns: list[dict[str, Any]] = []
         self.recovered_at: int | None = None
 
-    def streak(self, stamp_ns: int, bad: bool, pair: StreakPair | None = None) -> None:
-        """Track a streak of rejected / down-weighted fixes; flag a re-anchor when too long.
 
-        ``pair``: (stamp, antenna in V, fix in E, fix sigma), kept for a re-alignment."""
-        cfg = self.cfg
-        if not bad:
-            self.streak_n, self.streak_t0 = 0, None
-            self.streak_pairs = []
-            return
-        if cfg.gps_reject_streak_s <= 0:
-            return
-        if self.streak_t0 is None:
-            self.streak_t0 = stamp_ns
-            if self.reanchor is None:  # else: kept for the pending re-anchor
-                self.streak_pairs = []
-        if pair is not None and cfg.recovery_realign:
-            if len(self.streak_pairs) >= 2000:  # bounded (the newest are kept)
-                del self.streak_pairs[:1000]
-            self.streak_pairs.append(pair)
-        self.streak_n += 1
-        if (
-            self.streak_n >= cfg.gps_reject_streak_min
-            and (stamp_ns - self.streak_t0) * 1e-9 >= cfg.gps_reject_streak_s
-        ):
-            self.reanchor = "gps_reject_streak"
-            self.streak_n, self.streak_t0 = 0, None
-
-    def realign(self, ext: Extrinsic | None) -> Realignment | None:
-        """Re-solve the extrinsic's yaw and translation from the newest half of the streak's
-        fixes (the odometry since the fault; the older half may straddle it)."""
-        cfg = self.cfg
-        pairs = self.streak_pairs
-        if ext is None or len(pairs) < 3:
-            return None
-        t_half = pairs[-1][0] - (pairs[-1][0] - pairs[0][0]) // 2
-        use = [q for q in pairs if q[0] >= t_half]
-        return realign_extrinsic(
-            ext.R_E_V,
-            ext.p_E_V,
-            np.array([q[1] for q in use]),
-            np.array([q[2] for q in use]),
-            np.array([q[3] for q in use]),
-            min_fixes=cfg.init_min_fixes,
-            min_distance_m=cfg.init_min_distance_m,
-            max_rmse_m=cfg.recovery_realign_max_rmse_m,
-        )
-
-
-def loosened_pose_cov(cfg: SmootherConfig, C: F64) -> F64:
-    """``C`` with its position block raised to at least ``recovery_pose_sigma_m``²."""
+def loosened_pose_cov(cfg: SmootherConfig, C: F64, sigma_m: float) -> F64:
+    """``C`` with its position block raised to at least ``sigma_m``² (a blown-up ``C``:
+    replaced)."""
     C = np.array(C, dtype=np.float64)
-    s2 = cfg.recovery_pose_sigma_m**2
+    s2 = sigma_m**2
     if not np.all(np.isfinite(C)) or np.max(np.linalg.eigvalsh(0.5 * (C + C.T))) > (
         cfg.divergence_sigma_m**2
     ):
@@ -193,11 +137,12 @@ def _without_gps(graph: Any, values: Any) -> tuple[Any, Any]:
     return g0, v0
 
 
-def _pose_prior_cov(be: SmootherBackend, loosen: bool, floor: float) -> F64:
-    """4× the newest pose's marginal (loosened for a re-anchor), floored."""
+def _pose_prior_cov(be: SmootherBackend, plan: RecoveryPlan | None, floor: float) -> F64:
+    """4× the newest pose's marginal (loosened to the plan's position sigma for a
+    re-anchor), floored."""
     C = 4.0 * be._cov.cov(POSE)
-    if loosen:
-        C = loosened_pose_cov(be.config, C)
+    if plan is not None:
+        C = loosened_pose_cov(be.config, C, plan.position_sigma_m)
     return floor_covariance(C, floor)
 
 
@@ -208,12 +153,11 @@ def _fresh_graph(
     values: Any,
     stamps: dict[int, float],
     new_keys: set[int],
-    loosen: bool,
+    plan: RecoveryPlan | None,
 ) -> tuple[Any, Any, dict[int, float]]:
     """The graph of a fresh smoother: priors on the kept state (the newest pose at attempt
     0, the yaw, the smoother's newest bias), the new factors on kept keys and the new keys
     (at attempt 1, or without an anchor, each new pose with a prior at its prediction)."""
-    cfg = be.config
     win = be._window
     g = gtsam.NonlinearFactorGraph()
     v = gtsam.Values()
@@ -233,7 +177,7 @@ def _fresh_graph(
             gtsam.PriorFactorPose3(
                 anchor[1],
                 be._pose,
-                gtsam.noiseModel.Gaussian.Covariance(_pose_prior_cov(be, loosen, 1e-10)),
+                gtsam.noiseModel.Gaussian.Covariance(_pose_prior_cov(be, plan, 1e-10)),
             )
         )
         ts[anchor[1]] = win.t(anchor[0])
@@ -243,20 +187,22 @@ def _fresh_graph(
         if YAW_KEY not in new_keys:
             v.insert(YAW_KEY, ext.value())
             s = max(2.0 * ext.yaw_sigma, 1e-4)
-            if loosen and be._div.realign_sigma is not None:
-                s = be._div.realign_sigma
-            elif loosen:
-                s = max(s, math.radians(cfg.recovery_yaw_sigma_deg))
-            if loosen:
-                ext.yaw_sigma = s
-                g.add(extrinsic_prior(ext, be._cov, s, cfg.recovery_pose_sigma_m))
-            else:
+            if plan is None:
                 g.add(extrinsic_prior(ext, be._cov))
+            else:
+                # re-aligned: the fit's sigma; else at least the recovery sigma
+                s = (
+                    plan.extrinsic_sigma_rad
+                    if plan.realignment is not None
+                    else max(s, plan.extrinsic_sigma_rad)
+                )
+                ext.yaw_sigma = s
+                g.add(extrinsic_prior(ext, be._cov, s, plan.position_sigma_m))
     bias = be._bias
     b = bias.sm_key
     if bias.on and b is not None and b not in new_keys:
         keep.add(b)
-        mean, Cb = bias.reset_prior(be._cov_full, loosen)
+        mean, Cb = bias.reset_prior(be._cov_full, plan is not None)
         v.insertPoint3(b, mean)
         g.add(gtsam.PriorFactorPoint3(b, mean, gtsam.noiseModel.Gaussian.Covariance(Cb)))
         ts[b] = stamps.get(b, max(stamps.values()) if stamps else 0.0)
@@ -275,7 +221,7 @@ def _fresh_graph(
                     gtsam.PriorFactorPose3(
                         k,
                         values.atPose3(k),
-                        gtsam.noiseModel.Gaussian.Covariance(_pose_prior_cov(be, loosen, 1e-8)),
+                        gtsam.noiseModel.Gaussian.Covariance(_pose_prior_cov(be, plan, 1e-8)),
                     )
                 )
     for k, t in stamps.items():
@@ -290,7 +236,7 @@ def recover(
     values: Any,
     stamps: dict[int, float],
     *,
-    loosen: bool = False,
+    plan: RecoveryPlan | None = None,
     drop_gps: bool = False,
 ) -> bool:
     """Reset the smoother around the newest estimate and re-add what still fits.
@@ -302,9 +248,9 @@ def recover(
     Args:
         be: the back-end.
         graph, values, stamps: the update that failed (or is undone).
-        loosen: a divergence re-anchor: the pose's position sigma is raised to at least
-            ``recovery_pose_sigma_m``, the yaw's to ``recovery_yaw_sigma_deg`` and the
-            bias goes back to its stationary sigma.
+        plan: a divergence re-anchor (the GPS policy's recovery): the pose's position
+            sigma is raised to at least the plan's, the yaw's set to the plan's (to at
+            least it without a re-alignment) and the bias goes back to its stationary sigma.
         drop_gps: leave out this update's GPS factors and new bias variables (a blow-up:
             they are the likely cause).
 
@@ -312,7 +258,7 @@ def recover(
         True when the graph is updated, False when the keyframe is dead-reckoned.
     """
     cfg = be.config
-    if not loosen and be._c["recoveries"] >= cfg.max_recoveries:
+    if plan is None and be._c["recoveries"] >= cfg.max_recoveries:
         return give_up(be)
     be._c["recoveries"] += 1
     be._degraded_now = True
@@ -324,7 +270,7 @@ def recover(
     win.forget_slots()  # a new smoother: no slot is valid
     for attempt in (0, 1):
         win.smoother = win.new_smoother()
-        g, v, ts = _fresh_graph(be, attempt, graph, values, stamps, new_keys, loosen)
+        g, v, ts = _fresh_graph(be, attempt, graph, values, stamps, new_keys, plan)
         win.guard_orphans(g, v)
         try:
             win.smoother.update(g, v, ts)
@@ -342,40 +288,35 @@ def recover(
 def divergence_recovery(
     be: SmootherBackend, reason: str, graph: Any, values: Any, stamps: dict[int, float]
 ) -> bool:
-    """Re-anchor the smoother at the newest pose with loosened priors (one log line).
+    """Re-anchor the smoother at the newest pose with the GPS policy's recovery (one log
+    line).
 
-    After a streak of rejected fixes (``gps_reject_streak``) with ``recovery_realign``,
-    the extrinsic's yaw and translation are first re-solved from the streak's newest
-    fixes (:func:`gpsvwo.backends.common.gps_init.realign_extrinsic`): the poses in V are kept
-    and the yaw restarts at the fit with the fit's sigma.
+    After a streak of bad fixes (``gps_reject_streak``) the policy first re-solves the
+    extrinsic's yaw and translation from the streak's newest fixes (``recovery_realign``,
+    :func:`gpsvwo.backends.common.gps_init.realign_extrinsic`): the poses in V are kept and
+    the yaw restarts at the fit with the fit's sigma. ``gps-vwo-fixed`` keeps its extrinsic
+    (the variant's definition): re-anchoring only.
     """
-    cfg = be.config
     div = be._div
     div.counts[reason] += 1
     ext = be._ext
     ys = math.degrees(ext.yaw_sigma) if ext is not None and ext.estimated else float("nan")
     t_now = max(stamps.values()) if stamps else float("nan")
-    # gps-vwo-fixed keeps its extrinsic (the variant's definition): re-anchoring only
-    re = (
-        div.realign(ext)
-        if reason == "gps_reject_streak"
-        and cfg.recovery_realign
-        and ext is not None
-        and ext.estimated
-        else None
+    plan = be._policy.recovery_plan(
+        ext.R_E_V if ext is not None else None,
+        ext.p_E_V if ext is not None else None,
+        realign=reason == "gps_reject_streak" and ext is not None and ext.estimated,
     )
-    div.streak_n, div.streak_t0 = 0, None
-    div.streak_pairs = []
+    re = plan.realignment
     if re is not None and ext is not None:
         dyaw = re.dyaw_rad
         ext.yaw = ext.yaw + dyaw
         ext.rebase(re.p_E_V)
-        div.realign_sigma = max(re.yaw_sigma_rad, math.radians(cfg.recovery_realign_min_sigma_deg))
         div.realigns.append(
             {
                 "t_s": t_now,
                 "yaw_turn_deg": math.degrees(dyaw),
-                "yaw_sigma_deg": math.degrees(div.realign_sigma),
+                "yaw_sigma_deg": math.degrees(plan.extrinsic_sigma_rad),
                 "fixes": re.n,
                 "distance_m": re.distance_m,
                 "rmse_m": re.rmse_m,
@@ -392,7 +333,7 @@ def divergence_recovery(
             re.n,
             re.distance_m,
             re.rmse_m,
-            cfg.recovery_pose_sigma_m,
+            plan.position_sigma_m,
             sum(div.counts.values()),
         )
     else:
@@ -402,14 +343,11 @@ def divergence_recovery(
             "back to its stationary sigma [%d so far]",
             reason,
             t_now,
-            cfg.recovery_pose_sigma_m,
-            cfg.recovery_yaw_sigma_deg,
+            plan.position_sigma_m,
+            math.degrees(plan.extrinsic_sigma_rad),
             ys,
             sum(div.counts.values()),
         )
     if be._window.latest is not None:
         div.recovered_at = be._window.latest[0]
-    try:
-        return recover(be, graph, values, stamps, loosen=True, drop_gps=reason == "blow_up")
-    finally:
-        div.realign_sigma = None
+    return recover(be, graph, values, stamps, plan=plan, drop_gps=reason == "blow_up")
