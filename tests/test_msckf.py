@@ -31,7 +31,6 @@ from gpsvwo.backends.msckf.models import (
     fej_transition,
     gps_residual,
     inverse_depth_residuals,
-    pose_in_E,
     propagate_pose,
 )
 from gpsvwo.backends.msckf.state import POSE, ExtrinsicState, MsckfState, clone_name
@@ -42,7 +41,6 @@ from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geometry import (
     rot_from_ypr,
     se3_exp,
-    se3_local,
     skew,
     so3_exp,
     so3_log,
@@ -298,25 +296,6 @@ def test_inverse_depth_residual_jacobian(seeded_rng):
     np.testing.assert_allclose(H, H_num, atol=1e-7)
     p_A = np.array([0.1, -0.2, 1.0]) * 15.0
     assert depth == pytest.approx((R @ p_A + p)[2])
-
-
-def test_pose_in_E_jacobian(seeded_rng):
-    rng = seeded_rng
-    R, p = rand_rot(rng), rng.normal(size=3) * 30
-    for param in ExtrinsicParam:
-        ext = ExtrinsicState.from_ypr(np.array([1.0, 0.1, -0.2]), rng.normal(size=3), param,
-                                      True)
-        T, J = pose_in_E(R, p, ext.R_E_V, ext.p_E_V, ext.axes())
-
-        def f(x, ext=ext):
-            e = ext.copy()
-            e.retract(x[6:])
-            Tn = pose_retract(T_of(R, p), x[:6])
-            return pose_in_E(Tn[:3, :3], Tn[:3, 3], e.R_E_V, e.p_E_V, e.axes())[0]
-
-        x0 = np.zeros(6 + ext.dim)
-        J_num = numerical_jacobian(f, x0, local=lambda a, b: se3_local(a, b))
-        np.testing.assert_allclose(J, J_num, atol=1e-6)
 
 
 def test_nonlinear_regime_is_judged_against_the_innovation_without_the_extrinsic():

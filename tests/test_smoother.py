@@ -29,7 +29,6 @@ from gpsvwo.backends.smoother.factors import (
     gps_fixed_factor,
     gps_yaw_error,
     gps_yaw_factor,
-    pose_in_E,
     rot_pr,
     wrap_angle,
     yaw_second_order_cov,
@@ -42,7 +41,6 @@ from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geometry import (
     rot_from_ypr,
-    se3_local,
     se3_retract,
     so3_exp,
     ypr_from_rot,
@@ -195,33 +193,6 @@ def test_custom_factor_linearizes_to_the_analytic_jacobians(seeded_rng):
     np.testing.assert_allclose(fa.unwhitenedError(vals), R_E_V.T @ g.e, atol=1e-12)
     Aa, _ = fa.linearize(vals).jacobian()
     np.testing.assert_allclose(Aa, R_E_V.T @ g.H_e_D_pose, atol=1e-12)
-
-
-def test_pose_in_E_jacobian(seeded_rng):
-    rng = seeded_rng
-    R, p = so3_exp(rng.normal(size=3)), rng.normal(size=3) * 30.0
-    yaw, pitch, roll = 0.8, 0.03, -0.02
-    p_E_V = rng.normal(size=3)
-    T, J = pose_in_E(R, p, rot_from_ypr(yaw, pitch, roll), p_E_V)
-    Jp = numerical_jacobian(lambda X: pose_in_E(X[:3, :3], X[:3, 3],
-                                                rot_from_ypr(yaw, pitch, roll), p_E_V)[0],
-                            T_of(R, p), retract=se3_retract, local=se3_local)
-    Jy = numerical_jacobian(lambda y: pose_in_E(R, p, rot_from_ypr(y, pitch, roll), p_E_V)[0],
-                            yaw, local=se3_local)
-    np.testing.assert_allclose(J[:, :6], Jp, atol=1e-6)
-    np.testing.assert_allclose(J[:, 6:], Jy, atol=1e-6)
-
-
-def test_pose_in_E_jacobian_with_the_p_E_V_offset(seeded_rng):
-    rng = seeded_rng
-    R, p = so3_exp(rng.normal(size=3)), rng.normal(size=3) * 30.0
-    R_E_V, p_E_V = rot_from_ypr(0.8, 0.03, -0.02), rng.normal(size=3)
-    T, J = pose_in_E(R, p, R_E_V, p_E_V, offset=True)
-    assert J.shape == (6, 10)
-    assert_close_ulps(J[:, :7], pose_in_E(R, p, R_E_V, p_E_V)[1])
-    Jt = numerical_jacobian(lambda d: pose_in_E(R, p, R_E_V, p_E_V + d)[0], np.zeros(3),
-                            local=se3_local)
-    np.testing.assert_allclose(J[:, 7:], Jt, atol=1e-6)
 
 
 def test_yaw_translation_cov_keeps_the_cross_covariance(seeded_rng):

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.backends.base import register
+from gpsvwo.backends.common.frames import pose_in_E
 from gpsvwo.backends.common.gps_init import (
     GpsAligner,
     GpsAlignment,
@@ -24,7 +25,6 @@ from gpsvwo.backends.msckf import gps, helper
 from gpsvwo.backends.msckf.config import MsckfConfig
 from gpsvwo.backends.msckf.models import (
     fej_transition,
-    pose_in_E,
     propagate_pose,
 )
 from gpsvwo.backends.msckf.state import (

@@ -18,22 +18,36 @@ from gpsvwo.geometry import skew
 
 F64 = NDArray[np.float64]
 
-__all__ = ["GpsResidual", "camera_residuals", "extrinsic_second_order_cov", "fej_transition",
-           "gauss_markov_transition", "gps_residual", "inverse_depth_residuals", "pose_in_E",
-           "propagate_pose", "skew_batch"]
+__all__ = [
+    "GpsResidual",
+    "camera_residuals",
+    "extrinsic_second_order_cov",
+    "fej_transition",
+    "gauss_markov_transition",
+    "gps_residual",
+    "inverse_depth_residuals",
+    "propagate_pose",
+    "skew_batch",
+]
 
 
 def skew_batch(v: F64) -> F64:
     """Batched skew matrices: (..., 3) -> (..., 3, 3), ``skew(a) b = a × b``."""
     z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    return np.stack(
+        [
+            np.stack([z, -v[..., 2], v[..., 1]], -1),
+            np.stack([v[..., 2], z, -v[..., 0]], -1),
+            np.stack([-v[..., 1], v[..., 0], z], -1),
+        ],
+        -2,
+    )
 
 
 # --------------------------------------------------------------------------- propagation
-def propagate_pose(R_V_O0: F64, p_V_O0: F64, R_O0_O1: F64, p_O0_O1: F64
-                   ) -> tuple[F64, F64, F64, F64]:
+def propagate_pose(
+    R_V_O0: F64, p_V_O0: F64, R_O0_O1: F64, p_O0_O1: F64
+) -> tuple[F64, F64, F64, F64]:
     """Wheel-odometry propagation of the pose by a preintegrated delta (eqs. 4-5, discrete).
 
     ``R_V_O1 = R_V_O0 ΔR``, ``p_V_O1 = p_V_O0 + R_V_O0 Δp``. Error propagation
@@ -126,9 +140,18 @@ def gauss_markov_transition(dt_s: float, sigma_m: F64, tau_s: float) -> tuple[F6
     return phi * np.eye(3), np.diag((1.0 - phi * phi) * s * s)
 
 
-def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
-                 p_O_G: F64, R_E_V: F64, p_E_V: F64, A_ext: F64,
-                 b_E_G: F64 | None = None) -> GpsResidual:
+def gps_residual(
+    z_E: F64,
+    R_V_Ok: F64,
+    p_V_Ok: F64,
+    R_Ok_Og: F64,
+    p_Ok_Og: F64,
+    p_O_G: F64,
+    R_E_V: F64,
+    p_E_V: F64,
+    A_ext: F64,
+    b_E_G: F64 | None = None,
+) -> GpsResidual:
     """GPS antenna position at the fix's stamp, placed by the wheel delta from keyframe k.
 
     ``h = p_E_V + R_E_V (p_V_Ok + R_V_Ok (Δp + ΔR p_O_G)) + b_E_G`` — eq. (6) (plus the
@@ -160,7 +183,7 @@ def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
     Returns:
         the :class:`GpsResidual`.
     """
-    v = p_Ok_Og + R_Ok_Og @ p_O_G                 # antenna in O_k
+    v = p_Ok_Og + R_Ok_Og @ p_O_G  # antenna in O_k
     p_V_G = p_V_Ok + R_V_Ok @ v
     h = p_E_V + R_E_V @ p_V_G
     if b_E_G is not None:
@@ -168,7 +191,7 @@ def gps_residual(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, R_Ok_Og: F64, p_Ok_Og: F64,
     R_E_Ok = R_E_V @ R_V_Ok
     R_E_Og = R_E_Ok @ R_Ok_Og
     H_pose = np.empty((3, 6))
-    H_pose[:, :3] = R_E_Ok @ skew(v)             # -(∂h/∂δθ)
+    H_pose[:, :3] = R_E_Ok @ skew(v)  # -(∂h/∂δθ)
     H_pose[:, 3:] = -R_E_V
     H_ext = R_E_V @ skew(p_V_G) @ A_ext
     H_delta = np.empty((3, 6))
@@ -211,8 +234,9 @@ def extrinsic_second_order_cov(R_E_V: F64, p_V_G: F64, A_ext: F64, P_ext: F64) -
 
 
 # --------------------------------------------------------------------------- camera
-def camera_residuals(xn: F64, R_V_O: F64, p_V_O: F64, R_O_C: F64, p_O_C: F64, p_V_f: F64
-                     ) -> tuple[F64, F64, F64, F64]:
+def camera_residuals(
+    xn: F64, R_V_O: F64, p_V_O: F64, R_O_C: F64, p_O_C: F64, p_V_f: F64
+) -> tuple[F64, F64, F64, F64]:
     """Normalized-coordinate residuals of a feature seen from clones (batched).
 
     ``p_C = R_C_O (R_V_Oᵀ (p_V_f - p_V_O) - p_O_C)`` with ``R_C_O = R_O_Cᵀ``;
@@ -244,16 +268,15 @@ def camera_residuals(xn: F64, R_V_O: F64, p_V_O: F64, R_O_C: F64, p_O_C: F64, p_
     Jz[..., 1, 1] = iz
     Jz[..., 0, 2] = -h[..., 0] * iz
     Jz[..., 1, 2] = -h[..., 1] * iz
-    JzR = Jz @ R_C_O                                          # (..., 2, 3)
-    H_pf = -np.einsum("...ij,...kj->...ik", JzR, R_V_O)      # -(J_z R_C_O R_V_Oᵀ)
+    JzR = Jz @ R_C_O  # (..., 2, 3)
+    H_pf = -np.einsum("...ij,...kj->...ik", JzR, R_V_O)  # -(J_z R_C_O R_V_Oᵀ)
     H_pose = np.empty(p_C.shape[:-1] + (2, 6))
     H_pose[..., :3] = -(JzR @ skew_batch(q))
     H_pose[..., 3:] = -H_pf
     return xn - h, H_pose, H_pf, Z
 
 
-def inverse_depth_residuals(xn: F64, R_Ci_A: F64, p_Ci_A: F64, abr: F64
-                            ) -> tuple[F64, F64, F64]:
+def inverse_depth_residuals(xn: F64, R_Ci_A: F64, p_Ci_A: F64, abr: F64) -> tuple[F64, F64, F64]:
     """Triangulation residuals of an anchored inverse-depth feature (batched).
 
     ``abr = (α, β, ρ) = (x/z, y/z, 1/z)`` of the feature in the anchor camera A; in camera
@@ -283,36 +306,3 @@ def inverse_depth_residuals(xn: F64, R_Ci_A: F64, p_Ci_A: F64, abr: F64
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = g[..., 2] / rho
     return xn - h, -(Jz @ Dg), depth
-
-
-# --------------------------------------------------------------------------- output
-def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64, A_ext: F64
-              ) -> tuple[F64, F64]:
-    """Pose of O in E and its Jacobian from the filter's error state.
-
-    ``T_E_O = T_E_V T_V_O``. With the output error the SE(3) right perturbation
-    ``T_E_O = T̂ Exp(ξ)``, ``ξ = (φ, ρ)`` (the :class:`gpsvwo.types.Estimate` convention),
-    and the inputs ``(δθ, δp, δe)``: ``φ = δθ + R_V_Oᵀ A δe``,
-    ``ρ = R_V_Oᵀ δp - R_V_Oᵀ [p_V_O]× A δe``.
-
-    Args:
-        R_V_O: (3, 3) attitude in V.
-        p_V_O: (3,) position in V, m.
-        R_E_V: (3, 3) extrinsic rotation.
-        p_E_V: (3,) extrinsic translation, m.
-        A_ext: (3, d) extrinsic perturbation axes (d = 0 when not estimated).
-
-    Returns:
-        ``T_E_O`` (4, 4) and ``H_xi_D_x`` (6, 6 + d).
-    """
-    T = np.eye(4)
-    T[:3, :3] = R_E_V @ R_V_O
-    T[:3, 3] = p_E_V + R_E_V @ p_V_O
-    d = A_ext.shape[1]
-    J = np.zeros((6, 6 + d))
-    J[:3, :3] = np.eye(3)
-    J[3:, 3:6] = R_V_O.T
-    if d:
-        J[:3, 6:] = R_V_O.T @ A_ext
-        J[3:, 6:] = -R_V_O.T @ skew(p_V_O) @ A_ext
-    return T, J

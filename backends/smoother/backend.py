@@ -20,6 +20,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from gpsvwo.backends.common.frames import pose_in_E
 from gpsvwo.backends.common.gps_init import GpsAligner
 from gpsvwo.backends.common.gps_policy import GpsPolicy
 from gpsvwo.backends.common.stats import ms_stats
@@ -34,7 +35,7 @@ from gpsvwo.backends.smoother.extrinsic import (
     YawConvergence,
     extrinsic_prior,
 )
-from gpsvwo.backends.smoother.factors import floor_covariance, pose_in_E, wrap_angle
+from gpsvwo.backends.smoother.factors import floor_covariance, wrap_angle
 from gpsvwo.backends.smoother.keys import YAW_KEY, bias_key, delta_pose, is_bias_key, pose_key
 from gpsvwo.backends.smoother.marginal import EXTRINSIC, POSE, Marginal, dense_marginal
 from gpsvwo.backends.smoother.recovery import Divergence
@@ -568,7 +569,16 @@ class SmootherBackend:
             T[:3, 3] = p_V_O
             C6 = self._cov.cov(POSE)
             return Estimate(stamp, T, 0.5 * (C6 + C6.T), status=EstimateStatus.VWO_ONLY, frame="V")
-        T, J = pose_in_E(R_V_O, p_V_O, ext.R_E_V, ext.p_E_V, ext.offset)
+        # the yaw turns V about E's up axis: R_E_V(ŷ + δ) = R_E_V Exp(R_E_Vᵀ e_z δ)
+        T, J = pose_in_E(
+            R_V_O,
+            p_V_O,
+            ext.R_E_V,
+            ext.p_E_V,
+            ext.R_E_V[2:3].T,
+            position_error="body",
+            offset=ext.offset,
+        )
         cov = J @ self._cov.matrix @ J.T if self._cov.has(EXTRINSIC) else self._cov.cov(POSE)
         status = EstimateStatus.GPS_ALIGNED
         policy = self._policy

@@ -6,10 +6,14 @@ perturbs the same way (``gpsvwo.frontend.events.WheelDelta``). GTSAM factors ret
 ``e = h(x) - z`` (the MSCKF's residual is ``z - h``), and Jacobians are ``H_e_D_x = ∂e/∂δx``.
 The yaw is a 1-D ``Vector`` value (additive: ``yaw = ŷ + δ``), wrapped to (-π, π] on output.
 
-Only :func:`gps_yaw_factor` is a Python ``CustomFactor`` (about 100× the cost of a built-in
-factor, gtsam #875): the GPS fix with the yaw as a variable. With a constant yaw the fix is
-a built-in ``GPSFactorArm`` in V (:func:`gps_fixed_factor`). Every Jacobian here is checked
-against :func:`gpsvwo.testing.numerical_jacobian` in ``tests/test_smoother.py``.
+Three factors are Python ``CustomFactor``s (each about 100× the cost of a built-in factor,
+gtsam #875), all GPS fixes: :func:`gps_yaw_factor` (the yaw a variable),
+:func:`gps_yaw_bias_factor` (the yaw and the GPS bias) and :func:`gps_fixed_bias_factor` (a
+constant yaw with the bias). The others are built-in: with a constant yaw and no bias the fix
+is a ``GPSFactorArm`` in V (:func:`gps_fixed_factor`), and the bias's Gauss-Markov step a
+linear ``JacobianFactor`` (:func:`gm_bias_factor`). Every Jacobian here is checked against
+:func:`gpsvwo.testing.numerical_jacobian` in ``tests/test_smoother.py`` and
+``tests/test_smoother_bias.py``.
 """
 
 from __future__ import annotations
@@ -24,14 +28,27 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 
-__all__ = ["GpsYawError", "antenna_in_keyframe", "floor_covariance", "gm_bias_factor",
-           "gm_discretization", "gps_fixed_bias_error", "gps_fixed_bias_factor",
-           "gps_fixed_factor", "gps_yaw_bias_factor", "gps_yaw_error", "gps_yaw_factor",
-           "pose_in_E", "robust_noise", "rot_pr", "wrap_angle", "yaw_second_order_cov",
-           "yaw_sigma_of_rotation_cov", "yaw_translation_cov"]
+__all__ = [
+    "GpsYawError",
+    "antenna_in_keyframe",
+    "floor_covariance",
+    "gm_bias_factor",
+    "gm_discretization",
+    "gps_fixed_bias_error",
+    "gps_fixed_bias_factor",
+    "gps_fixed_factor",
+    "gps_yaw_bias_factor",
+    "gps_yaw_error",
+    "gps_yaw_factor",
+    "robust_noise",
+    "rot_pr",
+    "wrap_angle",
+    "yaw_second_order_cov",
+    "yaw_sigma_of_rotation_cov",
+    "yaw_translation_cov",
+]
 
 _EZ = np.array([0.0, 0.0, 1.0])
-_J0 = np.hstack([np.eye(6), np.zeros((6, 1))])
 
 
 def _skew(v: F64) -> F64:
@@ -97,8 +114,9 @@ class GpsYawError:
     H_e_D_v: F64
 
 
-def gps_yaw_error(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, yaw: float,
-                  R_pr: F64, p_E_V: F64) -> GpsYawError:
+def gps_yaw_error(
+    z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, yaw: float, R_pr: F64, p_E_V: F64
+) -> GpsYawError:
     """GPS antenna in E at the fix's stamp, with the yaw of ``R_E_V`` as a variable.
 
     ``h = p_E_V + R_E_V(yaw) (p_V_Ok + R_V_Ok v)``, ``R_E_V = Rz(yaw) Ry(pitch) Rx(roll)``
@@ -126,21 +144,33 @@ def gps_yaw_error(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, yaw: float,
     return GpsYawError(e, p_V_G, H_pose, H_yaw, R_E_Ok)
 
 
-def _gps_yaw(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v: F64, yaw: float, R_pr: F64,
-             p_E_V: F64) -> tuple[F64, F64, F64, F64, F64]:
+def _gps_yaw(
+    z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v: F64, yaw: float, R_pr: F64, p_E_V: F64
+) -> tuple[F64, F64, F64, F64, F64]:
     """:func:`gps_yaw_error`'s arithmetic (the custom factor's hot path, no dataclass)."""
     c, s = math.cos(yaw), math.sin(yaw)
-    R_E_V = np.array(((c * R_pr[0, 0] - s * R_pr[1, 0], c * R_pr[0, 1] - s * R_pr[1, 1],
-                       c * R_pr[0, 2] - s * R_pr[1, 2]),
-                      (s * R_pr[0, 0] + c * R_pr[1, 0], s * R_pr[0, 1] + c * R_pr[1, 1],
-                       s * R_pr[0, 2] + c * R_pr[1, 2]),
-                      (R_pr[2, 0], R_pr[2, 1], R_pr[2, 2])))
+    R_E_V = np.array(
+        (
+            (
+                c * R_pr[0, 0] - s * R_pr[1, 0],
+                c * R_pr[0, 1] - s * R_pr[1, 1],
+                c * R_pr[0, 2] - s * R_pr[1, 2],
+            ),
+            (
+                s * R_pr[0, 0] + c * R_pr[1, 0],
+                s * R_pr[0, 1] + c * R_pr[1, 1],
+                s * R_pr[0, 2] + c * R_pr[1, 2],
+            ),
+            (R_pr[2, 0], R_pr[2, 1], R_pr[2, 2]),
+        )
+    )
     p_V_G = p_V_Ok + R_V_Ok @ v
     q = R_E_V @ p_V_G
     R_E_Ok = R_E_V @ R_V_Ok
     H_pose = np.empty((3, 6))
-    H_pose[:, :3] = R_E_Ok @ np.array(((0.0, v[2], -v[1]), (-v[2], 0.0, v[0]),
-                                        (v[1], -v[0], 0.0)))        # -R_E_Ok [v]×
+    H_pose[:, :3] = R_E_Ok @ np.array(
+        ((0.0, v[2], -v[1]), (-v[2], 0.0, v[0]), (v[1], -v[0], 0.0))
+    )  # -R_E_Ok [v]×
     H_pose[:, 3:] = R_E_Ok
     H_yaw = np.array(((-q[1],), (q[0],), (0.0,)))
     return p_E_V + q - z_E, p_V_G, H_pose, H_yaw, R_E_Ok
@@ -195,43 +225,6 @@ def _yaw_row(R_E_V: F64) -> F64:
     return np.asarray(np.linalg.solve(A.T, np.array([1.0, 0.0, 0.0])), dtype=np.float64)
 
 
-def pose_in_E(R_V_O: F64, p_V_O: F64, R_E_V: F64, p_E_V: F64,
-              offset: bool = False) -> tuple[F64, F64]:
-    """Pose of O in E and its Jacobian w.r.t. the pose tangent and the yaw.
-
-    ``T_E_O = T_E_V T_V_O``. A yaw change rotates V about E's up axis through V's origin:
-    ``R_E_V(ŷ + δ) = R_E_V Exp(a δ)``, ``a = R_E_Vᵀ e_z``, so
-    ``T_E_O = T̂_E_O Exp(ξ + Ad(T_V_O⁻¹) [a; 0] δ)``:
-    ``∂ξ_E/∂ξ = I₆``, ``∂ξ_E/∂δ = [R_V_Oᵀ a; -R_V_Oᵀ [p_V_O]× a]``.
-
-    Args:
-        R_V_O: (3, 3) attitude in V.
-        p_V_O: (3,) position in V, m.
-        R_E_V: (3, 3) extrinsic rotation.
-        p_E_V: (3,) extrinsic translation, m.
-        offset: ``x`` also holds the ``p_E_V`` offset ``δt`` (in E; ``carry_p_E_V``):
-            ``∂ξ_E/∂δt = [0; R_E_Oᵀ]``.
-
-    Returns:
-        ``T_E_O`` (4, 4) and ``H_xi_D_x`` (6, 7) for ``x = (ξ, δyaw)``, or (6, 10) for
-        ``x = (ξ, δyaw, δt)``.
-    """
-    T = np.empty((4, 4))
-    T[:3, :3] = R_E_V @ R_V_O
-    T[:3, 3] = p_E_V + R_E_V @ p_V_O
-    T[3] = (0.0, 0.0, 0.0, 1.0)
-    a = R_E_V[2]                                   # R_E_Vᵀ e_z
-    pxa = np.array((p_V_O[1] * a[2] - p_V_O[2] * a[1], p_V_O[2] * a[0] - p_V_O[0] * a[2],
-                    p_V_O[0] * a[1] - p_V_O[1] * a[0]))
-    J = _J0.copy()
-    J[:3, 6] = a @ R_V_O                           # R_V_Oᵀ a
-    J[3:, 6] = -(pxa @ R_V_O)
-    if offset:
-        J = np.hstack([J, np.zeros((6, 3))])
-        J[3:, 7:] = T[:3, :3].T
-    return T, J
-
-
 def floor_covariance(S: F64, floor: float) -> F64:
     """``S`` symmetrized, with its eigenvalues clipped from below at ``floor``.
 
@@ -249,7 +242,7 @@ def floor_covariance(S: F64, floor: float) -> F64:
     S = 0.5 * (S + S.T)
     if not np.all(np.isfinite(S)):
         return np.eye(S.shape[0]) * max(floor, 1.0)
-    try:                                   # all eigenvalues above the floor: keep S as it is
+    try:  # all eigenvalues above the floor: keep S as it is
         np.linalg.cholesky(S - floor * np.eye(S.shape[0]))
         return S
     except np.linalg.LinAlgError:
@@ -265,8 +258,11 @@ def robust_noise(base: Any, kind: str, k: float) -> Any:
     """``base`` wrapped in a Huber or Cauchy m-estimator (``kind`` ``none`` returns it)."""
     if kind == "none":
         return base
-    est = (gtsam.noiseModel.mEstimator.Huber.Create(k) if kind == "huber"
-           else gtsam.noiseModel.mEstimator.Cauchy.Create(k))
+    est = (
+        gtsam.noiseModel.mEstimator.Huber.Create(k)
+        if kind == "huber"
+        else gtsam.noiseModel.mEstimator.Cauchy.Create(k)
+    )
     return gtsam.noiseModel.Robust.Create(est, base)
 
 
@@ -299,8 +295,16 @@ def yaw_translation_cov(R_E_V: F64, covariance: F64) -> F64:
     return 0.5 * (out + out.T)
 
 
-def gps_yaw_factor(pose_key: int, yaw_key: int, z_E: F64, v_Ok_G: F64, R_pr: F64,
-                   p_E_V: F64, noise: Any, offset: bool = False) -> Any:
+def gps_yaw_factor(
+    pose_key: int,
+    yaw_key: int,
+    z_E: F64,
+    v_Ok_G: F64,
+    R_pr: F64,
+    p_E_V: F64,
+    noise: Any,
+    offset: bool = False,
+) -> Any:
     """The GPS fix as a ``CustomFactor`` on (keyframe pose, yaw): :func:`gps_yaw_error`.
 
     Args:
@@ -325,8 +329,9 @@ def gps_yaw_factor(pose_key: int, yaw_key: int, z_E: F64, v_Ok_G: F64, R_pr: F64
     def error(this: Any, values: Any, H: Any) -> F64:
         pose = values.atPose3(pose_key)
         yaw, t_e = _ext_value(values, yaw_key, t, offset)
-        e, _, H_pose, H_yaw, _ = _gps_yaw(z, pose.rotation().matrix(), pose.translation(), v,
-                                          yaw, R, t_e)
+        e, _, H_pose, H_yaw, _ = _gps_yaw(
+            z, pose.rotation().matrix(), pose.translation(), v, yaw, R, t_e
+        )
         if H is not None:
             H[0] = H_pose
             H[1] = _ext_jacobian(H_yaw, offset)
@@ -335,8 +340,9 @@ def gps_yaw_factor(pose_key: int, yaw_key: int, z_E: F64, v_Ok_G: F64, R_pr: F64
     return gtsam.CustomFactor(noise, [pose_key, yaw_key], error)
 
 
-def gps_fixed_factor(pose_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64, p_E_V: F64,
-                     cov_E: F64, robust: str, k: float) -> Any:
+def gps_fixed_factor(
+    pose_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64, p_E_V: F64, cov_E: F64, robust: str, k: float
+) -> Any:
     """The GPS fix with a constant extrinsic: the built-in ``GPSFactorArm`` in V.
 
     ``p_V_Ok + R_V_Ok v = R_E_Vᵀ (z_E - p_E_V)``, noise ``R_E_Vᵀ Σ_E R_E_V``: the same
@@ -357,8 +363,7 @@ def gps_fixed_factor(pose_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64, p_E_V: F6
     """
     z_V = R_E_V.T @ (np.asarray(z_E) - np.asarray(p_E_V))
     cov_V = R_E_V.T @ cov_E @ R_E_V
-    noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov_V + cov_V.T)),
-                         robust, k)
+    noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov_V + cov_V.T)), robust, k)
     return gtsam.GPSFactorArm(pose_key, z_V, np.asarray(v_Ok_G, dtype=np.float64), noise)
 
 
@@ -400,16 +405,31 @@ def gm_bias_factor(key0: int, key1: int, phi: float, var: F64, floor: float = 1e
         a ``gtsam.LinearContainerFactor``.
     """
     v = np.maximum(np.asarray(var, dtype=np.float64), floor)
-    jf = gtsam.JacobianFactor(key0, -float(phi) * np.eye(3), key1, np.eye(3), np.zeros(3),
-                              gtsam.noiseModel.Diagonal.Variances(v))
+    jf = gtsam.JacobianFactor(
+        key0,
+        -float(phi) * np.eye(3),
+        key1,
+        np.eye(3),
+        np.zeros(3),
+        gtsam.noiseModel.Diagonal.Variances(v),
+    )
     lp = gtsam.Values()
     lp.insertPoint3(key0, np.zeros(3))
     lp.insertPoint3(key1, np.zeros(3))
     return gtsam.LinearContainerFactor(jf, lp)
 
 
-def gps_yaw_bias_factor(pose_key: int, yaw_key: int, bias_key: int, z_E: F64, v_Ok_G: F64,
-                        R_pr: F64, p_E_V: F64, noise: Any, offset: bool = False) -> Any:
+def gps_yaw_bias_factor(
+    pose_key: int,
+    yaw_key: int,
+    bias_key: int,
+    z_E: F64,
+    v_Ok_G: F64,
+    R_pr: F64,
+    p_E_V: F64,
+    noise: Any,
+    offset: bool = False,
+) -> Any:
     """The GPS fix with the yaw and a GPS bias: ``z_E = h(x, yaw) + b`` (``CustomFactor``).
 
     The error is :func:`gps_yaw_error`'s plus ``b`` (``∂e/∂b = I``).
@@ -432,8 +452,9 @@ def gps_yaw_bias_factor(pose_key: int, yaw_key: int, bias_key: int, z_E: F64, v_
     def error(this: Any, values: Any, H: Any) -> F64:
         pose = values.atPose3(pose_key)
         yaw, t_e = _ext_value(values, yaw_key, t, offset)
-        e, _, H_pose, H_yaw, _ = _gps_yaw(z, pose.rotation().matrix(), pose.translation(), v,
-                                          yaw, R, t_e)
+        e, _, H_pose, H_yaw, _ = _gps_yaw(
+            z, pose.rotation().matrix(), pose.translation(), v, yaw, R, t_e
+        )
         if H is not None:
             H[0] = H_pose
             H[1] = _ext_jacobian(H_yaw, offset)
@@ -443,8 +464,9 @@ def gps_yaw_bias_factor(pose_key: int, yaw_key: int, bias_key: int, z_E: F64, v_
     return gtsam.CustomFactor(noise, [pose_key, yaw_key, bias_key], error)
 
 
-def gps_fixed_bias_error(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, R_E_V: F64,
-                         p_E_V: F64, b_E: F64) -> tuple[F64, F64]:
+def gps_fixed_bias_error(
+    z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, R_E_V: F64, p_E_V: F64, b_E: F64
+) -> tuple[F64, F64]:
     """Error of a fix with a constant extrinsic and a GPS bias, and its pose Jacobian.
 
     ``e = p_E_V + R_E_V (p_V_Ok + R_V_Ok v) + b - z_E``; ``∂e/∂δθ = -R_E_Ok [v]×``,
@@ -461,8 +483,9 @@ def gps_fixed_bias_error(z_E: F64, R_V_Ok: F64, p_V_Ok: F64, v_Ok_G: F64, R_E_V:
     return e, H
 
 
-def gps_fixed_bias_factor(pose_key: int, bias_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64,
-                          p_E_V: F64, noise: Any) -> Any:
+def gps_fixed_bias_factor(
+    pose_key: int, bias_key: int, z_E: F64, v_Ok_G: F64, R_E_V: F64, p_E_V: F64, noise: Any
+) -> Any:
     """The fix with a constant extrinsic and a GPS bias (``gps-vwo-fixed``): ``CustomFactor``.
 
     :func:`gps_fixed_bias_error` on (pose, bias); the built-in ``GPSFactorArm`` has no bias.
@@ -475,8 +498,9 @@ def gps_fixed_bias_factor(pose_key: int, bias_key: int, z_E: F64, v_Ok_G: F64, R
 
     def error(this: Any, values: Any, H: Any) -> F64:
         pose = values.atPose3(pose_key)
-        e, H_pose = gps_fixed_bias_error(z, pose.rotation().matrix(), pose.translation(), v,
-                                         R, t, values.atPoint3(bias_key))
+        e, H_pose = gps_fixed_bias_error(
+            z, pose.rotation().matrix(), pose.translation(), v, R, t, values.atPoint3(bias_key)
+        )
         if H is not None:
             H[0] = H_pose
             H[1] = eye
