@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import replace
 
 import numpy as np
@@ -95,12 +96,16 @@ class _Aligner:
 
 def test_align_adds_the_pair_and_reads_the_solver():
     p, z, s = np.zeros(3), np.ones(3), np.full(3, 2.0)
+    c: Counter[str] = Counter()
     a = _Aligner(False, "never")
-    assert align(a, 5, p, z, s) is None and a.added == [(5, p, z, s)]
+    assert align(a, 5, p, z, s, c) is None and a.added == [(5, p, z, s)]
+    assert c == {"gps_init": 1}
     sol = object()
-    assert align(_Aligner(True, sol), 5, p, z, s) is sol
-    assert align(_Aligner(True, AlignmentDeferred("later")), 5, p, z, s) is Skip.ALIGNMENT_DEFERRED
-    assert align(_Aligner(True, AlignmentError("collinear")), 5, p, z, s) is Skip.ALIGNMENT_FAILED
+    assert align(_Aligner(True, sol), 5, p, z, s, c) is sol and c == {"gps_init": 2}
+    assert align(_Aligner(True, AlignmentDeferred("later")), 5, p, z, s, c) is None
+    assert c == {"gps_init": 3, Skip.ALIGNMENT_DEFERRED.value: 1}
+    assert align(_Aligner(True, AlignmentError("collinear")), 5, p, z, s, c) is None
+    assert c == {"gps_init": 4, "alignment_deferred": 1, "alignment_failed": 1}
 
 
 def test_fix_covariance_falls_back_to_the_config():

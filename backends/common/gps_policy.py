@@ -32,6 +32,7 @@ The parameters come from each back-end's config through ONE function per back-en
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol
@@ -48,6 +49,7 @@ from gpsvwo.backends.common.gps_init import (
     realign_extrinsic,
 )
 from gpsvwo.errors import AlignmentError
+from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.types import GpsFix
 
 F64 = NDArray[np.float64]
@@ -64,6 +66,7 @@ __all__ = [
     "StreakPair",
     "align",
     "fix_covariance",
+    "fix_in_E",
     "placement",
     "start",
 ]
@@ -226,6 +229,15 @@ def placement(has_keyframe: bool, placed: bool) -> Skip | None:
     return None
 
 
+def fix_in_E(frame: LocalFrame | None, fix: GpsFix) -> tuple[LocalFrame, F64]:
+    """E (the frame given, or one at this fix when None: the first fix is E's origin) and
+    the fix's position in it (3,), m."""
+    if frame is None:
+        frame = LocalFrame(GeodeticPoint(fix.lat_deg, fix.lon_deg, fix.alt_m))
+    z_E = np.asarray(frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m), dtype=np.float64)
+    return frame, z_E.reshape(3)
+
+
 def start(initialized: bool, has_truth: bool) -> Start:
     """What a fix does for the initialization: nothing once the extrinsic exists; a
     perturbed start begins from the truth at the first fix; otherwise the aligner."""
@@ -235,23 +247,27 @@ def start(initialized: bool, has_truth: bool) -> Start:
 
 
 def align(
-    aligner: _Aligner, stamp_ns: int, p_V_G: F64, z_E: F64, sigma_m: F64
-) -> GpsAlignment | Skip | None:
-    """Give one pair to the aligner; the solution once it is ready and solves.
-
-    Returns:
-        the alignment; :attr:`Skip.ALIGNMENT_DEFERRED` or :attr:`Skip.ALIGNMENT_FAILED`
-        when it is ready but does not solve yet; None when it is not ready.
-    """
+    aligner: _Aligner,
+    stamp_ns: int,
+    p_V_G: F64,
+    z_E: F64,
+    sigma_m: F64,
+    counts: Counter[str],
+) -> GpsAlignment | None:
+    """Give one pair to the aligner (counted in ``counts["gps_init"]``); its solution once
+    it is ready and solves (a deferred or failed solution is counted under its
+    :class:`Skip`: :attr:`Skip.ALIGNMENT_DEFERRED`, :attr:`Skip.ALIGNMENT_FAILED`)."""
     aligner.add(stamp_ns, p_V_G, z_E, sigma_m)
+    counts["gps_init"] += 1
     if not aligner.ready():
         return None
     try:
         return aligner.solve()
     except AlignmentDeferred:
-        return Skip.ALIGNMENT_DEFERRED
+        counts[Skip.ALIGNMENT_DEFERRED.value] += 1
     except AlignmentError:
-        return Skip.ALIGNMENT_FAILED
+        counts[Skip.ALIGNMENT_FAILED.value] += 1
+    return None
 
 
 def fix_covariance(fix: GpsFix, mode: str, sigma_m: tuple[float, float, float]) -> tuple[F64, bool]:

@@ -19,8 +19,13 @@ from gpsvwo.backends.common.gps_init import (
     GpsAlignment,
 )
 from gpsvwo.backends.common.gps_policy import GpsPolicy
-from gpsvwo.backends.common.stats import ms_stats
-from gpsvwo.backends.common.truth import checked_initial_extrinsic
+from gpsvwo.backends.common.outputs import (
+    ExtrinsicSample,
+    gps_counters,
+    ms_stats,
+    warning_counters,
+)
+from gpsvwo.backends.common.truth import checked_initial_extrinsic, perturbed_truth
 from gpsvwo.backends.msckf import gps, helper
 from gpsvwo.backends.msckf.config import MsckfConfig
 from gpsvwo.backends.msckf.models import (
@@ -40,7 +45,6 @@ from gpsvwo.backends.msckf.visual import FeatureStore, focal_length, visual_upda
 from gpsvwo.errors import ConfigError, NumericalError
 from gpsvwo.frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
-from gpsvwo.geometry import ypr_from_rot
 from gpsvwo.types import Calibration, Estimate, EstimateStatus
 
 F64 = NDArray[np.float64]
@@ -49,29 +53,6 @@ __all__ = ["ExtrinsicSample", "MsckfBackend", "NeesInputs"]
 
 _TMP_P_E_V = "p_E_V(init)"
 _log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class ExtrinsicSample:
-    """The extrinsic ``R_E_V`` at one keyframe (angles of eq. 7; sigma NaN when not estimated).
-
-    Attributes:
-        stamp_ns: keyframe stamp, ns.
-        yaw_rad: yaw, rad.
-        pitch_rad: pitch, rad.
-        roll_rad: roll, rad.
-        yaw_sigma_rad: 1-sigma of the yaw, rad.
-        pitch_sigma_rad: 1-sigma of the pitch, rad.
-        roll_sigma_rad: 1-sigma of the roll, rad.
-    """
-
-    stamp_ns: int
-    yaw_rad: float
-    pitch_rad: float
-    roll_rad: float
-    yaw_sigma_rad: float
-    pitch_sigma_rad: float
-    roll_sigma_rad: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,15 +191,7 @@ class MsckfBackend:
             "visual_chi2_per_dof_mean": (
                 float(np.mean(self._vis_c2)) if self._vis_c2 else float("nan")
             ),
-            "gps_fixes": c["gps_fixes"],
-            "gps_used": c["gps_used"],
-            "gps_rejected": c["gps_rejected"],
-            "gps_used_for_init": c["gps_init"],
-            "gps_ungated": c["gps_ungated"],
-            "gps_not_fused": c["gps_not_fused"],
-            "gps_before_first_keyframe": c["gps_before_first_keyframe"],
-            "gps_unplaceable": c["gps_unplaceable"],
-            "gps_covariance_from_config": c["gps_cov_config"],
+            **gps_counters(c),
             "gps_bias_state": bool(st is not None and st.has(GPS_BIAS)),
             "gps_bias_m": (st.gps_bias.tolist() if st is not None and st.has(GPS_BIAS) else None),
             "gps_bias_sigma_m": (
@@ -238,16 +211,7 @@ class MsckfBackend:
                 float(np.mean(self._gps_nis)) / 3.0 if self._gps_nis else float("nan")
             ),
             "init": self._init_info,
-            "warnings": {
-                k: c[k]
-                for k in (
-                    "wheel_gap",
-                    "keyframe_out_of_order",
-                    "alignment_failed",
-                    "alignment_deferred",
-                )
-                if c[k]
-            },
+            "warnings": warning_counters(c),
             "timing_ms": {
                 "keyframe": ms_stats(self._t_kf),
                 "visual_update": ms_stats(self._t_vis),
@@ -393,14 +357,7 @@ class MsckfBackend:
         st = self._state
         assert st is not None and self._truth is not None
         R_true, p_true = self._truth
-        err = np.radians(
-            [
-                cfg.init_yaw_error_deg or 0.0,
-                cfg.init_pitch_error_deg or 0.0,
-                cfg.init_roll_error_deg or 0.0,
-            ]
-        )
-        ypr = np.array(ypr_from_rot(R_true)) + err
+        ypr, info = perturbed_truth(R_true, cfg, stamp_ns)
         ext = ExtrinsicState.from_ypr(ypr, p_true, cfg.extrinsic, cfg.estimates_extrinsic)
         st.extrinsic = ext
         if ext.estimated:
@@ -410,14 +367,7 @@ class MsckfBackend:
             helper.insert_block(st, GPS_BIAS, np.diag(self._bias_sigma**2))
             st.gps_bias, st.gps_bias_stamp_ns = np.zeros(3), int(stamp_ns)
         self._init_stamp = stamp_ns
-        self._init_info = {
-            "method": "truth+perturbation",
-            "stamp_ns": int(stamp_ns),
-            "yaw_deg": math.degrees(ypr[0]),
-            "pitch_deg": math.degrees(ypr[1]),
-            "roll_deg": math.degrees(ypr[2]),
-            "error_deg": np.degrees(err).tolist(),
-        }
+        self._init_info = info
 
     def _init_from_alignment(self, sol: GpsAlignment) -> None:
         """Initialize from the SE(3)/4-DoF alignment; fold the p_E_V uncertainty into V."""

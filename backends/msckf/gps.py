@@ -24,6 +24,7 @@ from gpsvwo.backends.common.gps_policy import (
     Streak,
     align,
     fix_covariance,
+    fix_in_E,
     placement,
     start,
 )
@@ -37,7 +38,6 @@ from gpsvwo.backends.msckf.models import (
 from gpsvwo.backends.msckf.state import EXTRINSIC, GPS_BIAS, POSE, ExtrinsicState
 from gpsvwo.errors import NumericalError
 from gpsvwo.frontend.events import GpsEvent, WheelDelta
-from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.geometry import so3_exp
 from gpsvwo.types import GpsFix
 
@@ -91,11 +91,7 @@ def on_gps(be: MsckfBackend, ev: GpsEvent) -> None:
     assert st is not None and base is not None
     name, R_k, p_k = base
     fix = ev.fix
-    if be._frame is None:
-        be._frame = LocalFrame(GeodeticPoint(fix.lat_deg, fix.lon_deg, fix.alt_m))
-    z_E = np.asarray(
-        be._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m), dtype=np.float64
-    ).reshape(3)
+    be._frame, z_E = fix_in_E(be._frame, fix)
     R_gps, from_config = fix_covariance(fix, be.config.gps_covariance, be.config.gps_sigma_m)
     c["gps_cov_config"] += int(from_config)
     be._policy.note_fix(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
@@ -105,11 +101,8 @@ def on_gps(be: MsckfBackend, ev: GpsEvent) -> None:
         be._init_from_truth(fix.stamp_ns)  # then fused
     elif step is Start.COLLECT:
         p_V_G = p_k + R_k @ (d.p_O0_O1 + d.R_O0_O1 @ be._p_O_G)
-        sol = align(be._aligner, fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)))
-        c["gps_init"] += 1
-        if isinstance(sol, Skip):
-            c[sol.value] += 1
-        elif sol is not None:
+        sol = align(be._aligner, fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)), c)
+        if sol is not None:
             be._init_from_alignment(sol)
         return
     if not be.config.fuses_gps:

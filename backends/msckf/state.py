@@ -21,18 +21,25 @@ and of each clone for first-estimate Jacobians.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.backends.base import ExtrinsicParam
+from gpsvwo.backends.common.blocks import Block
 from gpsvwo.geometry import rot_from_ypr, rot_x, rot_y, so3_exp, ypr_from_rot
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Block", "ExtrinsicState", "GPS_BIAS", "MsckfState", "POSE", "EXTRINSIC",
-           "clone_name", "ypr_rates_to_body"]
+__all__ = [
+    "Block",
+    "ExtrinsicState",
+    "GPS_BIAS",
+    "MsckfState",
+    "POSE",
+    "EXTRINSIC",
+    "clone_name",
+    "ypr_rates_to_body",
+]
 
 POSE = "pose"
 EXTRINSIC = "extrinsic"
@@ -42,26 +49,6 @@ GPS_BIAS = "gps_bias"
 def clone_name(stamp_ns: int) -> str:
     """Block name of the clone taken at ``stamp_ns``."""
     return f"clone:{int(stamp_ns)}"
-
-
-@dataclass(frozen=True)
-class Block:
-    """One entry of the index map: a named error-state block.
-
-    Attributes:
-        name: block name (``pose``, ``clone:<ns>``, ``extrinsic``, ...).
-        dim: error-state dimension.
-        offset: first row/column of the block in ``P``.
-    """
-
-    name: str
-    dim: int
-    offset: int
-
-    @property
-    def slice(self) -> slice:
-        """Rows/columns of the block in ``P``."""
-        return slice(self.offset, self.offset + self.dim)
 
 
 def ypr_rates_to_body(pitch: float, roll: float) -> F64:
@@ -96,8 +83,9 @@ class ExtrinsicState:
             self._R = rot_from_ypr(*self._ypr)
 
     @classmethod
-    def from_ypr(cls, ypr: F64, p_E_V: F64, param: ExtrinsicParam,
-                 estimated: bool) -> ExtrinsicState:
+    def from_ypr(
+        cls, ypr: F64, p_E_V: F64, param: ExtrinsicParam, estimated: bool
+    ) -> ExtrinsicState:
         """Build from ``(yaw, pitch, roll)`` (3,) rad, kept as given (no canonicalization)."""
         ext = cls(rot_from_ypr(*ypr), p_E_V, param, estimated)
         ext._ypr = np.asarray(ypr, dtype=np.float64).copy()
@@ -218,9 +206,12 @@ class MsckfState:
 
     def indices(self, names: list[str] | tuple[str, ...]) -> NDArray[np.intp]:
         """Concatenated covariance indices of the named blocks, in the given order."""
-        return np.concatenate([np.arange(self._index[n].offset,
-                                         self._index[n].offset + self._index[n].dim)
-                               for n in names]).astype(np.intp)
+        return np.concatenate(
+            [
+                np.arange(self._index[n].offset, self._index[n].offset + self._index[n].dim)
+                for n in names
+            ]
+        ).astype(np.intp)
 
     def _rebuild(self, blocks: list[tuple[str, int]]) -> None:
         off = 0

@@ -23,14 +23,18 @@ from numpy.typing import NDArray
 from gpsvwo.backends.common.frames import pose_in_E
 from gpsvwo.backends.common.gps_init import GpsAligner
 from gpsvwo.backends.common.gps_policy import GpsPolicy
-from gpsvwo.backends.common.stats import ms_stats
+from gpsvwo.backends.common.outputs import (
+    ExtrinsicSample,
+    gps_counters,
+    ms_stats,
+    warning_counters,
+)
 from gpsvwo.backends.common.truth import checked_initial_extrinsic
 from gpsvwo.backends.smoother import gps, recovery
 from gpsvwo.backends.smoother.bias import BiasChain
 from gpsvwo.backends.smoother.config import SmootherConfig
 from gpsvwo.backends.smoother.extrinsic import (
     Extrinsic,
-    ExtrinsicSample,
     ExtrinsicStart,
     YawConvergence,
     extrinsic_prior,
@@ -165,15 +169,7 @@ class SmootherBackend:
             "smart_observations": c["smart_observations"],
             "tracks_too_short": c["tracks_too_short"],
             "tracks_dropped_cap": c["tracks_dropped_cap"],
-            "gps_fixes": c["gps_fixes"],
-            "gps_used": c["gps_used"],
-            "gps_rejected": c["gps_rejected"],
-            "gps_used_for_init": c["gps_init"],
-            "gps_ungated": c["gps_ungated"],
-            "gps_not_fused": c["gps_not_fused"],
-            "gps_before_first_keyframe": c["gps_before_first_keyframe"],
-            "gps_unplaceable": c["gps_unplaceable"],
-            "gps_covariance_from_config": c["gps_cov_config"],
+            **gps_counters(c),
             "gps_nis_mean": float(np.mean(self._gps_nis)) if self._gps_nis else float("nan"),
             "extra_iterations": c["extra_iterations"],
             "yaw_sigma_stalls": c["yaw_sigma_stalls"],
@@ -191,16 +187,7 @@ class SmootherBackend:
             "marginal_failures": c["marginal_failures"],
             "init": self._init_info,
             "p_E_V_offset": self._offset_diagnostics(),
-            "warnings": {
-                k: c[k]
-                for k in (
-                    "wheel_gap",
-                    "keyframe_out_of_order",
-                    "alignment_failed",
-                    "alignment_deferred",
-                )
-                if c[k]
-            },
+            "warnings": warning_counters(c),
             "timing_ms": {
                 "keyframe": ms_stats(self._t_kf),
                 "smoother_update": ms_stats(self._t_update),

@@ -14,6 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.backends.common.gps_init import GpsAlignment
+from gpsvwo.backends.common.outputs import ExtrinsicSample
+from gpsvwo.backends.common.truth import perturbed_truth
 from gpsvwo.backends.smoother.config import SmootherConfig
 from gpsvwo.backends.smoother.factors import (
     floor_covariance,
@@ -37,29 +39,6 @@ __all__ = [
     "start_from_truth",
     "start_extrinsic",
 ]
-
-
-@dataclass(frozen=True)
-class ExtrinsicSample:
-    """The extrinsic ``R_E_V`` at one keyframe (angles of eq. 7; sigma NaN when not estimated).
-
-    Attributes:
-        stamp_ns: keyframe stamp, ns.
-        yaw_rad: yaw, rad.
-        pitch_rad: pitch, rad.
-        roll_rad: roll, rad.
-        yaw_sigma_rad: 1-sigma of the yaw, rad.
-        pitch_sigma_rad: 1-sigma of the pitch, rad (NaN: held fixed).
-        roll_sigma_rad: 1-sigma of the roll, rad (NaN: held fixed).
-    """
-
-    stamp_ns: int
-    yaw_rad: float
-    pitch_rad: float
-    roll_rad: float
-    yaw_sigma_rad: float
-    pitch_sigma_rad: float
-    roll_sigma_rad: float
 
 
 class Extrinsic:
@@ -194,25 +173,10 @@ def start_extrinsic(
 def start_from_truth(cfg: SmootherConfig, truth: tuple[F64, F64], stamp_ns: int) -> ExtrinsicStart:
     """Start from the true extrinsic perturbed by ``init_*_error_deg`` (Sec. V-A)."""
     R_true, p_true = truth
-    err = np.radians(
-        [
-            cfg.init_yaw_error_deg or 0.0,
-            cfg.init_pitch_error_deg or 0.0,
-            cfg.init_roll_error_deg or 0.0,
-        ]
-    )
-    ypr = np.array(ypr_from_rot(R_true)) + err
+    ypr, info = perturbed_truth(R_true, cfg, stamp_ns)
     ext, Ce = start_extrinsic(
         cfg, rot_from_ypr(*ypr), p_true, math.radians(cfg.init_perturbed_sigma_deg)
     )
-    info = {
-        "method": "truth+perturbation",
-        "stamp_ns": int(stamp_ns),
-        "yaw_deg": math.degrees(ypr[0]),
-        "pitch_deg": math.degrees(ypr[1]),
-        "roll_deg": math.degrees(ypr[2]),
-        "error_deg": np.degrees(err).tolist(),
-    }
     return ExtrinsicStart(ext, Ce, info)
 
 

@@ -22,6 +22,7 @@ from gpsvwo.backends.common.gps_policy import (
     Start,
     align,
     fix_covariance,
+    fix_in_E,
     placement,
     start,
 )
@@ -43,7 +44,6 @@ from gpsvwo.backends.smoother.factors import (
 from gpsvwo.backends.smoother.keys import YAW_KEY
 from gpsvwo.backends.smoother.marginal import EXTRINSIC, POSE, Marginal
 from gpsvwo.frontend.events import GpsEvent
-from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.types import GpsFix
 
 if TYPE_CHECKING:
@@ -94,11 +94,7 @@ def on_gps(be: SmootherBackend, ev: GpsEvent) -> None:
         return
     assert key is not None and win.latest is not None
     fix = ev.fix
-    if be._frame is None:
-        be._frame = LocalFrame(GeodeticPoint(fix.lat_deg, fix.lon_deg, fix.alt_m))
-    z_E = np.asarray(
-        be._frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m), dtype=np.float64
-    ).reshape(3)
+    be._frame, z_E = fix_in_E(be._frame, fix)
     R_gps, from_config = fix_covariance(fix, be.config.gps_covariance, be.config.gps_sigma_m)
     c["gps_cov_config"] += int(from_config)
     be._policy.note_fix(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
@@ -138,11 +134,8 @@ def _initialize(be: SmootherBackend, fix: GpsFix, p_V_G: F64, z_E: F64, R_gps: F
         assert be._truth is not None
         be._start_extrinsic(start_from_truth(be.config, be._truth, fix.stamp_ns), fix.stamp_ns)
         return True
-    sol = align(be._aligner, fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)))
-    be._c["gps_init"] += 1
-    if isinstance(sol, Skip):
-        be._c[sol.value] += 1
-    elif sol is not None:
+    sol = align(be._aligner, fix.stamp_ns, p_V_G, z_E, np.sqrt(np.diag(R_gps)), be._c)
+    if sol is not None:
         be._start_extrinsic(start_from_alignment(be.config, sol), sol.stamp_ns)
     return False
 

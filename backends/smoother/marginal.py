@@ -14,13 +14,13 @@ size (a 10 × 10 matrix is ``pose + e0(4)`` or ``pose + yaw + bias``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from gpsvwo.backends.common.blocks import Block
 from gpsvwo.backends.smoother.keys import YAW_KEY, is_bias_key
 
 F64 = NDArray[np.float64]
@@ -30,26 +30,6 @@ __all__ = ["EXTRINSIC", "GPS_BIAS", "POSE", "Block", "Marginal", "dense_marginal
 POSE = "pose"
 EXTRINSIC = "extrinsic"
 GPS_BIAS = "gps_bias"
-
-
-@dataclass(frozen=True)
-class Block:
-    """One entry of the index map: a named block of the marginal.
-
-    Attributes:
-        name: ``pose``, ``extrinsic`` or ``gps_bias``.
-        dim: its dimension.
-        offset: its first row/column in the matrix.
-    """
-
-    name: str
-    dim: int
-    offset: int
-
-    @property
-    def slice(self) -> slice:
-        """Rows/columns of the block in the matrix."""
-        return slice(self.offset, self.offset + self.dim)
 
 
 class Marginal:
