@@ -345,17 +345,16 @@ class SmootherBackend:
         """The last marginal in the layout asked for: the newest pose's (and yaw's), the
         nominal covariance of a missing ``e0``, the bias chain's prediction."""
         n = 6 + ext_dim
-        C = np.zeros((n, n))
-        m0 = min(n, self._cov.dim)
-        C[:m0, :m0] = self._cov.matrix[:m0, :m0]
-        if ext_dim and self._cov.dim < n:
-            assert self._ext is not None
-            C[6:, 6:] = self._ext.nominal_cov()
+        C = np.zeros((n + 3 if with_bias else n,) * 2)
+        if ext_dim and self._cov.ext_dim == ext_dim:
+            C[:n, :n] = self._cov.cov(POSE, EXTRINSIC)  # pose and e0, correlated
+        else:
+            C[:6, :6] = self._cov.cov(POSE)
+            if ext_dim:
+                assert self._ext is not None
+                C[6:n, 6:n] = self._ext.nominal_cov()
         if with_bias:
-            Cb = np.zeros((n + 3, n + 3))
-            Cb[:n, :n] = C
-            Cb[n:, n:] = self._bias.cov_pred
-            C = Cb
+            C[n:, n:] = self._bias.cov_pred
         return C
 
     # ------------------------------------------------------------------ keyframes
