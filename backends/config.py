@@ -25,9 +25,6 @@ __all__ = [
     "InitConfig",
     "RecoveryConfig",
     "VisualConfig",
-    "GPS_BIAS_CAP_BY_FIX",
-    "INIT_OUTLIER_REJECTION",
-    "RECOVERY_REALIGN",
 ]
 
 _Pos = Annotated[float, Range(gt=0)]
@@ -35,23 +32,6 @@ _NonNeg = Annotated[float, Range(ge=0)]
 _Prob = Annotated[float, Range(gt=0, le=1)]
 _Angle = Annotated[float, Range(ge=-180, le=180)]
 
-#: The V→E alignment drops fixes whose residual is far beyond the residuals' robust scale
-#: (multipath jumps) and re-solves (was ``msckf.init_outlier_rejection``, the smoother always
-#: did): the robust alignment with the bias model is the consistent one, normalized yaw RMS
-#: 1.16 against 2.07 without (``msckf_alignment_consistency``, 360 alignments).
-INIT_OUTLIER_REJECTION = True
-#: The bias sigma of each axis is the smaller of the configured one and the largest sigma
-#: the receiver reported over ``gps.bias.cap_window_s`` (was ``gps_bias_cap_by_fix``):
-#: without the cap the 5 m bias made the Plaza1 sample 4× worse (ATE 2.32 m against 0.46 m
-#: with it, docs/msckf.md "GPS bias"), the alignment's normalized yaw error grew
-#: (``msckf_alignment_consistency``) and the camera-less smoother ran 40× slower.
-GPS_BIAS_CAP_BY_FIX = True
-#: At a recovery the extrinsic's yaw and translation are first re-solved from the streak's
-#: fixes (was ``gps_recovery_realign`` / ``recovery_realign``): the fault benchmark's wheel-
-#: slip burst went from ATE 59.6 m (MSCKF) and 92.5 m (smoother) to 0.50 m and 0.92 m with
-#: it and the slip check, and without a camera the burst is recovered by the re-alignment
-#: alone (``tests/test_faults.py``).
-RECOVERY_REALIGN = True
 
 
 def _max_after_min(c: InitConfig) -> bool:
@@ -138,7 +118,7 @@ class GpsBiasConfig(Section):
     receiver's). The defaults bound a poor single-frequency consumer receiver in an urban
     canyon (docs/msckf.md, "GPS bias"): up to ~10 m horizontally, more vertically
     (VDOP > HDOP), correlated over about a minute; each axis is capped by the receiver's
-    reported sigma (``GPS_BIAS_CAP_BY_FIX``), so the level itself comes from its reports.
+    reported sigma (always: docs/msckf.md "GPS bias"), so the level itself comes from its reports.
 
     Attributes:
         sigma_h_m: stationary 1-sigma of each horizontal bias axis (the upper bound of the
@@ -227,7 +207,7 @@ class RecoveryConfig(Section):
     A streak of fixes the estimator refuses (chi²-rejected; in the smoother also those the
     robust loss down-weights) is taken as divergence; the estimator first re-solves the
     extrinsic's yaw and translation from the newest half of the streak's fixes against the
-    odometry (``RECOVERY_REALIGN``; ``gps-vwo`` only, ``gps-vwo-fixed`` keeps its
+    odometry (always; ``gps-vwo`` only, ``gps-vwo-fixed`` keeps its
     extrinsic), then loosens its position (and the yaw when no re-alignment was usable) so
     that GPS pulls it back.
 

@@ -2,13 +2,15 @@
 
 One table drives both the loader's errors for old YAML keys (:data:`LEGACY`) and
 ``tools/config_codemod.py``, which rewrites code that reads the old attributes
-(``cfg.gps_sigma_m`` -> ``cfg.gps.sigma_m``; ``cfg.joseph_form`` -> ``JOSEPH_FORM``, the
+(``cfg.gps_sigma_m`` -> ``cfg.gps.sigma_m``; ``cfg.psd_tolerance`` -> ``PSD_TOLERANCE``, the
 constant, imported). Data only: no imports, so that anything may read it.
 """
 
 from __future__ import annotations
 
-__all__ = ["ATTRIBUTES", "CONSTANTS", "LEGACY_REMOVED", "LEGACY_RENAMED", "SECTION_CLASSES"]
+__all__ = [
+    "ATTRIBUTES", "CONSTANTS", "FIXES", "LEGACY_REMOVED", "LEGACY_RENAMED", "SECTION_CLASSES",
+]
 
 _SHARED = "gpsvwo.backends.config"
 _MSCKF = "gpsvwo.backends.msckf.config"
@@ -75,26 +77,15 @@ ATTRIBUTES: dict[str, str] = {
 
 #: Old attribute -> (module, constant): keys that became module constants.
 CONSTANTS: dict[str, tuple[str, str]] = {
-    "init_outlier_rejection": (_SHARED, "INIT_OUTLIER_REJECTION"),
-    "gps_bias_cap_by_fix": (_SHARED, "GPS_BIAS_CAP_BY_FIX"),
-    "gps_recovery_realign": (_SHARED, "RECOVERY_REALIGN"),
-    "recovery_realign": (_SHARED, "RECOVERY_REALIGN"),
-    "fej": (_MSCKF, "FEJ"),
-    "joseph_form": (_MSCKF, "JOSEPH_FORM"),
     "psd_tolerance": (_MSCKF, "PSD_TOLERANCE"),
     "tri_max_condition": (_MSCKF, "TRI_MAX_CONDITION"),
     "tri_gn_iterations": (_MSCKF, "TRI_GN_ITERATIONS"),
-    "hold_gps_poses": (_SMOOTHER, "HOLD_GPS_POSES"),
     "hold_max_poses": (_SMOOTHER, "HOLD_MAX_POSES"),
-    "factorization": (_SMOOTHER, "FACTORIZATION"),
     "relinearize_threshold": (_SMOOTHER, "RELINEARIZE_THRESHOLD"),
     "relinearize_skip": (_SMOOTHER, "RELINEARIZE_SKIP"),
     "extra_iterations": (_SMOOTHER, "EXTRA_ITERATIONS"),
     "batch_max_iterations": (_SMOOTHER, "BATCH_MAX_ITERATIONS"),
-    "carry_p_E_V": (_SMOOTHER, "CARRY_P_E_V"),
     "wheel_cov_floor": (_SMOOTHER, "WHEEL_COV_FLOOR"),
-    "wheel_cov_scale": (_SMOOTHER, "WHEEL_COV_SCALE"),
-    "revise_slip_deltas": (_SMOOTHER, "REVISE_SLIP_DELTAS"),
     "smart_rank_tolerance": (_SMOOTHER, "SMART_RANK_TOLERANCE"),
     "smart_refine": (_SMOOTHER, "SMART_REFINE"),
     "divergence_sigma_m": (_SMOOTHER, "DIVERGENCE_SIGMA_M"),
@@ -108,6 +99,31 @@ SECTION_CLASSES: dict[str, tuple[str, str]] = {
     "gps.bias": (_SHARED, "GpsBiasConfig"),
     "recovery": (_SHARED, "RecoveryConfig"),
     "visual": (_SHARED, "VisualConfig"),
+}
+
+#: Old keys whose better value was measured: it is the behaviour, the other branch is gone.
+FIXES: dict[str, str] = {
+    "init_outlier_rejection": "the V->E alignment always drops multipath-like outliers "
+    "(normalized yaw RMS 1.16 with, 2.07 without; msckf_alignment_consistency)",
+    "gps_bias_cap_by_fix": "the bias sigma is always capped by the receiver's reported sigma "
+    "(Plaza1 sample ATE 0.46 m with the cap, 2.32 m without; docs/msckf.md 'GPS bias')",
+    "gps_recovery_realign": "a recovery always re-solves the extrinsic from the streak's fixes "
+    "(fault benchmark slip burst ATE 0.50 m with, 59.6 m without; docs/msckf.md)",
+    "recovery_realign": "a recovery always re-solves the extrinsic from the streak's fixes "
+    "(fault benchmark slip burst ATE 0.92 m with, 92.5 m without; docs/smoother.md)",
+    "fej": "first-estimate Jacobians are always used while the filter is VWO (yaw ANEES 1.3 "
+    "with, 3.7 without; docs/msckf.md 'First-estimate Jacobians')",
+    "joseph_form": "the covariance update is always in Joseph form (positive semi-definite "
+    "for any gain; docs/msckf.md)",
+    "hold_gps_poses": "keyframes with a GPS factor are always held while the yaw converges "
+    "(a 120 deg start locked 18-20 deg off without; docs/smoother.md 'Large-error starts')",
+    "factorization": "iSAM2 always factorizes by QR (Cholesky failed with "
+    "IndeterminantLinearSystem after minutes of data; docs/smoother.md)",
+    "carry_p_E_V": "the alignment's p_E_V error is always carried as the offset of e0 "
+    "(without, it stays in the GPS bias; docs/smoother.md 'The p_E_V offset')",
+    "wheel_cov_scale": "the wheel noise is set once for both back-ends by frontend.wheel_noise",
+    "revise_slip_deltas": "a late slip always revises the wheel factors still in the window "
+    "(5 % slip heading error -0.37 deg with, -0.93 deg without; docs/smoother.md)",
 }
 
 _WHY_CONSTANT = "it is now the constant {c} in {m} (its docstring says why: measured or derived)"
@@ -220,6 +236,9 @@ def _legacy() -> tuple[dict[str, str], dict[str, str]]:
             }.get(k) or ATTRIBUTES[k]
             renamed[f"{section}.{k}"] = new
         for k in constants:
+            if k in FIXES:
+                removed[f"{section}.{k}"] = f"its fix is the behaviour: {FIXES[k]}"
+                continue
             mod, const = CONSTANTS[k]
             removed[f"{section}.{k}"] = _WHY_CONSTANT.format(c=const, m=mod)
         removed[f"{section}.gps_bias"] = _GPS_BIAS_GONE

@@ -32,12 +32,12 @@ class B:
     def f(self):
         cfg = self.config
         a = cfg.gps_sigma_m, self.config.gps_recovery_after_s, cfg.msckf.init_min_fixes
-        if cfg.gps_bias_cap_by_fix and st.gps_bias is not None:
+        if cfg.tri_gn_iterations and st.gps_bias is not None:
             return MsckfConfig().init_perturbed_sigma_deg
 
     def g(self):
         cfg = self.config
-        return cfg.joseph_form
+        return cfg.psd_tolerance
 
 
 def h(x):
@@ -45,19 +45,19 @@ def h(x):
 """
 
 NEW = """\
-from gpsvwo.backends.config import GPS_BIAS_CAP_BY_FIX, GpsBiasConfig, GpsConfig, InitConfig
-from gpsvwo.backends.msckf.config import JOSEPH_FORM, MsckfConfig
+from gpsvwo.backends.config import GpsBiasConfig, GpsConfig, InitConfig
+from gpsvwo.backends.msckf.config import PSD_TOLERANCE, TRI_GN_ITERATIONS, MsckfConfig
 
 
 class B:
     def f(self):
         cfg = self.config
         a = cfg.gps.sigma_m, self.config.recovery.streak_s, cfg.msckf.init.min_fixes
-        if GPS_BIAS_CAP_BY_FIX and st.gps_bias is not None:
+        if TRI_GN_ITERATIONS and st.gps_bias is not None:
             return MsckfConfig().init.perturbed_sigma_deg
 
     def g(self):
-        return JOSEPH_FORM
+        return PSD_TOLERANCE
 
 
 def h(x):
@@ -77,9 +77,9 @@ def test_the_rewrite_and_its_idempotence(codemod, tmp_path):
 
 
 def test_a_keyword_that_became_a_constant_is_reported_not_rewritten(codemod):
-    text = "MsckfConfig(fej=False)\n"
+    text = "MsckfConfig(psd_tolerance=1e-6)\n"
     new, notes = codemod.rewrite(text, "x.py")
-    assert new == text and notes and "fej" in notes[0]
+    assert new == text and notes and "psd_tolerance" in notes[0]
 
 
 def test_nothing_in_the_repository_reads_an_old_attribute(codemod, capsys):

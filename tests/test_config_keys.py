@@ -97,8 +97,9 @@ def test_an_old_key_names_its_new_one(data, new):
 
 
 @pytest.mark.parametrize("data, why", [
-    ({"msckf": {"fej": False}}, "FEJ"),
-    ({"smoother": {"hold_gps_poses": False}}, "HOLD_GPS_POSES"),
+    ({"msckf": {"fej": False}}, "fix is the behaviour: first-estimate Jacobians"),
+    ({"smoother": {"hold_gps_poses": False}}, "fix is the behaviour: keyframes with a GPS"),
+    ({"msckf": {"psd_tolerance": 1e-6}}, "PSD_TOLERANCE"),
     ({"msckf": {"gps_bias": False}}, "gps.bias.tau_s: 0"),
     ({"msckf": {"gps_recovery": False}}, "recovery.streak_s: 0"),
     ({"smoother": {"extrinsic": "yaw"}}, "yaw only"),

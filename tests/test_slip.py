@@ -306,24 +306,16 @@ def _yaw_error_deg(folder: Path, settings: dict, at_s: tuple[float, ...]) -> lis
 
 
 @pytest.mark.slow
-def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive, set_constant):
+def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive):
     """The 5 % slip is found late, so the smoother replaces the wheel factors of the
     keyframes it let pass (still in its window) instead of taking their yaw back in the slip
     keyframe's factor. With the camera's factors also turning those keyframes, taking it back
-    counts part of the correction twice: the heading then comes out of the burst further off
-    than it went in."""
-    from gpsvwo.backends.smoother import SmootherBackend
-
-    turn = {}
-    for revise in (True, False):
-        set_constant(SmootherBackend, "REVISE_SLIP_DELTAS", revise)
-        s = {"backend": "smoother", "variant": "vwo"}
-        before, after = _yaw_error_deg(slip5_drive, s, (39.5, 45.0))
-        turn[revise] = after - before
-    print(f"heading turn through the burst: revised {turn[True]:+.2f} deg (the behaviour), "
-          f"taken back {turn[False]:+.2f} deg")
-    assert abs(turn[True]) < 0.2
-    assert abs(turn[True]) < abs(turn[False])
+    counted part of the correction twice: the heading came out of the burst 0.93° further off
+    than it went in (measured before the revision became the behaviour; docs/smoother.md)."""
+    before, after = _yaw_error_deg(slip5_drive, {"backend": "smoother", "variant": "vwo"},
+                                   (39.5, 45.0))
+    print(f"heading turn through the burst: {after - before:+.2f} deg")
+    assert abs(after - before) < 0.2
 
 
 @pytest.fixture(scope="module")

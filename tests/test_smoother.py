@@ -29,20 +29,19 @@ from gpsvwo.backends.smoother.factors import (
     gps_fixed_factor,
     gps_yaw_error,
     gps_yaw_factor,
-    pose_in_E,
     rot_pr,
     wrap_angle,
     yaw_second_order_cov,
     yaw_sigma_of_rotation_cov,
     yaw_translation_cov,
 )
+from gpsvwo.backends.smoother.marginal import dense_marginal
 from gpsvwo.blas import single_threaded_blas
 from gpsvwo.config import from_dict
 from gpsvwo.errors import ConfigError
 from gpsvwo.frontend.events import GpsEvent, KeyframeEvent, WheelDelta
 from gpsvwo.geometry import (
     rot_from_ypr,
-    se3_local,
     se3_retract,
     so3_exp,
     ypr_from_rot,
@@ -200,33 +199,6 @@ def test_custom_factor_linearizes_to_the_analytic_jacobians(seeded_rng):
     np.testing.assert_allclose(Aa, R_E_V.T @ g.H_e_D_pose, atol=1e-12)
 
 
-def test_pose_in_E_jacobian(seeded_rng):
-    rng = seeded_rng
-    R, p = so3_exp(rng.normal(size=3)), rng.normal(size=3) * 30.0
-    yaw, pitch, roll = 0.8, 0.03, -0.02
-    p_E_V = rng.normal(size=3)
-    T, J = pose_in_E(R, p, rot_from_ypr(yaw, pitch, roll), p_E_V)
-    Jp = numerical_jacobian(lambda X: pose_in_E(X[:3, :3], X[:3, 3],
-                                                rot_from_ypr(yaw, pitch, roll), p_E_V)[0],
-                            T_of(R, p), retract=se3_retract, local=se3_local)
-    Jy = numerical_jacobian(lambda y: pose_in_E(R, p, rot_from_ypr(y, pitch, roll), p_E_V)[0],
-                            yaw, local=se3_local)
-    np.testing.assert_allclose(J[:, :6], Jp, atol=1e-6)
-    np.testing.assert_allclose(J[:, 6:], Jy, atol=1e-6)
-
-
-def test_pose_in_E_jacobian_with_the_p_E_V_offset(seeded_rng):
-    rng = seeded_rng
-    R, p = so3_exp(rng.normal(size=3)), rng.normal(size=3) * 30.0
-    R_E_V, p_E_V = rot_from_ypr(0.8, 0.03, -0.02), rng.normal(size=3)
-    T, J = pose_in_E(R, p, R_E_V, p_E_V, offset=True)
-    assert J.shape == (6, 10)
-    assert_close_ulps(J[:, :7], pose_in_E(R, p, R_E_V, p_E_V)[1])
-    Jt = numerical_jacobian(lambda d: pose_in_E(R, p, R_E_V, p_E_V + d)[0], np.zeros(3),
-                            local=se3_local)
-    np.testing.assert_allclose(J[:, 7:], Jt, atol=1e-6)
-
-
 def test_yaw_translation_cov_keeps_the_cross_covariance(seeded_rng):
     rng = seeded_rng
     L = rng.normal(size=(6, 6))
@@ -335,7 +307,7 @@ def test_variants_and_statuses(city, city_runs):
     n_slots = be.smoother.getFactors().size()       # slots reused, not grown (~9000 otherwise)
     print("factor slots", n_slots)
     assert n_slots < 1000
-    assert set(be._alive.values()) <= ts                       # bookkeeping matches gtsam
+    assert set(be.window_poses().values()) <= ts               # bookkeeping matches gtsam
 
 
 @pytest.mark.parametrize("e0", [-120.0, 120.0])
@@ -349,14 +321,6 @@ def test_yaw_converges_from_120_deg_only_when_estimated(e0):
     fixed, _ = run(drive, SmootherConfig(variant=Variant.GPS_VWO_FIXED,
                                          init=InitConfig(yaw_error_deg=e0)))
     assert abs(yaw_error_deg(fixed, drive) - e0) < 1e-9       # never estimated
-
-
-def test_without_holding_the_gps_poses_a_short_lag_locks_the_yaw(set_constant):
-    """Why ``HOLD_GPS_POSES`` is on: GPS factors marginalized at a wrong yaw stick."""
-    drive = make_drive(SynthConfig(duration_s=20.0, seed=11, camera=False))
-    set_constant(SmootherBackend, "HOLD_GPS_POSES", False)
-    be, _ = run(drive, SmootherConfig(init=InitConfig(yaw_error_deg=120.0)))
-    assert abs(yaw_error_deg(be, drive)) > 5.0
 
 
 @pytest.mark.slow
@@ -422,7 +386,7 @@ def test_survives_a_60_s_gps_outage():
 
 def _fail_once_at(be: SmootherBackend, n: int) -> None:
     """Make the n-th next smoother update raise gtsam's IndeterminantLinearSystem message."""
-    real = be._smoother
+    real = be.smoother
     calls = {"n": 0}
 
     class Failing:
@@ -436,7 +400,7 @@ def _fail_once_at(be: SmootherBackend, n: int) -> None:
                                    "variable 8646911284551352322 (Symbol: x2).")
             return real.update(*a)
 
-    be._smoother = Failing()
+    be.smoother = Failing()
 
 
 @pytest.mark.slow
@@ -453,11 +417,14 @@ def test_recovers_from_failures_without_crashing(set_constant):
                 _fail_once_at(be, 1)
             if n_kf == 250:                       # a real one: a rank-deficient new key
                 k = pose_key(10**6)
-                be._pending_values.insert(k, gtsam.Pose3())
-                be._pending_graph.add(gtsam.GPSFactor(k, np.zeros(3),
-                                                      gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+                g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+                v.insert(k, gtsam.Pose3())
+                g.add(gtsam.GPSFactor(k, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+                be.add_to_next_update(g, v)
             if n_kf == 300:                       # a key without any factor
-                be._pending_values.insert(pose_key(10**6 + 1), gtsam.Pose3())
+                v = gtsam.Values()
+                v.insert(pose_key(10**6 + 1), gtsam.Pose3())
+                be.add_to_next_update(values=v)
         e = be.process(ev)
         if e is not None:
             ests.append(e)
@@ -499,9 +466,9 @@ def test_batch_smoother_and_planar_prior_run():
     assert a_b < 1.5 * a_i + 0.2 and a_p < 1.5 * a_i + 0.2
     assert abs(yaw_error_deg(bat, drive)) < 3.0 and not bat.diagnostics()["failures"]
     # the batch smoother's dense-QR marginal equals gtsam.Marginals where that works
-    key = bat._latest[1]
+    key = bat.latest_key
     ref = gtsam.Marginals(bat.smoother.getFactors(), bat.smoother.calculateEstimate())
-    np.testing.assert_allclose(bat._dense_marginal([key, YAW_KEY]),
+    np.testing.assert_allclose(dense_marginal(bat.smoother, [key, YAW_KEY], 1),
                                ref.jointMarginalCovariance([key, YAW_KEY]).fullMatrix(),
                                rtol=1e-6, atol=1e-12)
     # the planar prior keeps the (flat) drive's height at 0
@@ -544,15 +511,11 @@ def _revision_events(dz: float) -> list[KeyframeEvent]:
             kf(3, late, wheel_slip=True, wheel_revisions=(rev,))]
 
 
-@pytest.mark.parametrize("revise", [True, False])
-def test_a_late_slip_replaces_the_wheel_factors_still_in_the_window(revise, set_constant):
-    """With ``REVISE_SLIP_DELTAS`` (the behaviour) the third interval's factor is replaced by
-    its corrected delta and the slip keyframe's factor keeps only its own 0.01 rad; off, the
-    slip keyframe's factor takes the revision's yaw back. The last pose turns by the same total
-    either way."""
+def test_a_late_slip_replaces_the_wheel_factors_still_in_the_window():
+    """The third interval's factor is replaced by its corrected delta and the slip keyframe's
+    factor keeps only its own 0.01 rad; the last pose turns by the whole total."""
     dz = 0.03
     cal = make_drive(SynthConfig(duration_s=1.0)).calibration
-    set_constant(SmootherBackend, "REVISE_SLIP_DELTAS", revise)
     be = SmootherBackend(cal, SmootherConfig(variant=Variant.VWO, lag_s=5.0))
     for ev in _revision_events(dz):
         be.process(ev)
@@ -565,18 +528,13 @@ def test_a_late_slip_replaces_the_wheel_factors_still_in_the_window(revise, set_
             yaws.setdefault(k, []).append(float(f.measured().rotation().yaw()))
     p = [pose_key(i) for i in range(4)]
     assert yaws[(p[0], p[1])] == [0.0]
-    if revise:
-        assert yaws[(p[1], p[2])] == [pytest.approx(dz)]
-        assert yaws[(p[2], p[3])] == [pytest.approx(0.01)]
-        assert be.diagnostics()["wheel_factors_revised"] == 1
-    else:
-        assert yaws[(p[1], p[2])] == [0.0]
-        assert yaws[(p[2], p[3])] == [pytest.approx(0.01 + dz)]
-        assert be.diagnostics()["wheel_factors_revised"] == 0
+    assert yaws[(p[1], p[2])] == [pytest.approx(dz)]
+    assert yaws[(p[2], p[3])] == [pytest.approx(0.01)]
+    assert be.diagnostics()["wheel_factors_revised"] == 1
     assert be.diagnostics()["wheel_revisions_missed"] == 0
     est = be.smoother.calculateEstimate()
     assert est.atPose3(p[3]).rotation().yaw() == pytest.approx(0.01 + dz, abs=1e-6)
-    assert est.atPose3(p[2]).rotation().yaw() == pytest.approx(dz if revise else 0.0, abs=1e-6)
+    assert est.atPose3(p[2]).rotation().yaw() == pytest.approx(dz, abs=1e-6)
 
 
 def test_a_revision_of_a_marginalized_interval_stays_in_the_slip_keyframe():

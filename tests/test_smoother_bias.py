@@ -32,6 +32,7 @@ from gpsvwo.backends.smoother.factors import (
     gps_yaw_factor,
     rot_pr,
 )
+from gpsvwo.backends.smoother.marginal import GPS_BIAS, Marginal
 from gpsvwo.blas import single_threaded_blas
 from gpsvwo.config import from_dict, with_keys
 from gpsvwo.errors import ConfigError
@@ -165,8 +166,12 @@ def _check_bias_factors(rng: np.random.Generator) -> None:
 
 # --------------------------------------------------------------------------- biased drives
 def with_gm_bias(drive: SynthDrive, sigma: tuple[float, float, float], tau_s: float,
-                 seed: int) -> tuple[SynthDrive, np.ndarray, np.ndarray]:
+                 seed: int, honest: bool = False) -> tuple[SynthDrive, np.ndarray, np.ndarray]:
     """The drive with a first-order Gauss-Markov bias added to every GPS fix (in E).
+
+    ``honest``: the receiver's reported covariance also covers the bias (``diag(sigma²)``
+    added), as a receiver's accuracy estimate should; otherwise it reports the white noise
+    only (an under-reporting receiver, which the cap of the bias by the fix's sigma trusts).
 
     Returns the new drive, the fix stamps and the true bias at them (n, 3).
     """
@@ -185,8 +190,9 @@ def with_gm_bias(drive: SynthDrive, sigma: tuple[float, float, float], tau_s: fl
             t_prev = t
             z = np.asarray(frame.to_enu(ev.fix.lat_deg, ev.fix.lon_deg, ev.fix.alt_m)) + b
             lat, lon, alt = frame.to_geodetic(z)
+            cov = ev.fix.covariance_enu + (np.diag(sig**2) if honest else 0.0)
             ev = replace(ev, fix=replace(ev.fix, lat_deg=float(lat), lon_deg=float(lon),
-                                         alt_m=float(alt)))
+                                         alt_m=float(alt), covariance_enu=cov))
             stamps.append(t)
             biases.append(b.copy())
         events.append(ev)
@@ -224,11 +230,11 @@ BIASED = SynthConfig(duration_s=90.0, seed=21, landmarks_per_m=0.5)
 
 
 @pytest.mark.slow
-def test_bias_model_stops_the_smoother_following_a_biased_gps(set_constant):
-    drive, st, b_true = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3)
-    # the receiver here under-reports its error (white-noise sigma, 4.5 m bias): the cap by the
-    # reported sigma would hide the bias, so it is off (the cap's own test is below)
-    set_constant(SmootherBackend, "GPS_BIAS_CAP_BY_FIX", False)
+def test_bias_model_stops_the_smoother_following_a_biased_gps():
+    # the receiver reports its whole error (white + bias): the bias's sigma is capped by the
+    # reported sigma (the behaviour), which an under-reporting receiver would defeat
+    drive, st, b_true = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3,
+                                     honest=True)
     cfg = SmootherConfig(init=InitConfig(yaw_error_deg=2.0, perturbed_sigma_deg=5.0))
     on, e_on, b_on = run_logged(drive, cfg)
     off, e_off, _ = run_logged(drive, with_keys(cfg, {"gps.bias.tau_s": 0.0}))
@@ -245,12 +251,15 @@ def test_bias_model_stops_the_smoother_following_a_biased_gps(set_constant):
     assert d["gps_bias"]["enabled"] and d["gps_bias"]["variables"] == d["gps_used"]
     assert not d["failures"] and not d["divergence_recoveries"]
     assert off.diagnostics()["gps_bias"]["enabled"] is False
-    # with the bias modelled the innovations are consistent (NIS ~ chi²(3): mean 3) and the
-    # gate rejects few fixes; the absolute bias itself is only weakly observable (it trades
+    # the reported covariance (white + bias) is also the white noise of the factor, so with the
+    # bias modelled the error is counted twice and the NIS is below chi²(3)'s mean 3 (issue 25):
+    # no lower than 3 w/(w + b) per axis, the share of the white variance w in what is reported
+    w2 = np.square(np.asarray(BIASED.gps_sigma_m))
+    floor = 3.0 * float(np.min(w2 / (w2 + np.square([4.5, 4.5, 5.0]))))
+    assert floor < d["gps_nis_mean"] < 3.0
+    # the gate rejects few fixes; the absolute bias itself is only weakly observable (it trades
     # with the position in E: the SE(3)-aligned ATE is what the model fixes)
-    assert 1.5 < d["gps_nis_mean"] < 4.5
     assert d["gps_rejected"] < 0.15 * (d["gps_used"] + d["gps_rejected"])
-    assert off.diagnostics()["gps_rejected"] > 2 * d["gps_rejected"]
     est = [b for _, b in b_on if b is not None]
     assert len(est) > 0.9 * len(b_on) and max(np.linalg.norm(b) for b in est) > 2.0
     # the window stays bounded: only the newest biases are in the smoother
@@ -296,18 +305,19 @@ def test_blow_up_is_undone(start):
 
     def inject(be: SmootherBackend, n: int) -> None:
         if n == 350:                              # an absurd marginal once
-            real_marginal = be._marginal
+            real_marginal = be.marginal
             calls = {"n": 0}
 
             def marginal(key):
                 calls["n"] += 1
                 C = real_marginal(key)
-                return C * 1e9 if calls["n"] == 1 else C
+                return (Marginal(C.matrix * 1e9, C.ext_dim, C.has(GPS_BIAS))
+                        if calls["n"] == 1 else C)
 
-            be._marginal = marginal
+            be.marginal = marginal
         if n not in (250, 300):
             return
-        real = be._smoother
+        real = be.smoother
         state = {"armed": True}
 
         class Diverging:
@@ -322,7 +332,7 @@ def test_blow_up_is_undone(start):
                     return gtsam.Pose3(p.rotation(), p.translation() + shift)
                 return p
 
-        be._smoother = Diverging()
+        be.smoother = Diverging()
 
     be, ests, _ = run_logged(drive, cfg, inject)
     d = be.diagnostics()
@@ -337,34 +347,29 @@ def test_blow_up_is_undone(start):
 
 
 @pytest.mark.slow
-def test_bias_capped_by_the_reported_sigma_of_honest_fixes(set_constant):
+def test_bias_capped_by_the_reported_sigma_of_honest_fixes():
     """White fixes reported honestly: the bias (and the alignment's yaw sigma) stay at their level.
 
-    Without the cap a 10 m bias prior on 2 m fixes makes the alignment's yaw sigma several
-    times larger (the alignment then waits for a longer baseline), and the smoother holds its
-    GPS keyframes as "not converged" much longer (20-40x slower on camera-less real data).
+    The bias's sigma is the smaller of the configured 10 m and the largest sigma the receiver
+    reported (docs/smoother.md, "Cap by the fix"): on 2 m fixes an uncapped 10 m bias prior
+    made the alignment's yaw sigma several times larger and held the GPS keyframes as "not
+    converged" much longer (20-40x slower on camera-less real data).
     """
     drive = make_drive(SynthConfig(duration_s=40.0, seed=22, landmarks_per_m=0.5))
     sig_fix = max(float(np.sqrt(np.max(np.diag(ev.fix.covariance_enu)))) for ev in drive.events
                   if isinstance(ev, GpsEvent))
-    runs = {}
-    for cap in (True, False):
-        set_constant(SmootherBackend, "GPS_BIAS_CAP_BY_FIX", cap)
-        be = SmootherBackend(drive.calibration, SmootherConfig(), origin=drive.origin)
-        for ev in drive.events:
-            be.process(ev)
-        d = be.diagnostics()
-        assert d["gps_used"] > 50 and not d["failures"]
-        runs[cap] = (d["init"]["sigma_deg"][2], max(d["gps_bias"]["final_sigma_m"]),
-                     d["init"]["distance_m"])
-    (yaw_cap, b_cap, d_cap), (yaw_free, b_free, d_free) = runs[True], runs[False]
-    print(f"alignment after {d_cap:.0f} m (capped) and {d_free:.0f} m (free)")
-    print(f"fix sigma {sig_fix:.2f} m; capped: yaw {yaw_cap:.2f} deg, bias {b_cap:.2f} m; "
-          f"free: yaw {yaw_free:.2f} deg, bias {b_free:.2f} m")
-    assert b_cap <= sig_fix + 1e-9 < b_free
-    # the alignment waits for a yaw sigma below init_max_yaw_sigma_deg (3°): uncapped, the
-    # fixes look biased and it needs a longer baseline for a worse yaw
-    assert yaw_cap < yaw_free and d_cap < 0.7 * d_free
+    cfg = SmootherConfig()
+    be = SmootherBackend(drive.calibration, cfg, origin=drive.origin)
+    for ev in drive.events:
+        be.process(ev)
+    d = be.diagnostics()
+    assert d["gps_used"] > 50 and not d["failures"]
+    yaw_cap, b_cap = d["init"]["sigma_deg"][2], max(d["gps_bias"]["final_sigma_m"])
+    print(f"fix sigma {sig_fix:.2f} m; yaw {yaw_cap:.2f} deg, bias {b_cap:.2f} m after "
+          f"{d['init']['distance_m']:.0f} m")
+    assert b_cap <= sig_fix + 1e-9 < cfg.gps.bias.sigma_h_m
+    # the alignment's wait for a yaw sigma below init.max_yaw_sigma_deg ended
+    assert yaw_cap < cfg.init.max_yaw_sigma_deg
 
 
 def test_vwo_variant_aligns_like_the_fused_ones():
@@ -423,38 +428,23 @@ def test_gps_factors_with_the_p_E_V_offset(seeded_rng):
 
 
 @pytest.mark.slow
-def test_p_E_V_offset_takes_the_alignment_error_out_of_the_bias(set_constant):
-    """Aligned from the fixes (no truth), the alignment's p_E_V error is either held by the
-    GPS bias (a trajectory offset in E) or carried as δt, which the zero-mean bias lets the
-    fixes correct."""
-    drive, _, _ = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3)
-    set_constant(SmootherBackend, "GPS_BIAS_CAP_BY_FIX", False)
-    ests: dict[str, list] = {"on": [], "off": []}
-    backends = {}
-    for name, carry in (("on", True), ("off", False)):
-        set_constant(SmootherBackend, "CARRY_P_E_V", carry)
-        be = backends[name] = SmootherBackend(drive.calibration, SmootherConfig(),
-                                              origin=drive.origin)
-        for ev in drive.events:
-            est = be.process(ev)
-            if est is not None:
-                ests[name].append(est)
-    be_on, be_off = backends["on"], backends["off"]
-    raw_on, _ = ate_E(drive, ests["on"])
-    raw_off, _ = ate_E(drive, ests["off"])
-    d_on, d_off = be_on.diagnostics(), be_off.diagnostics()
-    print(f"in E: carried {raw_on:.2f} m, constant p_E_V {raw_off:.2f} m; offset "
-          f"{d_on['p_E_V_offset']}")
+def test_p_E_V_offset_takes_the_alignment_error_out_of_the_bias():
+    """Aligned from the fixes (no truth), the alignment's p_E_V error is carried as δt, which
+    the zero-mean bias lets the fixes correct (without δt it stayed in the GPS bias: a
+    trajectory offset in E)."""
+    drive, _, _ = with_gm_bias(make_drive(BIASED), (4.5, 4.5, 5.0), 40.0, seed=3, honest=True)
+    be_on = SmootherBackend(drive.calibration, SmootherConfig(), origin=drive.origin)
+    ests = [e for e in map(be_on.process, drive.events) if e is not None]
+    d_on = be_on.diagnostics()
+    print(f"in E: {ate_E(drive, ests)[0]:.2f} m; offset {d_on['p_E_V_offset']}")
     assert d_on["init"]["method"].startswith("alignment")
-    assert d_off["p_E_V_offset"] is None
     off = d_on["p_E_V_offset"]
     assert off is not None and np.linalg.norm(off["final_m"]) > 0.3
     assert all(0 < s < 20 for s in off["final_sigma_m"])
     assert be_on.pose_covariance().shape == (10, 10)
     # the final p_E_V is closer to the truth than the alignment's
-    p0 = np.asarray(be_on._ext.p_E_V_base)
     p1 = be_on.current_extrinsic()[1]
+    p0 = p1 - np.asarray(off["final_m"])            # the alignment's p_E_V (the factors')
     assert np.linalg.norm(p1 - drive.p_E_V) < np.linalg.norm(p0 - drive.p_E_V), (
         p0, p1, drive.p_E_V)
-    assert raw_on < raw_off
     assert not d_on["failures"] and not d_on["divergence_recoveries"]

@@ -20,18 +20,8 @@ from gpsvwo.backends.config import (
 )
 from gpsvwo.config import Range, Rule, composed
 
-__all__ = ["FEJ", "JOSEPH_FORM", "PSD_TOLERANCE", "TRI_GN_ITERATIONS", "TRI_MAX_CONDITION",
-           "MsckfConfig"]
+__all__ = ["PSD_TOLERANCE", "TRI_GN_ITERATIONS", "TRI_MAX_CONDITION", "MsckfConfig"]
 
-#: First-estimate Jacobians for the propagation and the visual update while the filter is
-#: VWO (Li & Mourikis 2013; was ``msckf.fej``): they keep the unobservable VWO directions
-#: unobservable in the linearized filter. Measured: the yaw ANEES of a sparse, noisy drive
-#: was 3.7 without (bound 2.05), 1.3 with (docs/msckf.md, "First-estimate Jacobians").
-FEJ = True
-#: Joseph-form covariance update ``(I - KH) P (I - KH)ᵀ + K R Kᵀ`` (was
-#: ``msckf.joseph_form``): it stays symmetric positive semi-definite for any gain, so
-#: round-off in ``K`` costs second order; ``P - K S Kᵀ`` loses definiteness at first order.
-JOSEPH_FORM = True
 #: Relative tolerance of the positive-semi-definiteness check of the covariance (was
 #: ``msckf.psd_tolerance``): eigenvalues down to ``-1e-9 · λ_max`` are round-off of double
 #: precision after a few thousand updates, anything below is a bug.

@@ -23,8 +23,6 @@ from numpy.typing import NDArray
 
 from gpsvwo.backends.msckf import helper
 from gpsvwo.backends.msckf.config import (
-    FEJ,
-    JOSEPH_FORM,
     PSD_TOLERANCE,
     TRI_GN_ITERATIONS,
     TRI_MAX_CONDITION,
@@ -225,7 +223,7 @@ def triangulate(xn: F64, R_V_C: F64, p_V_C: F64, cfg: MsckfConfig, focal_px: flo
 
 def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
                   R_O_C: F64, p_O_C: F64, focal_px: float, cfg: MsckfConfig, *,
-                  fej: bool | None = None) -> VisualResult:
+                  fej: bool = True) -> VisualResult:
     """Run one MSCKF update with the given tracks (all of them are removed from the store).
 
     Args:
@@ -242,8 +240,6 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
     Returns:
         the :class:`VisualResult`.
     """
-    if fej is None:
-        fej = FEJ
     res = VisualResult(candidates=len(track_ids))
     clone_stamps = list(state.clones)
     col_of = {s: i for i, s in enumerate(clone_stamps)}
@@ -340,7 +336,7 @@ def visual_update(state: MsckfState, store: FeatureStore, track_ids: list[int],
         H, r_all = compress(H, r_all)
     names = [clone_name(s) for s in clone_stamps]
     out = helper.update(state, names, H, r_all, var_n * np.eye(H.shape[0]), None,
-                        JOSEPH_FORM, PSD_TOLERANCE)
+                        True, PSD_TOLERANCE)
     res.accepted = out.accepted
     return res
 

@@ -22,25 +22,15 @@ from gpsvwo.backends.config import (
 from gpsvwo.config import Range, composed
 
 __all__ = [
-    "BATCH_MAX_ITERATIONS", "CARRY_P_E_V", "DIVERGENCE_SIGMA_M", "EXTRA_ITERATIONS",
-    "FACTORIZATION", "HOLD_GPS_POSES", "HOLD_MAX_POSES", "MAX_RECOVERIES",
-    "RELINEARIZE_SKIP", "RELINEARIZE_THRESHOLD", "REVISE_SLIP_DELTAS", "SMART_RANK_TOLERANCE",
-    "SMART_REFINE", "WHEEL_COV_FLOOR", "WHEEL_COV_SCALE", "SmootherConfig",
+    "BATCH_MAX_ITERATIONS", "DIVERGENCE_SIGMA_M", "EXTRA_ITERATIONS", "HOLD_MAX_POSES",
+    "MAX_RECOVERIES", "RELINEARIZE_SKIP", "RELINEARIZE_THRESHOLD", "SMART_RANK_TOLERANCE",
+    "SMART_REFINE", "WHEEL_COV_FLOOR", "SmootherConfig",
 ]
 
-#: While the yaw is estimated and not converged, the keyframes that carry a GPS factor stay
-#: in the smoother (their timestamps refreshed) so that those factors are relinearized as
-#: the yaw moves (was ``smoother.hold_gps_poses``). Measured: with a plain 1.1 s lag a 120°
-#: start locked 18-20° off with a 2° sigma and 128 of 150 fixes rejected
-#: (docs/smoother.md, "Large-error starts").
-HOLD_GPS_POSES = True
 #: At most this many held keyframes (the oldest are released first; was
 #: ``smoother.hold_max_poses``): a bound on the window's size, 20 s of 10 Hz keyframes, far
 #: above what a converging yaw needs (the stall test releases them, ``converged_yaw_stall_s``).
 HOLD_MAX_POSES = 200
-#: iSAM2's factorization (was ``smoother.factorization``): Cholesky was seen to fail with
-#: ``IndeterminantLinearSystem`` after minutes of data; QR did not.
-FACTORIZATION: Literal["QR", "CHOLESKY"] = "QR"
 #: iSAM2 relinearizes a variable whose update exceeds this (rad / m, every tangent
 #: component; was ``smoother.relinearize_threshold``): 0.01 is GTSAM's documented default
 #: scale, well below the noise of a keyframe's pose.
@@ -54,23 +44,10 @@ EXTRA_ITERATIONS = 3
 #: Levenberg-Marquardt iterations of the batch smoother (was
 #: ``smoother.batch_max_iterations``).
 BATCH_MAX_ITERATIONS = 10
-#: ``gps-vwo`` after a GPS alignment carries the alignment's ``p_E_V`` error as an offset
-#: ``δt`` in the extrinsic variable ``e0 = (yaw, δt)`` (was ``smoother.carry_p_E_V``):
-#: without it that error stays in the GPS bias, a trajectory metres off in E
-#: (docs/smoother.md, "The p_E_V offset"; ``tests/test_smoother_bias.py``).
-CARRY_P_E_V = True
 #: Eigenvalue floor of a wheel delta's 6×6 covariance, rad² and m² (was
 #: ``smoother.wheel_cov_floor``): keeps a zero or singular covariance (identical stamps, a
 #: still vehicle) invertible; 1e-12 is (1 µm)², far below any wheel noise.
 WHEEL_COV_FLOOR = 1e-12
-#: Factor on every wheel delta's covariance (was ``smoother.wheel_cov_scale``): the wheel
-#: noise is set once, for both back-ends, by ``frontend.wheel_noise``.
-WHEEL_COV_SCALE = 1.0
-#: A slip the front-end finds late replaces the wheel factors of the earlier keyframes still
-#: in the window by their camera-corrected deltas (was ``smoother.revise_slip_deltas``).
-#: Measured: the heading error over a 5 % slip burst changes by -0.37° with the revisions,
-#: -0.93° without (docs/smoother.md); the rendered city-slip-s3 ATE went 4.90 -> 2.15 m.
-REVISE_SLIP_DELTAS = True
 #: ``SmartProjectionParams.setRankTolerance`` of the triangulation (was
 #: ``smoother.smart_rank_tolerance``): GTSAM's default.
 SMART_RANK_TOLERANCE = 1.0

@@ -31,8 +31,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from _common import RESULTS, machine, write_json  # noqa: E402
 
-from gpsvwo.backends.config import GPS_BIAS_CAP_BY_FIX, INIT_OUTLIER_REJECTION
-
 
 def drive_gps(seed: int):
     from gpsvwo.simulation import sensors as sn
@@ -91,8 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                           cfg.init.max_tilt_sigma_deg, cfg.init.tilt_sigma_deg,
                           bias_sigma_m=cfg.gps.bias.sigma if cfg.bias_enabled else None,
                           bias_tau_s=cfg.gps.bias.tau_s,
-                          bias_cap_by_fix=GPS_BIAS_CAP_BY_FIX and "no cap" not in kind,
-                          outlier_rejection=INIT_OUTLIER_REJECTION)
+                          bias_cap_by_fix="no cap" not in kind)
 
     kinds = ("white (previous)", "bias model + robust (now)",
              "bias model + robust, no cap by the fix's sigma")

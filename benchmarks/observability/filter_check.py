@@ -4,9 +4,9 @@ Noise-free (the filter linearizes at the truth, so the information is the linear
 system's): every parameterization × V free/anchored × general/straight/still × without/with
 the lever arm, on the built-in drive of :func:`gpsvwo.commands.observability.filter_check_drive`.
 Noisy: yaw and 3-DoF, V free/anchored, general motion, several seeds, at the default
-configuration and, for V free, with single-step GPS updates (``gps_iterations = 1``) and
-without FEJ: the information the noisy run gains along the noise-free run's unobservable
-directions is the spurious information of an inconsistent linearization.
+configuration and, for V free, with single-step GPS updates (``gps_iterations = 1``): the
+information the noisy run gains along the noise-free run's unobservable directions is the
+spurious information of an inconsistent linearization.
 
     python benchmarks/observability/filter_check.py [--duration-s 40] [--seeds 3]
         [--out benchmarks/results/observability_filter.json]
@@ -18,13 +18,11 @@ over the drive, V free against anchored, and the singular values of every noise-
 from __future__ import annotations
 
 import argparse
-import contextlib
 import itertools
 import json
 import os
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -40,19 +38,6 @@ PARS = ("yaw", "pitch", "roll", "3dof")
 MOTIONS = ("general", "straight", "still")
 
 
-
-@contextlib.contextmanager
-def _fej(on: bool) -> Iterator[None]:
-    """First-estimate Jacobians are the filter's behaviour (the constant
-    ``gpsvwo.backends.msckf.config.FEJ``, measured better); the ``fej=False`` rows measure the
-    alternative by setting the filter module's constant for their runs."""
-    import gpsvwo.backends.msckf.filter as flt
-
-    old, flt.FEJ = flt.FEJ, on
-    try:
-        yield
-    finally:
-        flt.FEJ = old
 
 def _short(d: str) -> str:
     return d.split(":")[0]
@@ -138,16 +123,13 @@ def main() -> int:
                 if not anch:
                     null_of[(par, anch)] = c.report.nullspace.copy()
     variants: list[tuple[str, dict[str, Any]]] = [("default", {})]
-    variants_free = variants + [("gps_iterations=1", {"gps_iterations": 1}),
-                                ("fej=False", {"_fej": False})]
+    variants_free = variants + [("gps_iterations=1", {"gps_iterations": 1})]
     for par, anch in itertools.product(("yaw", "3dof"), (False, True)):
         for name, opts in (variants if anch else variants_free):
             for seed in range(a.seeds):
                 t0 = time.perf_counter()
-                kw = dict(opts)
-                with _fej(kw.pop("_fej", True)):
-                    c = msckf_filter_check(par, anchored=anch, noise=True, seed=seed,
-                                           duration_s=a.duration_s, **kw)
+                c = msckf_filter_check(par, anchored=anch, noise=True, seed=seed,
+                                       duration_s=a.duration_s, **opts)
                 wall = time.perf_counter() - t0
                 extra: dict[str, Any] = {"noise": True, "seed": seed, "variant": name}
                 if not anch:
