@@ -33,7 +33,6 @@ _Prob = Annotated[float, Range(gt=0, le=1)]
 _Angle = Annotated[float, Range(ge=-180, le=180)]
 
 
-
 def _max_after_min(c: InitConfig) -> bool:
     return c.max_distance_m >= c.min_distance_m
 
@@ -270,12 +269,13 @@ class VisualConfig(Section):
 class BackendSections(Section):
     """Base of both back-end configs: what they derive from the composed sections.
 
-    A subclass is a frozen dataclass with the fields ``variant``, ``gps`` and ``recovery``
-    and sets ``RECOVERY_POSE_SIGMA_M``, its default of ``recovery.pose_sigma_m``.
+    A subclass is a frozen dataclass with the fields ``variant``, ``init``, ``gps`` and
+    ``recovery`` and sets ``RECOVERY_POSE_SIGMA_M``, its default of ``recovery.pose_sigma_m``.
     """
 
     RECOVERY_POSE_SIGMA_M: ClassVar[float] = 0.0
     variant: Variant
+    init: InitConfig
     gps: GpsConfig
     recovery: RecoveryConfig
 

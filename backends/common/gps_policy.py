@@ -25,8 +25,11 @@ same for both (docs/architecture.md, "One GPS-fusion policy"):
    translation re-solved from the streak's newest fixes, and the sigmas the back-end gives
    its state after the recovery.
 
-The parameters come from each back-end's config through ONE function per back-end
-(``policy_params`` next to it), so the keys can be renamed in one place.
+The parameters come from each back-end's config through :func:`params_from_config` (the
+one place that maps the shared sections' keys onto the policy's); each back-end's
+``policy_params`` names only the four settings where the back-ends differ. The shared
+aligner comes from the config through :func:`aligner_from_config`, and every fix enters
+through :func:`receive_fix`.
 """
 
 from __future__ import annotations
@@ -35,13 +38,14 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 from enum import Enum
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gpsvwo.backends.common.gps_init import (
     AlignmentDeferred,
+    GpsAligner,
     GpsAlignment,
     Realignment,
     SigmaWindow,
@@ -51,6 +55,9 @@ from gpsvwo.backends.common.gps_init import (
 from gpsvwo.errors import AlignmentError
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.types import GpsFix
+
+if TYPE_CHECKING:
+    from gpsvwo.backends.config import BackendSections, GpsConfig
 
 F64 = NDArray[np.float64]
 
@@ -65,9 +72,12 @@ __all__ = [
     "Streak",
     "StreakPair",
     "align",
+    "aligner_from_config",
     "fix_covariance",
     "fix_in_E",
+    "params_from_config",
     "placement",
+    "receive_fix",
     "start",
 ]
 
@@ -284,6 +294,75 @@ def fix_covariance(fix: GpsFix, mode: str, sigma_m: tuple[float, float, float]) 
             except np.linalg.LinAlgError:
                 pass
     return np.diag(np.square(np.asarray(sigma_m, dtype=np.float64))), True
+
+
+def params_from_config(
+    cfg: BackendSections,
+    *,
+    robust_k: float | None,
+    recovery: bool,
+    recovery_sigma_from_residual: bool,
+    bias_cap: bool,
+) -> GpsPolicyParams:
+    """The policy's parameters from a back-end's shared sections (``init``, ``gps``,
+    ``recovery``); the keyword arguments are the settings each back-end chooses itself."""
+    return GpsPolicyParams(
+        chi2_prob=cfg.gps.chi2_prob,
+        nonlinear_chi2_prob=cfg.gps.nonlinear_chi2_prob,
+        gate_nonlinearity=cfg.gps.gate_nonlinearity,
+        second_order=cfg.gps.second_order,
+        robust_k=robust_k,
+        recovery=recovery,
+        streak_s=cfg.recovery.streak_s,
+        streak_min=cfg.recovery.streak_min_rejects,
+        realign_min_fixes=cfg.init.min_fixes,
+        realign_min_distance_m=cfg.init.min_distance_m,
+        realign_max_rmse_m=cfg.recovery.realign_max_rmse_m,
+        realign_min_sigma_deg=cfg.recovery.realign_min_sigma_deg,
+        recovery_sigma_m=cfg.recovery_pose_sigma_m,
+        recovery_yaw_sigma_deg=cfg.recovery.yaw_sigma_deg,
+        recovery_sigma_from_residual=recovery_sigma_from_residual,
+        settle_s=cfg.recovery.settle_s,
+        degraded_after_s=cfg.gps.degraded_after_s,
+        bias_cap=bias_cap,
+        bias_cap_window_s=cfg.gps.bias.cap_window_s,
+    )
+
+
+def aligner_from_config(cfg: BackendSections) -> GpsAligner:
+    """The shared V→E initializer of a back-end (``init`` and, when the bias is modelled,
+    the Gauss-Markov bias of ``gps.bias`` in the alignment's covariance)."""
+    bias_on = cfg.bias_enabled
+    return GpsAligner(
+        cfg.init.min_fixes,
+        cfg.init.min_distance_m,
+        cfg.init.alignment,
+        cfg.init.max_tilt_sigma_deg,
+        cfg.init.tilt_sigma_deg,
+        bias_sigma_m=cfg.gps.bias.sigma if bias_on else None,
+        bias_tau_s=cfg.gps.bias.tau_s if bias_on else None,
+        bias_cap_by_fix=True,
+        bias_cap_window_s=cfg.gps.bias.cap_window_s,
+        max_yaw_sigma_deg=cfg.init.max_yaw_sigma_deg,
+        max_distance_m=cfg.init.max_distance_m,
+    )
+
+
+def receive_fix(
+    policy: GpsPolicy,
+    frame: LocalFrame | None,
+    fix: GpsFix,
+    gps: GpsConfig,
+    counts: Counter[str],
+) -> tuple[LocalFrame, F64, F64]:
+    """A placed fix's entry: E (:func:`fix_in_E`), its position in E (3,), m, and its
+    covariance (:func:`fix_covariance`; one from the config counted in
+    ``counts["gps_cov_config"]``), m², its sigmas noted by the policy (the bias cap)."""
+    frame, z_E = fix_in_E(frame, fix)
+    R_gps, from_config = fix_covariance(fix, gps.covariance, gps.sigma_m)
+    counts["gps_cov_config"] += int(from_config)
+    policy.note_fix(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
+    return frame, z_E, R_gps
 
 
 def _chi2_3(prob: float) -> float:

@@ -14,11 +14,8 @@ from numpy.typing import NDArray
 
 from gpsvwo.backends.base import register
 from gpsvwo.backends.common.frames import pose_in_E
-from gpsvwo.backends.common.gps_init import (
-    GpsAligner,
-    GpsAlignment,
-)
-from gpsvwo.backends.common.gps_policy import GpsPolicy
+from gpsvwo.backends.common.gps_init import GpsAlignment
+from gpsvwo.backends.common.gps_policy import GpsPolicy, aligner_from_config
 from gpsvwo.backends.common.outputs import (
     ExtrinsicSample,
     gps_counters,
@@ -126,19 +123,7 @@ class MsckfBackend:
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._window = cfg.max_clones if self._camera_on else 2
         self._frame = LocalFrame(origin) if origin is not None else None
-        self._aligner = GpsAligner(
-            cfg.init.min_fixes,
-            cfg.init.min_distance_m,
-            cfg.init.alignment,
-            cfg.init.max_tilt_sigma_deg,
-            cfg.init.tilt_sigma_deg,
-            bias_sigma_m=cfg.gps.bias.sigma if cfg.bias_enabled else None,
-            bias_tau_s=cfg.gps.bias.tau_s if cfg.bias_enabled else None,
-            bias_cap_by_fix=True,
-            bias_cap_window_s=cfg.gps.bias.cap_window_s,
-            max_yaw_sigma_deg=cfg.init.max_yaw_sigma_deg,
-            max_distance_m=cfg.init.max_distance_m,
-        )
+        self._aligner = aligner_from_config(cfg)
         self._bias_sigma_cfg = np.asarray(cfg.gps.bias.sigma, dtype=np.float64)
         self._bias_sigma = self._bias_sigma_cfg.copy()  # at the latest fix (capped)
         # what to do with each fix (gate, bias cap, reject streak, recovery): shared

@@ -23,9 +23,9 @@ from gpsvwo.backends.common.gps_policy import (
     Start,
     Streak,
     align,
-    fix_covariance,
-    fix_in_E,
+    params_from_config,
     placement,
+    receive_fix,
     start,
 )
 from gpsvwo.backends.msckf import helper
@@ -53,27 +53,14 @@ _log = logging.getLogger("gpsvwo.backends.msckf.filter")
 
 def policy_params(cfg: MsckfConfig) -> GpsPolicyParams:
     """The GPS policy's parameters from the MSCKF's config (the one place that maps its
-    keys onto the policy's)."""
-    return GpsPolicyParams(
-        chi2_prob=cfg.gps.chi2_prob,
-        nonlinear_chi2_prob=cfg.gps.nonlinear_chi2_prob,
-        gate_nonlinearity=cfg.gps.gate_nonlinearity,
-        second_order=cfg.gps.second_order,
+    own settings onto the policy's; the shared sections' keys are mapped by
+    :func:`~gpsvwo.backends.common.gps_policy.params_from_config`)."""
+    return params_from_config(
+        cfg,
         robust_k=None,
         recovery=cfg.recovery.enabled,
-        streak_s=cfg.recovery.streak_s,
-        streak_min=cfg.recovery.streak_min_rejects,
-        realign_min_fixes=cfg.init.min_fixes,
-        realign_min_distance_m=cfg.init.min_distance_m,
-        realign_max_rmse_m=cfg.recovery.realign_max_rmse_m,
-        realign_min_sigma_deg=cfg.recovery.realign_min_sigma_deg,
-        recovery_sigma_m=cfg.recovery_pose_sigma_m,
-        recovery_yaw_sigma_deg=cfg.recovery.yaw_sigma_deg,
         recovery_sigma_from_residual=True,
-        settle_s=cfg.recovery.settle_s,
-        degraded_after_s=cfg.gps.degraded_after_s,
         bias_cap=cfg.bias_enabled,
-        bias_cap_window_s=cfg.gps.bias.cap_window_s,
     )
 
 
@@ -90,10 +77,7 @@ def on_gps(be: MsckfBackend, ev: GpsEvent) -> None:
     assert st is not None and base is not None
     name, R_k, p_k = base
     fix = ev.fix
-    be._frame, z_E = fix_in_E(be._frame, fix)
-    R_gps, from_config = fix_covariance(fix, be.config.gps.covariance, be.config.gps.sigma_m)
-    c["gps_cov_config"] += int(from_config)
-    be._policy.note_fix(fix.stamp_ns, np.sqrt(np.diag(R_gps)))
+    be._frame, z_E, R_gps = receive_fix(be._policy, be._frame, fix, be.config.gps, c)
     d = ev.wheel_from_keyframe
     step = start(st.extrinsic is not None, be._truth is not None)
     if step is Start.FROM_TRUTH:

@@ -21,8 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpsvwo.backends.common.frames import pose_in_E
-from gpsvwo.backends.common.gps_init import GpsAligner
-from gpsvwo.backends.common.gps_policy import GpsPolicy
+from gpsvwo.backends.common.gps_policy import GpsPolicy, aligner_from_config
 from gpsvwo.backends.common.outputs import (
     ExtrinsicSample,
     gps_counters,
@@ -102,21 +101,7 @@ class SmootherBackend:
         self._tracks = SmartTracks(calibration, cfg, health) if camera_on else None
         self._p_O_G = np.asarray(calibration.p_O_G, dtype=np.float64)
         self._frame = LocalFrame(origin) if origin is not None else None
-        # the shared initializer's covariance with the same GM bias as the MSCKF's
-        bias_on = cfg.bias_enabled
-        self._aligner = GpsAligner(
-            cfg.init.min_fixes,
-            cfg.init.min_distance_m,
-            cfg.init.alignment,
-            cfg.init.max_tilt_sigma_deg,
-            cfg.init.tilt_sigma_deg,
-            bias_sigma_m=cfg.gps.bias.sigma if bias_on else None,
-            bias_tau_s=cfg.gps.bias.tau_s if bias_on else None,
-            bias_cap_by_fix=True,
-            bias_cap_window_s=cfg.gps.bias.cap_window_s,
-            max_yaw_sigma_deg=cfg.init.max_yaw_sigma_deg,
-            max_distance_m=cfg.init.max_distance_m,
-        )
+        self._aligner = aligner_from_config(cfg)
         self._policy = GpsPolicy(gps.policy_params(cfg))
         self._window = Window(cfg, health)
         self._bias = BiasChain(cfg)
