@@ -16,13 +16,14 @@ from gpsvwo.backends.base import register
 from gpsvwo.backends.common.frames import pose_in_E
 from gpsvwo.backends.common.gps_init import GpsAlignment
 from gpsvwo.backends.common.gps_policy import GpsPolicy, aligner_from_config
+from gpsvwo.backends.common.loop import EventBackend
 from gpsvwo.backends.common.outputs import (
     ExtrinsicSample,
     gps_counters,
     ms_stats,
     warning_counters,
 )
-from gpsvwo.backends.common.truth import checked_initial_extrinsic, perturbed_truth
+from gpsvwo.backends.common.truth import perturbed_truth
 from gpsvwo.backends.msckf import gps, helper
 from gpsvwo.backends.msckf.config import MsckfConfig
 from gpsvwo.backends.msckf.models import (
@@ -39,8 +40,8 @@ from gpsvwo.backends.msckf.state import (
     ypr_rates_to_body,
 )
 from gpsvwo.backends.msckf.visual import FeatureStore, focal_length, visual_update
-from gpsvwo.errors import ConfigError, NumericalError
-from gpsvwo.frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
+from gpsvwo.errors import NumericalError
+from gpsvwo.frontend.events import GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.types import Calibration, Estimate, EstimateStatus
 
@@ -83,7 +84,7 @@ class NeesInputs:
 
 
 @register("msckf")
-class MsckfBackend:
+class MsckfBackend(EventBackend[MsckfConfig]):
     """MSCKF GPS-VWO (the paper): implements :class:`gpsvwo.backends.base.Backend`.
 
     Args:
@@ -98,6 +99,9 @@ class MsckfBackend:
         ConfigError: a perturbed start without ``initial_extrinsic``, or a bad one.
     """
 
+    NAME = "msckf"
+    CONFIG = MsckfConfig
+
     def __init__(
         self,
         calibration: Calibration,
@@ -106,13 +110,7 @@ class MsckfBackend:
         origin: GeodeticPoint | None = None,
         initial_extrinsic: tuple[F64, F64] | None = None,
     ) -> None:
-        self.config = cfg = config if config is not None else MsckfConfig()
-        if not isinstance(cfg, MsckfConfig):
-            raise ConfigError(f"msckf: config must be a MsckfConfig, got {type(cfg).__name__}")
-        self.calibration = calibration
-        self._truth = checked_initial_extrinsic(
-            "msckf", cfg.init.perturbed_start, initial_extrinsic
-        )
+        cfg = self._configure(calibration, config, initial_extrinsic)
         cam = calibration.camera
         self._camera_on = (
             cam is not None and calibration.R_O_C is not None and calibration.p_O_C is not None
@@ -147,21 +145,6 @@ class MsckfBackend:
         self._t_gps: list[float] = []
 
     # ------------------------------------------------------------------ protocol
-    def process(self, event: FrontendEvent) -> Estimate | None:
-        """Consume one event; a keyframe returns the new estimate, a GPS fix returns None."""
-        if isinstance(event, KeyframeEvent):
-            return self._on_keyframe(event)
-        if isinstance(event, GpsEvent):
-            t0 = time.perf_counter()
-            gps.on_gps(self, event)
-            self._t_gps.append(1e3 * (time.perf_counter() - t0))
-            return None
-        raise TypeError(f"msckf: unknown event type {type(event).__name__}")
-
-    def estimate(self) -> Estimate | None:
-        """The estimate at the latest keyframe (None before the first)."""
-        return self._estimate
-
     def diagnostics(self) -> dict[str, Any]:
         """Counters, chi² statistics and timings (JSON-serializable)."""
         c = self._c
@@ -248,6 +231,11 @@ class MsckfBackend:
         )
 
     # ------------------------------------------------------------------ keyframes
+    def _on_gps(self, ev: GpsEvent) -> None:
+        """A GPS fix: placed, and the extrinsic initialized from it or the fix fused
+        (:func:`gpsvwo.backends.msckf.gps.on_gps`)."""
+        gps.on_gps(self, ev)
+
     def _on_keyframe(self, ev: KeyframeEvent) -> Estimate | None:
         t0 = time.perf_counter()
         cfg = self.config

@@ -22,13 +22,13 @@ from numpy.typing import NDArray
 
 from gpsvwo.backends.common.frames import pose_in_E
 from gpsvwo.backends.common.gps_policy import GpsPolicy, aligner_from_config
+from gpsvwo.backends.common.loop import EventBackend
 from gpsvwo.backends.common.outputs import (
     ExtrinsicSample,
     gps_counters,
     ms_stats,
     warning_counters,
 )
-from gpsvwo.backends.common.truth import checked_initial_extrinsic
 from gpsvwo.backends.smoother import gps, recovery
 from gpsvwo.backends.smoother.bias import BiasChain
 from gpsvwo.backends.smoother.config import EXTRA_ITERATIONS, WHEEL_COV_FLOOR, SmootherConfig
@@ -44,8 +44,7 @@ from gpsvwo.backends.smoother.marginal import EXTRINSIC, POSE, Marginal, dense_m
 from gpsvwo.backends.smoother.recovery import Divergence
 from gpsvwo.backends.smoother.tracks import SmartTracks
 from gpsvwo.backends.smoother.window import Health, WheelAdded, Window
-from gpsvwo.errors import ConfigError
-from gpsvwo.frontend.events import FrontendEvent, GpsEvent, KeyframeEvent
+from gpsvwo.frontend.events import GpsEvent, KeyframeEvent
 from gpsvwo.geodesy import GeodeticPoint, LocalFrame
 from gpsvwo.types import Calibration, Estimate, EstimateStatus
 
@@ -54,7 +53,7 @@ F64 = NDArray[np.float64]
 __all__ = ["YAW_KEY", "ExtrinsicSample", "SmootherBackend", "bias_key", "is_bias_key", "pose_key"]
 
 
-class SmootherBackend:
+class SmootherBackend(EventBackend[SmootherConfig]):
     """GTSAM fixed-lag smoother GPS-VWO: implements :class:`gpsvwo.backends.base.Backend`.
 
     Variables: a ``Pose3`` of O in V per keyframe and, for ``gps-vwo``, the extrinsic yaw.
@@ -74,6 +73,9 @@ class SmootherBackend:
         ConfigError: a perturbed start without ``initial_extrinsic``, or a bad one.
     """
 
+    NAME = "smoother"
+    CONFIG = SmootherConfig
+
     def __init__(
         self,
         calibration: Calibration,
@@ -82,15 +84,7 @@ class SmootherBackend:
         origin: GeodeticPoint | None = None,
         initial_extrinsic: tuple[F64, F64] | None = None,
     ) -> None:
-        self.config = cfg = config if config is not None else SmootherConfig()
-        if not isinstance(cfg, SmootherConfig):
-            raise ConfigError(
-                f"smoother: config must be a SmootherConfig, got {type(cfg).__name__}"
-            )
-        self.calibration = calibration
-        self._truth = checked_initial_extrinsic(
-            "smoother", cfg.init.perturbed_start, initial_extrinsic
-        )
+        cfg = self._configure(calibration, config, initial_extrinsic)
         self._health = health = Health()
         self._c = health.c
         camera_on = (
@@ -128,21 +122,6 @@ class SmootherBackend:
         self._t_gps: list[float] = []
 
     # ------------------------------------------------------------------ protocol
-    def process(self, event: FrontendEvent) -> Estimate | None:
-        """Consume one event; a keyframe returns the new estimate, a GPS fix returns None."""
-        if isinstance(event, KeyframeEvent):
-            return self._on_keyframe(event)
-        if isinstance(event, GpsEvent):
-            t0 = time.perf_counter()
-            gps.on_gps(self, event)
-            self._t_gps.append(1e3 * (time.perf_counter() - t0))
-            return None
-        raise TypeError(f"smoother: unknown event type {type(event).__name__}")
-
-    def estimate(self) -> Estimate | None:
-        """The estimate at the latest keyframe (None before the first)."""
-        return self._estimate
-
     def diagnostics(self) -> dict[str, Any]:
         """Counters, failures, recoveries and timings (JSON-serializable)."""
         c = self._c
@@ -345,6 +324,11 @@ class SmootherBackend:
         return C
 
     # ------------------------------------------------------------------ keyframes
+    def _on_gps(self, ev: GpsEvent) -> None:
+        """A GPS fix: placed, and the extrinsic initialized from it or the fix fused
+        (:func:`gpsvwo.backends.smoother.gps.on_gps`)."""
+        gps.on_gps(self, ev)
+
     def _on_keyframe(self, ev: KeyframeEvent) -> Estimate | None:
         t0 = time.perf_counter()
         cfg = self.config
