@@ -222,9 +222,34 @@ def chi2_test(state: MsckfState, names: list[str], H_r_D_x: F64, r: F64, R: F64,
         ``(chi2, threshold, passed)``.
     """
     _, cho = _innovation(state, state.indices(names), H_r_D_x, R)
+    return _gate(cho, r, prob)
+
+
+def _gate(cho: tuple[F64, bool], r: F64, chi2_prob: float | None) -> tuple[float, float, bool]:
+    """The innovation's chi² ``rᵀ S⁻¹ r`` (``cho``: ``S``'s Cholesky factor), the gate's
+    threshold at ``chi2_prob`` (inf without a gate) and whether the measurement passes."""
     c2 = float(r @ scipy.linalg.cho_solve(cho, r))
-    thr = chi2_threshold(int(r.shape[0]), prob)
+    if chi2_prob is None:
+        return c2, float("inf"), True
+    thr = chi2_threshold(int(r.shape[0]), chi2_prob)
     return c2, thr, bool(c2 <= thr)
+
+
+def _correct(state: MsckfState, idx: NDArray[np.intp], P: F64, K: F64, H: F64, R: F64,
+             PHt: F64, dx: F64, joseph: bool, psd_tol: float, what: str) -> None:
+    """The accepted update's covariance (Joseph form ``(I - K H) P (I - K H)ᵀ + K R Kᵀ`` or
+    ``P - K (P Hᵀ)ᵀ``; symmetrized, checked PSD; ``P`` the prior) and its correction ``dx``
+    applied."""
+    if joseph:
+        IKH = np.eye(state.dim)
+        IKH[:, idx] -= K @ H
+        P_new = IKH @ P @ IKH.T + K @ R @ K.T
+    else:
+        P_new = P - K @ PHt.T
+    P_new = _sym(P_new)
+    check_psd(P_new, psd_tol, what)
+    state._set_P(P_new)
+    state.apply_correction(dx)
 
 
 def update(state: MsckfState, names: list[str], H_r_D_x: F64, r: F64, R: F64,
@@ -261,27 +286,15 @@ def update(state: MsckfState, names: list[str], H_r_D_x: F64, r: F64, R: F64,
         raise NumericalError("update: NaN/inf in the residual or its Jacobian")
     idx = state.indices(names)
     S, cho = _innovation(state, idx, H_r_D_x, R)
-    c2 = float(r @ scipy.linalg.cho_solve(cho, r))
-    thr = float("inf")
-    if chi2_prob is not None:
-        thr = chi2_threshold(m, chi2_prob)
-        if not c2 <= thr:
-            return UpdateResult(False, c2, m, thr)
+    c2, thr, passed = _gate(cho, r, chi2_prob)
+    if not passed:
+        return UpdateResult(False, c2, m, thr)
     P = state.P
     H = -H_r_D_x
     PHt = P[:, idx] @ H.T                                   # (n, m)
     K = scipy.linalg.cho_solve(cho, PHt.T).T                # (n, m)
     dx = K @ r
-    if joseph:
-        IKH = np.eye(state.dim)
-        IKH[:, idx] -= K @ H
-        P_new = IKH @ P @ IKH.T + K @ R @ K.T
-    else:
-        P_new = P - K @ PHt.T
-    P_new = _sym(P_new)
-    check_psd(P_new, psd_tol, "after EKF update")
-    state._set_P(P_new)
-    state.apply_correction(dx)
+    _correct(state, idx, P, K, H, R, PHt, dx, joseph, psd_tol, "after EKF update")
     return UpdateResult(True, c2, m, thr)
 
 
@@ -310,12 +323,9 @@ def iterated_update(state: MsckfState, names: list[str],
     m = int(r.shape[0])
     Rt = R + R_x
     S, cho = _innovation(state, idx, H_r, Rt)
-    c2 = float(r @ scipy.linalg.cho_solve(cho, r))
-    thr = float("inf")
-    if chi2_prob is not None:
-        thr = chi2_threshold(m, chi2_prob)
-        if not c2 <= thr:
-            return UpdateResult(False, c2, m, thr)
+    c2, thr, passed = _gate(cho, r, chi2_prob)
+    if not passed:
+        return UpdateResult(False, c2, m, thr)
     P = state.P
     dx = np.zeros(state.dim)
     for it in range(max_iterations):
@@ -332,15 +342,6 @@ def iterated_update(state: MsckfState, names: list[str],
         dx = dx_new
         if done:
             break
-    H = -H_r
-    if joseph:
-        IKH = np.eye(state.dim)
-        IKH[:, idx] -= K @ H
-        P_new = IKH @ P @ IKH.T + K @ Rt @ K.T
-    else:
-        P_new = P - K @ PHt.T
-    P_new = _sym(P_new)
-    check_psd(P_new, psd_tol, "after iterated EKF update")
-    state._set_P(P_new)
-    state.apply_correction(dx)
+    _correct(state, idx, P, K, -H_r, Rt, PHt, dx, joseph, psd_tol,
+             "after iterated EKF update")
     return UpdateResult(True, c2, m, thr)
