@@ -83,12 +83,7 @@ def propagate(state: MsckfState, stamp_ns: int, R_V_O: F64, p_V_O: F64, Phi: F64
         Phi: (6, 6) error-state transition of the pose block.
         Q: (6, 6) noise covariance added to the pose block (``G Σ Gᵀ``).
     """
-    P = state.cov()
-    s = state.block(POSE).slice
-    P[s, :] = Phi @ P[s, :]
-    P[:, s] = P[:, s] @ Phi.T
-    P[s, s] += Q
-    state._set_P(_sym(P))
+    propagate_block(state, POSE, Phi, Q)
     state.stamp_ns = int(stamp_ns)
     state.R_V_O = np.asarray(R_V_O, dtype=np.float64).copy()
     state.p_V_O = np.asarray(p_V_O, dtype=np.float64).copy()

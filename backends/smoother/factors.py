@@ -293,6 +293,44 @@ def yaw_translation_cov(R_E_V: F64, covariance: F64) -> F64:
     return 0.5 * (out + out.T)
 
 
+def _gps_yaw_custom(
+    pose_key: int,
+    yaw_key: int,
+    bias_key: int | None,
+    z_E: F64,
+    v_Ok_G: F64,
+    R_pr: F64,
+    p_E_V: F64,
+    noise: Any,
+    offset: bool,
+) -> Any:
+    """The ``CustomFactor`` of :func:`gps_yaw_factor` (``bias_key`` None) and of
+    :func:`gps_yaw_bias_factor` (the error plus the bias at ``bias_key``, ``∂e/∂b = I``)."""
+    z = np.array(z_E, dtype=np.float64)
+    v = np.array(v_Ok_G, dtype=np.float64)
+    R = np.array(R_pr, dtype=np.float64)
+    t = np.array(p_E_V, dtype=np.float64)
+    eye = np.eye(3)
+
+    def error(this: Any, values: Any, H: Any) -> F64:
+        pose = values.atPose3(pose_key)
+        yaw, t_e = _ext_value(values, yaw_key, t, offset)
+        e, _, H_pose, H_yaw, _ = _gps_yaw(
+            z, pose.rotation().matrix(), pose.translation(), v, yaw, R, t_e
+        )
+        if H is not None:
+            H[0] = H_pose
+            H[1] = _ext_jacobian(H_yaw, offset)
+            if bias_key is not None:
+                H[2] = eye
+        if bias_key is None:
+            return e
+        return e + values.atPoint3(bias_key)
+
+    keys = [pose_key, yaw_key] if bias_key is None else [pose_key, yaw_key, bias_key]
+    return gtsam.CustomFactor(noise, keys, error)
+
+
 def gps_yaw_factor(
     pose_key: int,
     yaw_key: int,
@@ -319,23 +357,7 @@ def gps_yaw_factor(
     Returns:
         a ``gtsam.CustomFactor``.
     """
-    z = np.array(z_E, dtype=np.float64)
-    v = np.array(v_Ok_G, dtype=np.float64)
-    R = np.array(R_pr, dtype=np.float64)
-    t = np.array(p_E_V, dtype=np.float64)
-
-    def error(this: Any, values: Any, H: Any) -> F64:
-        pose = values.atPose3(pose_key)
-        yaw, t_e = _ext_value(values, yaw_key, t, offset)
-        e, _, H_pose, H_yaw, _ = _gps_yaw(
-            z, pose.rotation().matrix(), pose.translation(), v, yaw, R, t_e
-        )
-        if H is not None:
-            H[0] = H_pose
-            H[1] = _ext_jacobian(H_yaw, offset)
-        return e
-
-    return gtsam.CustomFactor(noise, [pose_key, yaw_key], error)
+    return _gps_yaw_custom(pose_key, yaw_key, None, z_E, v_Ok_G, R_pr, p_E_V, noise, offset)
 
 
 def gps_fixed_factor(
@@ -441,25 +463,7 @@ def gps_yaw_bias_factor(
     Returns:
         a ``gtsam.CustomFactor`` on (pose, yaw, bias).
     """
-    z = np.array(z_E, dtype=np.float64)
-    v = np.array(v_Ok_G, dtype=np.float64)
-    R = np.array(R_pr, dtype=np.float64)
-    t = np.array(p_E_V, dtype=np.float64)
-    eye = np.eye(3)
-
-    def error(this: Any, values: Any, H: Any) -> F64:
-        pose = values.atPose3(pose_key)
-        yaw, t_e = _ext_value(values, yaw_key, t, offset)
-        e, _, H_pose, H_yaw, _ = _gps_yaw(
-            z, pose.rotation().matrix(), pose.translation(), v, yaw, R, t_e
-        )
-        if H is not None:
-            H[0] = H_pose
-            H[1] = _ext_jacobian(H_yaw, offset)
-            H[2] = eye
-        return e + values.atPoint3(bias_key)
-
-    return gtsam.CustomFactor(noise, [pose_key, yaw_key, bias_key], error)
+    return _gps_yaw_custom(pose_key, yaw_key, bias_key, z_E, v_Ok_G, R_pr, p_E_V, noise, offset)
 
 
 def gps_fixed_bias_error(
