@@ -224,6 +224,17 @@ def extrinsic_second_order_cov(R_E_V: F64, p_V_G: F64, A_ext: F64, P_ext: F64) -
 
 
 # --------------------------------------------------------------------------- camera
+def _projection_jacobian(h: F64, iz: F64) -> F64:
+    """(..., 2, 3) Jacobian of the projection ``h = (x/z, y/z)`` w.r.t. ``(x, y, z)``, from
+    ``h`` (..., 2) and ``1/z`` (...,)."""
+    Jz = np.zeros(iz.shape + (2, 3))
+    Jz[..., 0, 0] = iz
+    Jz[..., 1, 1] = iz
+    Jz[..., 0, 2] = -h[..., 0] * iz
+    Jz[..., 1, 2] = -h[..., 1] * iz
+    return Jz
+
+
 def camera_residuals(
     xn: F64, R_V_O: F64, p_V_O: F64, R_O_C: F64, p_O_C: F64, p_V_f: F64
 ) -> tuple[F64, F64, F64, F64]:
@@ -253,11 +264,7 @@ def camera_residuals(
     Z = p_C[..., 2]
     iz = 1.0 / Z
     h = p_C[..., :2] * iz[..., None]
-    Jz = np.zeros(p_C.shape[:-1] + (2, 3))
-    Jz[..., 0, 0] = iz
-    Jz[..., 1, 1] = iz
-    Jz[..., 0, 2] = -h[..., 0] * iz
-    Jz[..., 1, 2] = -h[..., 1] * iz
+    Jz = _projection_jacobian(h, iz)
     JzR = Jz @ R_C_O  # (..., 2, 3)
     H_pf = -np.einsum("...ij,...kj->...ik", JzR, R_V_O)  # -(J_z R_C_O R_V_Oᵀ)
     H_pose = np.empty(p_C.shape[:-1] + (2, 6))
@@ -287,11 +294,7 @@ def inverse_depth_residuals(xn: F64, R_Ci_A: F64, p_Ci_A: F64, abr: F64) -> tupl
     g = np.einsum("...ij,...j->...i", R_Ci_A, b) + rho[..., None] * p_Ci_A
     ig = 1.0 / g[..., 2]
     h = g[..., :2] * ig[..., None]
-    Jz = np.zeros(g.shape[:-1] + (2, 3))
-    Jz[..., 0, 0] = ig
-    Jz[..., 1, 1] = ig
-    Jz[..., 0, 2] = -h[..., 0] * ig
-    Jz[..., 1, 2] = -h[..., 1] * ig
+    Jz = _projection_jacobian(h, ig)
     Dg = np.concatenate([R_Ci_A[..., :, :2], p_Ci_A[..., :, None]], axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = g[..., 2] / rho
