@@ -300,7 +300,6 @@ def params_from_config(
     cfg: BackendSections,
     *,
     robust_k: float | None,
-    recovery: bool,
     recovery_sigma_from_residual: bool,
     bias_cap: bool,
 ) -> GpsPolicyParams:
@@ -312,7 +311,7 @@ def params_from_config(
         gate_nonlinearity=cfg.gps.gate_nonlinearity,
         second_order=cfg.gps.second_order,
         robust_k=robust_k,
-        recovery=recovery,
+        recovery=cfg.recovery.enabled,
         streak_s=cfg.recovery.streak_s,
         streak_min=cfg.recovery.streak_min_rejects,
         realign_min_fixes=cfg.init.min_fixes,

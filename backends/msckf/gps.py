@@ -58,7 +58,6 @@ def policy_params(cfg: MsckfConfig) -> GpsPolicyParams:
     return params_from_config(
         cfg,
         robust_k=None,
-        recovery=cfg.recovery.enabled,
         recovery_sigma_from_residual=True,
         bias_cap=cfg.bias_enabled,
     )

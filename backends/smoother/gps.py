@@ -61,7 +61,6 @@ def policy_params(cfg: SmootherConfig) -> GpsPolicyParams:
     return params_from_config(
         cfg,
         robust_k=cfg.gps_robust_k,
-        recovery=cfg.recovery.streak_s > 0,
         recovery_sigma_from_residual=False,
         bias_cap=cfg.models_gps_bias,
     )
