@@ -397,6 +397,14 @@ def main() -> int:
         cj.write_text(json.dumps(merged, indent=1))
         run_all(a.work, run_all_cases, a.jobs, a.timeout_s, keep=a.keep)
         cases = {n: merged[n] for n in FAULTS if n in merged}
+        crashed = sorted(p.parent.name for p in (a.work / "runs").glob("*/result.json")
+                         if str(json.loads(p.read_text()).get("error") or "").startswith(
+                             "process ended without a result"))
+        if crashed:
+            print(f"error: {len(crashed)} runs ended without a result ({', '.join(crashed)}); "
+                  f"their log.txt under {a.work / 'runs'} says why; no results written",
+                  file=sys.stderr)
+            return 1
     res = {"what": "issue 10 fault-injection benchmark",
            PROVENANCE_KEY: provenance({"args": vars(a), "config": load_config(None)}),
            "analyze_only": a.analyze_only,

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
 
     truth = yaml.safe_load((a.folder / "simulation" / "truth.yaml").read_text())
     o = truth["origin"]
-    cfg = load_config({"backend": a.backend, a.backend: {"variant": a.variant},
+    cfg = load_config({"backend": a.backend, "variant": a.variant,
                        "tracker": "sim", "run": {"max_seconds": a.max_seconds},
                        "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
                                                           o["alt_m"]]}})

@@ -59,7 +59,9 @@ def worker(dataset: str, backend: str, overrides: dict[str, Any], no_camera: boo
     from gpsvwo.pipeline import Estimator
     from gpsvwo.run_config import load_config
 
-    cfg: dict[str, Any] = {"backend": backend, backend: overrides}
+    shared = {k: overrides.pop(k) for k in ("variant", "init", "gps", "recovery", "visual")
+              if k in overrides}  # the sections both back-ends share sit at the top level
+    cfg: dict[str, Any] = {"backend": backend, **shared, backend: overrides}
     if no_camera:
         cfg["frontend"] = {"use_camera": False}
         cfg["tracker"] = "none"
