@@ -520,7 +520,14 @@ def test_visual_update_with_100_features_is_fast_and_consistent(seeded_rng):
     ms = 1e3 * (time.process_time() - t0)
     err_after = np.linalg.norm([st.clones[i * 100][1] - truth[i][1] for i in range(11)])
     assert res.accepted and res.used >= 70 and len(store) == 0
-    assert 0.5 < res.chi2_per_dof < 1.5
+    # upper bound from χ²: the stacked χ² of the used features is at most χ²(rows) (the
+    # per-feature gate trims its top tail), so their mean χ²/dof stays under χ²(rows)'s
+    # 99.95% quantile over rows (1.11 here). Lower bound: a recorded baseline. The
+    # covariance is conservative (propagate accumulates noise that each clone's
+    # independent perturbation does not), measured 0.90 at 546e785 on the fixed seed; 0.5
+    # only catches a covariance inflated several-fold
+    hi = chi2.ppf(0.9995, res.rows) / res.rows
+    assert 0.5 < res.chi2_per_dof < hi, (res.chi2_per_dof, hi, res.rows)
     assert err_after < err_before
     assert ms < 100.0, f"visual update took {ms:.1f} ms of CPU"
 
@@ -621,9 +628,13 @@ def test_gps_aligner_recovers_a_known_transform(seeded_rng):
     sol = al.solve()
     R, t, cov = sol
     assert sol.mode is AlignMode.SE3
-    assert np.degrees(np.linalg.norm(so3_log(R_true.T @ R))) < 0.5
-    np.testing.assert_allclose(t, t_true, atol=0.2)
     assert cov.shape == (6, 6) and np.all(np.linalg.eigvalsh(cov) > 0)
+    # the error (truth = R̂ Exp(δθ), t̂ + δt) against the reported covariance: NEES ~ χ²(6),
+    # measured 4.95 (rotation 0.20 deg, translation 0.04 m; sigmas 0.31/0.11/0.04 deg and
+    # 0.015/0.013/0.053 m). It replaces 0.5 deg on the rotation (1.6 sigma of its weakest
+    # axis: ~11 % of seeds would fail it) and atol 0.2 m on t (13-16 sigma horizontally)
+    e = np.concatenate([so3_log(R.T @ R_true), t_true - t])
+    assert float(e @ np.linalg.solve(cov, e)) < chi2.ppf(0.999, 6)
     # a straight line: SE(3) is degenerate, auto falls back to 4-DoF (pitch = roll = 0)
     line = GpsAligner(min_fixes=3, min_distance_m=1.0, mode="auto")
     for i in range(12):
@@ -633,7 +644,10 @@ def test_gps_aligner_recovers_a_known_transform(seeded_rng):
     assert sol.mode is AlignMode.FOUR_DOF
     _, pitch, roll = ypr_from_rot(sol.R_E_V)
     assert pitch == 0.0 and roll == 0.0
-    assert abs(math.degrees(ypr_from_rot(sol.R_E_V)[0]) - math.degrees(0.8)) < 5.0
+    # R = Rz(yaw): the right perturbation's z-component is the yaw error
+    # (measured -2.10 deg against a 1.20 deg sigma; was < 5 deg)
+    dyaw, s_yaw = ypr_from_rot(sol.R_E_V)[0] - 0.8, math.sqrt(sol.covariance[2, 2])
+    assert abs(dyaw) < 3.0 * s_yaw, (math.degrees(dyaw), math.degrees(s_yaw))
 
 
 def test_gps_aligner_needs_data():
@@ -693,6 +707,10 @@ def test_alignment_initialization_and_statuses(city, city_runs):
     phi_E = R_hat @ so3_log(R_hat.T @ city.R_E_O[len(ests) - 1])
     var_E = R_hat @ ests[-1].covariance[:3, :3] @ R_hat.T
     assert abs(phi_E[2]) < 3.0 * math.sqrt(var_E[2, 2])
+    # the extrinsic yaw alone: a recorded baseline, not its sigma. Its marginal sigma
+    # (0.41 deg) leaves out the VWO heading drift it absorbs (the direction above), so the
+    # error is 3.9 of those sigmas: measured -1.60 deg at 546e785; 3 deg (1.9x) for seed
+    # and BLAS variation of that drift
     assert abs(yaw_error_deg(be, city)) < 3.0
     vwo = city_runs["vwo"][0].diagnostics()
     assert vwo["gps_used"] == 0 and vwo["gps_not_fused"] > 200
@@ -716,6 +734,9 @@ def test_gps_vwo_beats_gps_and_the_fixed_extrinsic(city, city_runs):
         assert res["gps-vwo+5"][i] < 0.5 * (gps_raw, gps_al)[i]
         assert res["gps-vwo+5"][i] < res["fixed+5"][i]
     assert res["gps-vwo+120"][0] < 0.5 * gps_raw
+    # a recorded baseline, not the yaw sigma (0.40 deg: the extrinsic yaw absorbs the VWO
+    # heading drift, see test_alignment_initialization_and_statuses): measured -1.41 deg
+    # at 546e785, 3 deg (2.1x) for seed and BLAS variation
     assert abs(yaw_error_deg(city_runs["gps-vwo+120"][0], city)) < 3.0
 
 
@@ -763,8 +784,17 @@ def test_survives_a_60_s_gps_outage():
     i_end = len(ests) - 1
     err = [np.linalg.norm(ests[i].T_E_O[:3, 3] - drive.p_E_O[i]) for i in range(len(ests))]
     i89 = int(np.searchsorted(drive.kf_stamps, 89 * 10**9))
-    assert err[i89] < 10.0                               # VWO drift over 60 s, ~600 m
-    assert err[i_end] < 1.0                              # recovered after the outage
+    # the position error against the reported covariance (in O's axes): NEES ~ χ²(3).
+    # Measured at 546e785: 1.83 m, NEES 5.27 after 60 s of VWO drift (~600 m; the bound
+    # reaches 4.2 m there, was a bare 10 m); 0.43 m, NEES 2.73 at the end
+    def nees(i: int) -> float:
+        e = ests[i].T_E_O[:3, :3].T @ (drive.p_E_O[i] - ests[i].T_E_O[:3, 3])
+        return float(e @ np.linalg.solve(ests[i].covariance[3:, 3:], e))
+
+    assert nees(i89) < chi2.ppf(0.999, 3) and nees(i_end) < chi2.ppf(0.999, 3)
+    # recovered after the outage: the NEES bound reaches 1.39 m at the end (vertical sigma
+    # 0.35 m), so the recorded baseline stays too: 0.43 m measured, 1 m (2.3x)
+    assert err[i_end] < 1.0
     d = be.diagnostics()
     assert d["gps_used"] > 200 and d["gps_rejected"] < 0.1 * d["gps_used"]
     sig = [math.sqrt(e.covariance[3, 3] + e.covariance[4, 4]) for e in ests]
@@ -841,7 +871,8 @@ def test_gps_events_before_a_keyframe_and_unplaceable_are_counted(city):
         be.process("not an event")  # type: ignore[arg-type]
 
 
-def test_a_numerical_failure_in_an_update_is_skipped_and_counted(city, monkeypatch):
+def test_a_numerical_failure_in_an_update_is_skipped_and_counted(city, city_runs,
+                                                                monkeypatch):
     """A visual or GPS update whose innovation covariance cannot be factored leaves the
     state untouched; the filter counts it and keeps running (no exception escapes)."""
     import gpsvwo.backends.msckf.filter as flt
@@ -872,4 +903,7 @@ def test_a_numerical_failure_in_an_update_is_skipped_and_counted(city, monkeypat
     assert d["visual_numerical_skipped"] > 0 and d["gps_numerical_skipped"] > 0
     assert len(ests) > 0.9 * len(city.kf_stamps)
     a, _ = ate(city, ests)
-    assert np.isfinite(a) and a < 5.0
+    # against the same run without failures (city_runs' gps-vwo: same config, no truth):
+    # measured 1.06 m against 0.96 m at 546e785 (was a bare < 5 m)
+    clean, _ = ate(city, city_runs["gps-vwo"][1])
+    assert np.isfinite(a) and a < 1.5 * clean, (a, clean)
