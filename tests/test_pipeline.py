@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from gpsvwo.cli import main
 from gpsvwo.data import sample_dataset_path
@@ -51,7 +52,13 @@ def test_outputs_and_metric_keys(sample_runs):
 def test_gps_fusion_beats_gps_on_real_wheel_odometry(sample_runs):
     m = {k: v[0].metrics for k, v in sample_runs.items()}
     gps = m["gps-vwo"]["gps_ate_rmse_m"]
-    assert 1.5 < gps < 3.5                    # white N(0, diag(1,1,4)) fixes
+    # white N(0, diag(1, 1, 4)) fixes: |d|² has mean 6 and variance 36, so n·RMSE²/3 is
+    # close to χ²(2n) (Satterthwaite); n = the fused fixes, fewer than the ATE's (the
+    # interval only widens). Measured 2.42 m over 325 fused fixes: in [2.21, 2.66] (was
+    # 1.5-3.5)
+    n = m["gps-vwo"]["gps_fixes_used"]
+    lo, hi = np.sqrt(3.0 * chi2.ppf([0.0005, 0.9995], 2 * n) / n)
+    assert lo < gps < hi, (gps, lo, hi)
     assert m["gps-vwo"]["ate_rmse_m"] < 0.5 * gps
     assert m["gps-vwo-fixed"]["ate_rmse_m"] < gps
     # VWO is aligned once and never corrected: it cannot beat the fused variants in E
@@ -65,6 +72,8 @@ def test_yaw_converges_from_120_degrees(tmp_path):
     res = Estimator(cfg).run(sample_dataset_path(), ground_truth_extrinsic=True)
     m = res.metrics
     # 130 m of slow driving: from 120 deg off, the yaw ends within a few sigma of the truth
+    # (measured 0.88 deg, sigma 4.47 deg). The 3-sigma bound is the test; 15 deg caps it
+    # when the sigma itself stays large (3 sigma = 13.4 deg here)
     assert abs(m["final_yaw_error_deg"]) < 15.0
     assert abs(m["final_yaw_error_deg"]) < 3.0 * m["final_yaw_sigma_deg"]
     assert m["ate_rmse_m"] < m["gps_ate_rmse_m"]
