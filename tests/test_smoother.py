@@ -15,6 +15,7 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from gpsvwo.alignment import align_se3
 from gpsvwo.backends.base import Backend, ExtrinsicParam, Variant, get_backend
@@ -376,8 +377,18 @@ def test_survives_a_60_s_gps_outage():
     i89 = int(np.searchsorted(drive.kf_stamps, 89 * 10**9))
     i95 = int(np.searchsorted(drive.kf_stamps, 95 * 10**9))
     # VWO drift over 60 s (~600 m), then recovered: on this seed the MSCKF gets 2.25 m and
-    # 0.42 m RMS, the smoother 2.18 m and 0.97 m (its slower recovery: docs/smoother.md)
-    assert err[i89] < 10.0
+    # 0.42 m RMS, the smoother 2.18 m and 0.97 m (its slower recovery: docs/smoother.md).
+    # The position error against the reported covariance (O's axes): NEES ~ χ²(3) at 89 s
+    # (measured 5.44 at 546e785; the bound reaches 5.3 m there, was a bare 10 m) and at
+    # every keyframe from 95 s on (max 7.07)
+    def nees(i: int) -> float:
+        e = ests[i].T_E_O[:3, :3].T @ (drive.p_E_O[i] - ests[i].T_E_O[:3, 3])
+        return float(e @ np.linalg.solve(ests[i].covariance[3:, 3:], e))
+
+    assert nees(i89) < chi2.ppf(0.999, 3)
+    assert max(nees(i) for i in range(i95, len(ests))) < chi2.ppf(0.999, 3)
+    # the end error: a recorded baseline (the NEES bound reaches 2.7 m there): 1.18 m
+    # measured at 546e785, 1.5 m (1.27x)
     assert np.sqrt(np.mean(err[i95:] ** 2)) < 0.5 * err[i89] and err[-1] < 1.5
     sig = [math.sqrt(e.covariance[3, 3] + e.covariance[4, 4]) for e in ests]
     assert sig[i89] > 3 * sig[int(np.searchsorted(drive.kf_stamps, 29 * 10**9))]
@@ -435,9 +446,13 @@ def test_recovers_from_failures_without_crashing(set_constant):
     assert len(ests) == len(ref_ests)
     assert sum(e.status is EstimateStatus.DEGRADED for e in ests) >= 2
     assert ate(drive, ests)[0] < 1.5 * ate(drive, ref_ests)[0] + 0.3
-    assert abs(yaw_error_deg(be, drive)) < 2.0
+    # measured 0.11 deg against a 0.44 deg sigma at 546e785 (was a bare 2 deg)
+    assert abs(yaw_error_deg(be, drive)) < 3.0 * math.degrees(
+        be.extrinsic_history()[-1].yaw_sigma_rad)
     # no recoveries allowed: the keyframe is dead-reckoned, the next starts a fresh graph
-    set_constant(SmootherBackend, "MAX_RECOVERIES", 0)
+    # (the constant is read by the recovery module since the split of the back-end)
+    from gpsvwo.backends.smoother.recovery import Divergence
+    set_constant(Divergence, "MAX_RECOVERIES", 0)
     dr = SmootherBackend(drive.calibration, SmootherConfig(init=InitConfig(yaw_error_deg=3.0)),
                          origin=drive.origin, initial_extrinsic=(drive.R_E_V, drive.p_E_V))
     ests_dr = []
@@ -449,7 +464,10 @@ def test_recovers_from_failures_without_crashing(set_constant):
             ests_dr.append(e)
     d = dr.diagnostics()
     assert d["dead_reckoning_keyframes"] == 1 and d["recoveries"] == 0
-    assert len(ests_dr) == len(ref_ests) and abs(yaw_error_deg(dr, drive)) < 2.0
+    # measured 0.23 deg against a 0.23 deg sigma at 546e785 (was a bare 2 deg)
+    assert len(ests_dr) == len(ref_ests)
+    assert abs(yaw_error_deg(dr, drive)) < 3.0 * math.degrees(
+        dr.extrinsic_history()[-1].yaw_sigma_rad)
     assert YAW_KEY in {int(k) for k in dr.smoother.timestamps().keys()}
     assert ate(drive, ests_dr)[0] < 1.5 * ate(drive, ref_ests)[0] + 0.3
 
@@ -464,15 +482,30 @@ def test_batch_smoother_and_planar_prior_run():
     a_i, a_b, a_p = ate(drive, ei)[0], ate(drive, eb)[0], ate(drive, ep)[0]
     print(f"ATE incremental {a_i:.3f} batch {a_b:.3f} planar {a_p:.3f}")
     assert a_b < 1.5 * a_i + 0.2 and a_p < 1.5 * a_i + 0.2
-    assert abs(yaw_error_deg(bat, drive)) < 3.0 and not bat.diagnostics()["failures"]
+    # measured -0.05 deg against a 0.31 deg sigma at 546e785 (was a bare 3 deg)
+    assert abs(yaw_error_deg(bat, drive)) < 3.0 * math.degrees(
+        bat.extrinsic_history()[-1].yaw_sigma_rad)
+    assert not bat.diagnostics()["failures"]
     # the batch smoother's dense-QR marginal equals gtsam.Marginals where that works
     key = bat.latest_key
     ref = gtsam.Marginals(bat.smoother.getFactors(), bat.smoother.calculateEstimate())
     np.testing.assert_allclose(dense_marginal(bat.smoother, [key, YAW_KEY], 1),
                                ref.jointMarginalCovariance([key, YAW_KEY]).fullMatrix(),
                                rtol=1e-6, atol=1e-12)
-    # the planar prior keeps the (flat) drive's height at 0
-    assert max(abs(e.T_E_O[2, 3] - drive.p_E_O[i, 2]) for i, e in enumerate(ep)) < 1.0
+    # the planar prior keeps the (flat) drive's height at 0: within the reported height
+    # sigma (χ²(1) 99.9%, 3.29 sigma) at every estimate in E (max 1.76 sigma, 0.020 m at
+    # 546e785), and at most half the incremental run's height error (0.073 m). The old
+    # bare 1 m could not fail: without the prior the height error is 0.07 m
+    def dz(e, i: int) -> float:
+        return abs(e.T_E_O[2, 3] - drive.p_E_O[i, 2])
+
+    for i, e in enumerate(ep):
+        if e.frame == "E":
+            R = e.T_E_O[:3, :3]
+            var_z = (R @ e.covariance[3:, 3:] @ R.T)[2, 2]
+            assert dz(e, i) ** 2 < chi2.ppf(0.999, 1) * var_z, (i, dz(e, i), var_z)
+    assert max(dz(e, i) for i, e in enumerate(ep)) < 0.5 * max(
+        dz(e, i) for i, e in enumerate(ei))
 
 
 def test_gps_events_before_a_keyframe_and_unplaceable_are_counted(city):
