@@ -32,17 +32,22 @@ def run_against_truth(folder: Path, settings: dict[str, Any]) -> dict[str, Any]:
 
     Returns:
         ``t`` (s after the first data), ``t_ns``, ``status``, ``p`` and ``err`` (|p - p_true|,
-        m) of every estimate in E, the run's ``metrics``, ``diag`` (its diagnostics),
+        m) of every estimate in E, ``nees`` (the position error against the estimate's
+        position covariance ``cov_E``, turned into E: ~χ²(3) when consistent), the run's
+        ``metrics``,
+        ``diag`` (its diagnostics),
         ``skipped`` (the reader's counted skips) and ``end_s`` (the ground truth's end).
     """
     o = yaml.safe_load((folder / "simulation" / "truth.yaml").read_text())["origin"]
     cfg = load_config({**settings, "dataset": {"origin_lat_lon_alt": [o["lat_deg"], o["lon_deg"],
                                                                       o["alt_m"]]}})
-    rows: list[tuple[int, str, np.ndarray]] = []
+    rows: list[tuple[int, str, np.ndarray, np.ndarray]] = []
 
     def on_estimate(e: Any) -> None:
         if e.frame == "E":
-            rows.append((e.stamp_ns, e.status.value, e.T_E_O[:3, 3].copy()))
+            R = e.T_E_O[:3, :3]
+            rows.append((e.stamp_ns, e.status.value, e.T_E_O[:3, 3].copy(),
+                         R @ e.covariance[3:, 3:] @ R.T))
 
     res = Estimator(cfg, on_estimate=on_estimate).run(folder)
     t0 = faults.t0_ns(folder)
@@ -52,7 +57,11 @@ def run_against_truth(folder: Path, settings: dict[str, Any]) -> dict[str, Any]:
     p = np.array([r[2] for r in rows])
     truth_p = np.column_stack([np.interp(t_ns.astype(float), g[:, 0], g[:, k])
                                for k in (1, 2, 3)])
+    d = truth_p - p
+    cov = np.array([r[3] for r in rows])
+    nees = np.einsum("ni,ni->n", d, np.linalg.solve(cov, d[:, :, None])[:, :, 0])
     return {"t": (t_ns - t0) * 1e-9, "t_ns": t_ns, "status": np.array([r[1] for r in rows]),
-            "p": p, "err": np.linalg.norm(p - truth_p, axis=1), "metrics": res.metrics,
+            "p": p, "err": np.linalg.norm(d, axis=1), "nees": nees, "cov_E": cov,
+            "metrics": res.metrics,
             "diag": res.diagnostics, "skipped": res.diagnostics["dataset_skipped"],
             "end_s": (g[-1, 0] - t0) * 1e-9}
