@@ -13,10 +13,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fault_runs import run_against_truth, white_city_drive  # noqa: E402
+from scipy.stats import chi2
 
 from gpsvwo.datasets.kaist import KaistDataset
 from gpsvwo.errors import DataFormatError
 from gpsvwo.testing import faults
+
+#: RMSE of the simulated white fixes, N(0, diag(1, 1, 4)) m²: sqrt(6) m. "Back at the GPS
+#: level" is twice that (the errors measured at 546e785 are 1-2.2 m: see the tests)
+GPS_RMSE_M = float(np.sqrt(6.0))
+
+#: the position NEES (``run_against_truth``'s ``nees``, ~χ²(3) for a consistent
+#: estimate) stays under this where the estimate is not diverged. It does not replace
+#: the error bounds: the reported covariance is conservative (measured NEES ≤ 3.2 in
+#: these windows) and its vertical sigma large, so the NEES bound reaches 8.6-28 m
+NEES_MAX = float(chi2.ppf(0.999, 3))
 
 #: the smoother's runs of these fault tests are in the slow tier; the msckf's stay quick
 SMOOTHER_SLOW = pytest.param("smoother", marks=pytest.mark.slow)
@@ -47,12 +58,16 @@ def test_200m_gps_jump_is_rejected(drive, tmp_path, backend) -> None:
     # those fixes ...
     common, i, j = np.intersect1d(f["t_ns"], ref["t_ns"], return_indices=True)
     assert len(common) > 0.95 * len(ref["t_ns"])
+    # (measured 5e-12 m for the msckf, 2e-10 m for the smoother at 546e785: a rejected
+    # fix leaves no trace but rounding; 1 mm leaves 6 orders of magnitude for other
+    # BLAS builds. Was 3 m)
     shift = np.linalg.norm(f["p"][i] - ref["p"][j], axis=1)
-    assert shift.max() < 3.0, f"moved by {shift.max():.1f} m at t = {f['t'][i][shift.argmax()]:.1f}"
+    assert shift.max() < 1e-3, f"moved {shift.max():.3g} m at t = {f['t'][i][shift.argmax()]:.1f}"
     # ... because the chi-square gate rejects the 50 jumped fixes
     rejected = f["metrics"]["gps_fixes_rejected"] - ref["metrics"]["gps_fixes_rejected"]
     assert rejected >= 45, (f["metrics"], ref["metrics"])
-    assert f["err"].max() < 15.0
+    # measured 2.21 m (msckf), 1.94 m (smoother), NEES 1.10 and 3.18 (was a bare 15 m)
+    assert f["err"].max() < 2.0 * GPS_RMSE_M and f["nees"].max() < NEES_MAX
     assert f["t"][-1] >= 123.0
 
 
@@ -70,7 +85,9 @@ def test_120s_gps_outage_finishes_degraded(drive, tmp_path, backend) -> None:
     assert np.mean(st[during] == "degraded") > 0.95       # DEGRADED while the fault lasts
     assert np.mean(st[after] == "degraded") < 0.05        # and not once GPS is back
     # wheel-only dead reckoning for 120 s drifts, but the GPS brings it back
-    assert f["err"][after].max() < 5.0, f["err"][after].max()
+    # (measured 1.22 m msckf, 1.29 m smoother, NEES 0.86 and 0.82; was 5 m)
+    assert f["err"][after].max() < 2.0 * GPS_RMSE_M, f["err"][after].max()
+    assert f["nees"][after].max() < NEES_MAX, f["nees"][after].max()
 
 
 @pytest.mark.slow
@@ -104,9 +121,11 @@ def test_wheel_slip_burst_without_camera_recovers_from_gps(drive, tmp_path, back
     faults.wheel_slip(folder, start_s=100.0, duration_s=2.0, fraction=0.15)
     f = _run(folder, backend, 150.0)
     t, err, st = f["t"], f["err"], f["status"]
-    assert err[(t > 110.0) & (t < 118.0)].min() > 10.0     # it did diverge
+    assert err[(t > 110.0) & (t < 118.0)].min() > 10.0     # it did diverge (103 m measured)
     late = t > 130.0
-    assert err[late].max() < 6.0, err[late].max()
+    # (measured 0.98 m msckf, 0.99 m smoother, NEES 0.64 and 0.70; was 6 m)
+    assert err[late].max() < 2.0 * GPS_RMSE_M, err[late].max()
+    assert f["nees"][late].max() < NEES_MAX, f["nees"][late].max()
     # DEGRADED from the GPS timeout on until the recovery has settled, not afterwards
     assert np.mean(st[(t > 114.0) & (t < 120.0)] == "degraded") > 0.95
     assert np.mean(st[t > 135.0] == "degraded") < 0.05
