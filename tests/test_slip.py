@@ -15,6 +15,7 @@ import pytest
 import yaml
 from fault_runs import run_against_truth  # noqa: E402
 from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
 
 from gpsvwo.backends.common.gps_init import realign_extrinsic
 from gpsvwo.errors import ConfigError
@@ -61,6 +62,8 @@ def test_camera_rotation_forward_motion_and_pure_rotation(fast):
     assert out is not None
     R_est, method, inliers = out
     assert method == "essential" and inliers > 200
+    # no sigma reported: a bound of the slip check's scale (half its 0.43 deg camera
+    # sigma), not of the estimate's accuracy (measured 0.004 deg at 546e785)
     assert _angle_deg(R_est, R) < 0.2
     # no translation: the rotation-only fit, exact up to the noise
     x0, x1 = _views(R, np.zeros(3), noise=0.0)
@@ -95,6 +98,9 @@ def test_check_rotation_flags_a_slipping_wheel_and_passes_a_rolling_one():
     cov = (0.003**2) * np.eye(3)
     kw = dict(camera_sigma_rad=0.0075, gate_chi2=25.9)
     ok = check_rotation(R_O0_O1, cov, R_O_C, x0, x1, **kw)
+    # ``slip`` is the χ² gate; the angles are bounds of the check's scale (its camera sigma
+    # is 0.43 deg): measured 0.034 deg here, 0.012 deg off the slip and 0.013 deg for the
+    # camera's rotation below, at 546e785
     assert ok is not None and not ok.slip and math.degrees(ok.angle_rad) < 0.3
     # the left wheel 15 % fast at 8 m/s for 0.1 s: ~0.08 rad of yaw that is not there
     bad = check_rotation(rot_z(yaw - 0.08), cov, R_O_C, x0, x1, **kw)
@@ -164,10 +170,20 @@ def test_realign_extrinsic_turns_the_yaw_back():
     z = p_V @ R_true.T + p_true + rng.normal(0.0, 1.0, p_V.shape)
     re = realign_extrinsic(R_E_V, p_E_V, p_V, z, np.ones_like(z))
     assert re is not None
-    assert abs(math.degrees(re.dyaw_rad) + 70.0) < 1.5
-    assert _angle_deg(re.R_E_V, R_true) < 1.5
+    # the turn is about E's z only, so the rotation error is the yaw error: within 3 of the
+    # reported sigma (measured 0.31 deg against 0.45 deg; were bare 1.5 deg)
+    assert abs(math.degrees(re.dyaw_rad) + 70.0) < 3.0 * math.degrees(re.yaw_sigma_rad)
+    assert _angle_deg(re.R_E_V, R_true) < 3.0 * math.degrees(re.yaw_sigma_rad)
+    # no sigma reported for p_E_V: 1 m fixes over 50 fixes give ~0.14 m at their centroid
+    # and the yaw sigma ~0.40 m over the 50 m to V's origin: 2 m is ~4.7 sigma (0.32 m
+    # measured at 546e785)
     assert np.linalg.norm(re.p_E_V[:2] - p_true[:2]) < 2.0
-    assert 0.1 < math.degrees(re.yaw_sigma_rad) < 2.0 and re.rmse_m < 2.5
+    # the sigma itself: a sanity band (measured 0.45 deg)
+    assert 0.1 < math.degrees(re.yaw_sigma_rad) < 2.0
+    # the residual of N(0, I) fixes after a 4-parameter fit (yaw, translation):
+    # n·rmse² ~ χ²(3n - 4); measured 1.65 m in [1.39, 2.04] (was < 2.5 m)
+    lo, hi = np.sqrt(chi2.ppf([0.0005, 0.9995], 3 * re.n - 4) / re.n)
+    assert lo < re.rmse_m < hi, (re.rmse_m, lo, hi)
     # too short a path, or an inconsistent odometry: no re-alignment
     assert realign_extrinsic(R_E_V, p_E_V, p_V[:5] * 0.1, z[:5], np.ones((5, 3)),
                              min_fixes=3) is None
@@ -207,7 +223,12 @@ def test_slip_burst_with_camera_is_detected_and_bridged(slip_drive):
     assert np.mean(r["status"][during] == "degraded") > 0.9
     assert not np.any(r["status"][(r["t"] > 30.0) & (r["t"] < 39.9)] == "degraded")
     after = r["t"] >= 40.0
+    # a recorded baseline: measured 0.62 m at 546e785; 4 m is 1.6x the white fixes' RMSE
+    # (sqrt(6) m), i.e. the estimate never leaves the GPS level. The position NEES stays
+    # under χ²(3)'s 99.9% (measured max 0.37); it does not replace the 4 m: the covariance
+    # is conservative and its bound reaches 7.4 m
     assert np.max(r["err"][after]) < 4.0, np.max(r["err"][after])
+    assert np.max(r["nees"][after]) < chi2.ppf(0.999, 3), np.max(r["nees"][after])
 
 
 @pytest.mark.slow
@@ -266,6 +287,9 @@ def test_summed_slip_test_also_takes_back_the_keyframes_it_let_pass(slip5_drive,
     q = g[[i0, i1]][:, [5, 6, 7, 4]]           # ground_truth.csv: qw qx qy qz
     R0, R1 = Rotation.from_quat(q).as_matrix()
     true_yaw = float(so3_log(R0.T @ R1)[2])
+    # a recorded baseline: measured -0.39 deg at 546e785; 1 deg sits between it and the
+    # ~1.9 deg of the first keyframe that would stay in without the take-back (the deltas'
+    # own yaw sigma, summed over the 25 keyframes, is 1.6 deg: no tighter bound)
     assert abs(math.degrees(yaw - true_yaw)) < 1.0, math.degrees(yaw - true_yaw)
     # the same correction as revisions of the earlier keyframes (for the smoother): each
     # names an emitted interval and turns its delta by what the slip keyframe takes back
@@ -315,6 +339,8 @@ def test_the_smoother_revises_the_keyframes_a_late_slip_let_pass(slip5_drive):
     before, after = _yaw_error_deg(slip5_drive, {"backend": "smoother", "variant": "vwo"},
                                    (39.5, 45.0))
     print(f"heading turn through the burst: {after - before:+.2f} deg")
+    # a recorded baseline: measured +0.03 deg at 546e785, against 0.93 deg when the
+    # correction was counted twice
     assert abs(after - before) < 0.2
 
 
@@ -356,4 +382,6 @@ def test_the_slip_bracket_corrects_the_keyframes_where_the_burst_starts_and_ends
     assert first.wheel_revisions[0].delta.t1_ns == span[slips[0] - len(
         first.wheel_revisions)].stamp_ns
     print(f"yaw error over the burst: {err:+.2f} deg")
+    # a recorded baseline: measured +0.10 deg at 546e785, against 1.4 deg without the
+    # bracket (the deltas' summed yaw sigma, 1.7 deg, gives no tighter bound)
     assert abs(err) < 0.4
