@@ -21,6 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.stats import binom, chi2
 
 from gpsvwo.alignment import align_4dof, align_se3, alignment_covariance, alignment_gain, retract
 from gpsvwo.backends.common.gps_init import AlignmentDeferred, GpsAligner
@@ -173,8 +174,14 @@ def test_alignment_yaw_sigma_is_honest_with_a_gauss_markov_gps_error(seeded_rng)
     zw = np.array([y / s for y, s, _ in white])
     print("normalized yaw RMS: bias model", np.sqrt(np.mean(z**2)), "white",
           np.sqrt(np.mean(zw**2)))
-    assert 0.75 < np.sqrt(np.mean(z**2)) < 1.25
-    assert 0.9 < np.mean(np.abs(z) < 1.96) <= 1.0
+    # the sigma must not claim too little: Σz² ~ χ²(n), so the RMS stays under χ²(n)'s
+    # 99.95% quantile (1.13 for n = 294; was 1.25) and the fraction inside ±1.96 over the
+    # binomial(n, 0.95) 0.05% quantile (0.905; was 0.9). The other sides are recorded
+    # baselines: the bias model is conservative on these 20 m tracks (measured RMS 0.856,
+    # 98.3 % inside at 546e785), so 0.75 and 1.0 stay
+    n = len(z)
+    assert 0.75 < np.sqrt(np.mean(z**2)) < np.sqrt(chi2.ppf(0.9995, n) / n)
+    assert binom.ppf(0.0005, n, 0.95) / n < np.mean(np.abs(z) < 1.96) <= 1.0
     assert np.sqrt(np.mean(zw**2)) > 2.0
     # the fit absorbs the bias common to its fixes (t̂ = t + b̄, so δt = t - t̂ = -b̄): the
     # bias state starts anti-correlated with the translation error
@@ -186,9 +193,13 @@ def test_alignment_yaw_sigma_is_honest_with_a_gauss_markov_gps_error(seeded_rng)
 def test_alignment_drops_a_multipath_jump(seeded_rng):
     res = _aligner_yaw_errors(seeded_rng, True, 20, jump=30.0)       # fixes 20-29 jump
     assert all(sol.outliers >= 10 for _, _, sol in res)
+    # a recorded baseline: measured 14.5 deg at 546e785 (sigmas up to 7.9 deg: a bound
+    # from them would be looser)
     assert max(abs(math.degrees(y)) for y, _, _ in res) < 20.0
+    # Σz² ~ χ²(n): the RMS under χ²(n)'s 99.9% quantile. The bare 1.5 was this bound for
+    # n = 20; 19 alignments solve here (one is deferred), 1.52 (measured 0.72)
     z = np.array([y / s for y, s, _ in res])
-    assert np.sqrt(np.mean(z**2)) < 1.5
+    assert np.sqrt(np.mean(z**2)) < np.sqrt(chi2.ppf(0.999, len(z)) / len(z))
 
 
 @pytest.mark.slow
@@ -283,8 +294,13 @@ def test_persistent_disagreement_is_recovered_and_short_jumps_are_not(biased, ca
     assert status[55.0] is EstimateStatus.DEGRADED            # streak > gps_degraded_after_s
     assert status[62.0] is EstimateStatus.DEGRADED            # settling after the recovery
     assert status[85.0] is EstimateStatus.GPS_ALIGNED
-    end = ests[-1].T_E_O[:3, 3] - base.p_E_O[len(ests) - 1]
-    assert abs(end[0] - 80.0) < 5.0                           # follows the GPS again
+    # follows the GPS again: 80 m off the truth along x, within the reported position
+    # covariance (NEES ~ χ²(3)): measured 0.08 m, NEES 0.93 at 546e785 (the bound reaches
+    # 2 m; was a bare 5 m on x)
+    end = ests[-1].T_E_O[:3, 3] - base.p_E_O[len(ests) - 1] - np.array([80.0, 0.0, 0.0])
+    R = ests[-1].T_E_O[:3, :3]
+    nees = float(end @ np.linalg.solve(R @ ests[-1].covariance[3:, 3:] @ R.T, end))
+    assert nees < chi2.ppf(0.999, 3), (end, nees)
     # without the recovery the filter never comes back
     be_n, _ = run(drive, with_keys(cfg, {"recovery.streak_s": 0.0}))
     assert be_n.diagnostics()["recoveries"] == 0
