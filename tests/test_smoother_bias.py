@@ -282,6 +282,9 @@ def test_reject_streak_reanchors_a_locked_yaw(caplog):
     print(d["divergence_recoveries"], d["gps_used"], d["gps_rejected"], f"yaw {y_err:.2f}",
           ds["gps_used"], ds["gps_rejected"], f"stuck yaw {y_stuck:.2f}")
     assert d["divergence_recoveries"].get("gps_reject_streak", 0) >= 1
+    # recorded baselines: measured -0.06 deg re-anchored and 29.93 deg stuck (of the 30 deg
+    # start) at 546e785. 2 deg stays rather than 3 sigma: the reported sigma (0.73 deg) is
+    # conservative here and 3 of it (2.2 deg) would be looser
     assert abs(y_err) < 2.0 and abs(y_stuck) > 10.0
     assert d["gps_used"] > 2 * ds["gps_used"]
     assert not ds["divergence_recoveries"]
