@@ -745,7 +745,10 @@ def test_yaw_converges_from_120_deg_only_when_estimated(e0):
     drive = make_drive(SynthConfig(duration_s=30.0, seed=11, camera=False))
     be = run(drive, MsckfConfig(init=InitConfig(yaw_error_deg=e0)))
     h = be.extrinsic_history()
-    assert abs(yaw_error_deg(be, drive)) < 3 * math.degrees(h[-1].yaw_sigma_rad) + 0.2
+    # measured 0.57-0.60 deg against a 0.39 deg sigma (from ~100 deg) at 546e785; the
+    # bound was 3 sigma + 0.2 deg, the 0.2 is not needed. The sigma's own 1 deg is the
+    # convergence asked for (2.5x the measured)
+    assert abs(yaw_error_deg(be, drive)) < 3 * math.degrees(h[-1].yaw_sigma_rad)
     assert math.degrees(h[-1].yaw_sigma_rad) < 1.0 < math.degrees(h[0].yaw_sigma_rad)
     fixed = run(drive, MsckfConfig(variant=Variant.GPS_VWO_FIXED,
                                    init=InitConfig(yaw_error_deg=e0)))
