@@ -282,8 +282,10 @@ def test_ate_is_at_least_as_good_as_the_msckf(city, city_runs):
     be = city_runs["smoother"][0]
     d = be.diagnostics()
     assert d["smart_factors"] > 1000 and d["gps_used"] > 200 and not d["failures"]
+    # measured -0.02 deg against a 0.20 deg sigma at 546e785 (the bound had + 0.2 deg, not
+    # needed)
     assert abs(yaw_error_deg(be, city)) < 3.0 * math.degrees(be.extrinsic_history()[-1]
-                                                              .yaw_sigma_rad) + 0.2
+                                                              .yaw_sigma_rad)
 
 
 def test_variants_and_statuses(city, city_runs):
@@ -316,7 +318,10 @@ def test_yaw_converges_from_120_deg_only_when_estimated(e0):
     drive = make_drive(SynthConfig(duration_s=30.0, seed=11, camera=False))
     be, _ = run(drive, SmootherConfig(init=InitConfig(yaw_error_deg=e0)))
     h = be.extrinsic_history()
-    assert abs(yaw_error_deg(be, drive)) < 3 * math.degrees(h[-1].yaw_sigma_rad) + 0.2
+    # measured 0.57-0.60 deg against a 0.39 deg sigma (from ~100 deg) at 546e785; the
+    # bound was 3 sigma + 0.2 deg, the 0.2 is not needed. The sigma's own 1 deg is the
+    # convergence asked for (2.5x the measured)
+    assert abs(yaw_error_deg(be, drive)) < 3 * math.degrees(h[-1].yaw_sigma_rad)
     assert math.degrees(h[-1].yaw_sigma_rad) < 1.0 < math.degrees(h[0].yaw_sigma_rad)
     assert be.diagnostics()["poses_held_max"] > 0            # held while converging
     fixed, _ = run(drive, SmootherConfig(variant=Variant.GPS_VWO_FIXED,
