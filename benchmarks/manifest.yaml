@@ -127,7 +127,6 @@ entries:
       - python benchmarks/smoother/compare.py --lags 1.1 --no-options --out benchmarks/results/smoother_vs_msckf_latest.json
     outputs: [smoother_vs_msckf_latest.json, smoother_vs_msckf_latest.png]
     runtime: wall_s
-    provenance_incomplete: written before provenance existed; from a snapshot without git
     tables:
       - title: msckf / smoother
         rows: pairs
@@ -225,7 +224,6 @@ entries:
     code: [benchmarks/msckf]
     needs: the maintainers' KITTI excerpt; skipped without it
     runtime: wall_s_total
-    provenance_incomplete: written before provenance existed
     figures:
       - [VWO ATE with the camera, verdict/vwo_ate_camera_m, "m"]
       - [VWO ATE without the camera, verdict/vwo_ate_no_camera_m, "m"]
@@ -281,7 +279,6 @@ entries:
     outputs: [msckf_fig2_plaza1.json, msckf_fig2_plaza1.png]
     needs: the maintainers' Plaza1 recording
     runtime: wall_s_total
-    provenance_incomplete: written before provenance existed
     figures:
       - ["yaw from -170..170 deg, largest final error", "runs/yaw/*/summary/yaw/final_error_deg|absmax", "deg"]
       - ["yaw, final sigma", "runs/yaw/*/summary/yaw/final_sigma_deg|max", "deg"]
@@ -327,7 +324,6 @@ entries:
       - python benchmarks/msckf/alignment_consistency.py --seeds 60 --starts-per-drive 6
     outputs: [msckf_alignment_consistency.json]
     runtime: wall_s
-    provenance_incomplete: written before provenance existed
     tables:
       - title: normalized yaw error
         rows: results
@@ -345,7 +341,6 @@ entries:
       - python benchmarks/observability/filter_check.py --duration-s 40 --seeds 3 --out benchmarks/results/observability_filter.json
     outputs: [observability_filter.json, observability_filter.png]
     runtime: wall_s
-    provenance_incomplete: written before provenance existed
     figures:
       - [noise-free cases, "noise_free|len", ""]
       - [noisy runs, "noisy|len", ""]
@@ -383,7 +378,6 @@ entries:
       - python benchmarks/faults/run_faults.py --work /tmp/gpsvwo_faults --jobs 2
     outputs: [faults.json, faults.md, faults.png]
     runtime: wall_s
-    provenance_incomplete: written before provenance existed; from a snapshot without git
     embed:
       - {file: faults.md, table_only: true}
 
@@ -445,7 +439,6 @@ entries:
     code: [benchmarks/real]
     needs: the maintainers' KITTI excerpt, and a machine with nothing else running (the ratio rises with the load)
     runtime: a few seconds
-    provenance_incomplete: written before provenance existed
     figures:
       - ["decode, median", decode_ms_median, "ms"]
       - ["track, median", track_ms_median, "ms"]
@@ -473,7 +466,6 @@ entries:
       - python benchmarks/tracking/rendered_accuracy.py /tmp/simrender/city30 --out benchmarks/results/tracking_rendered_seed1_30s.json
     outputs: [tracking_rendered_seed1_30s.json]
     runtime: a few minutes (most of it rendering the drive)
-    provenance_incomplete: written before provenance existed
     figures: &rendered_figures
       - ["landmark tracks, error against the true projection, median", tracking_error_median_px, "px"]
       - ["landmark tracks, drift only, median", tracking_error_drift_median_px, "px"]
@@ -568,7 +560,6 @@ entries:
       - python benchmarks/render_speed.py
     outputs: [render_speed.json]
     runtime: about a minute
-    provenance_incomplete: written before provenance existed
     figures:
       - ["render, CPU per frame", cpu_ms_per_frame/render, "ms"]
       - ["write PNG, CPU per frame", cpu_ms_per_frame/write_png, "ms"]
