@@ -41,7 +41,6 @@ entries:
               suite/table_real.md, suite/table_real_in_E.md, suite/*.png]
     needs: the real rows use the maintainers' recordings (Plaza1, the KITTI excerpt, the Husky bag) when they are present
     runtime: suite/wall_s
-    provenance_incomplete: written before provenance existed
     embed:
       - {file: suite/table.md}
       - {file: suite/table_in_E.md}
