@@ -293,47 +293,21 @@ def test_a_pending_recovery_keeps_the_streaks_fixes():
 
 # --------------------------------------------------------------------------- the two configs
 def test_each_back_end_maps_its_keys_onto_the_policy():
-    m = msckf_params(
-        MsckfConfig(
-            recovery=RecoveryConfig(
-                pose_sigma_m=7.0,
-                streak_s=33.0,
-                streak_min_rejects=4,
-                settle_s=2.5,
-                yaw_sigma_deg=6.0,
-            )
-        )
+    rec = RecoveryConfig(
+        pose_sigma_m=7.0, streak_s=33.0, streak_min_rejects=4, settle_s=2.5, yaw_sigma_deg=6.0
     )
-    assert (m.recovery_sigma_m, m.streak_s, m.streak_min, m.settle_s, m.recovery_yaw_sigma_deg) == (
-        7.0,
-        33.0,
-        4,
-        2.5,
-        6.0,
-    )
+
+    def recovery_of(p):
+        return (p.recovery_sigma_m, p.streak_s, p.streak_min, p.settle_s, p.recovery_yaw_sigma_deg)
+
+    m = msckf_params(MsckfConfig(recovery=rec))
+    assert recovery_of(m) == (7.0, 33.0, 4, 2.5, 6.0)
     assert m.robust_k is None and m.recovery_sigma_from_residual and m.recovery
     pytest.importorskip("gtsam")
     from gpsvwo.backends.smoother.gps import policy_params as smoother_params
 
-    s = smoother_params(
-        SmootherConfig(
-            gps_robust_k=3.0,
-            recovery=RecoveryConfig(
-                pose_sigma_m=7.0,
-                streak_s=33.0,
-                streak_min_rejects=4,
-                settle_s=2.5,
-                yaw_sigma_deg=6.0,
-            ),
-        )
-    )
-    assert (s.recovery_sigma_m, s.streak_s, s.streak_min, s.settle_s, s.recovery_yaw_sigma_deg) == (
-        7.0,
-        33.0,
-        4,
-        2.5,
-        6.0,
-    )
+    s = smoother_params(SmootherConfig(gps_robust_k=3.0, recovery=rec))
+    assert recovery_of(s) == (7.0, 33.0, 4, 2.5, 6.0)
     assert s.robust_k == 3.0 and not s.recovery_sigma_from_residual and s.recovery
     assert not smoother_params(SmootherConfig(recovery=RecoveryConfig(streak_s=0.0))).recovery
     # the bias cap needs a modelled bias
